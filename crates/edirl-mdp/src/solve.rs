@@ -1,0 +1,361 @@
+//! Dynamic-programming solvers for state-only rewards: `Q(s, a) = r(s) + gamma * sum_s' T(s'|s,a) V(s')`.
+
+use crate::error::MdpError;
+use crate::transitions::Transitions;
+
+/// Stopping rule for value iteration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ViOptions {
+    /// Stop once a full sweep changes no value by more than `tol` (sup norm). The distance to the fixed point is
+    /// then at most `tol * gamma / (1 - gamma)`.
+    pub tol: f64,
+    /// Give up after this many sweeps (reported as `converged = false`).
+    pub max_sweeps: usize,
+}
+
+impl Default for ViOptions {
+    fn default() -> Self {
+        ViOptions { tol: 1e-8, max_sweeps: 100_000 }
+    }
+}
+
+impl ViOptions {
+    pub fn with_tol(tol: f64) -> Self {
+        ViOptions { tol, ..Default::default() }
+    }
+}
+
+/// What one run of value iteration did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ViStats {
+    pub sweeps: usize,
+    /// The sup-norm change of the last sweep.
+    pub last_change: f64,
+    pub converged: bool,
+}
+
+/// Value iteration for `V*`, in place and warm-started from the values in `v`.
+///
+/// Gauss-Seidel order: a state's new value is used by the states after it in the same sweep, which is a
+/// `gamma`-contraction in the sup norm like the textbook (Jacobi) update but converges in fewer sweeps.
+/// Cost per sweep: O(nnz(T)).
+pub fn value_iteration(t: &Transitions, reward: &[f64], gamma: f64, opts: ViOptions, v: &mut [f64]) -> ViStats {
+    let ns = t.n_states();
+    let na = t.n_actions();
+    assert_eq!(reward.len(), ns, "reward length");
+    assert_eq!(v.len(), ns, "value length");
+    let mut stats = ViStats { sweeps: 0, last_change: f64::INFINITY, converged: false };
+    while stats.sweeps < opts.max_sweeps {
+        let change = match t {
+            Transitions::Dense { probs, .. } => sweep_dense(probs, ns, na, reward, gamma, v),
+            Transitions::Sparse { row_ptr, cols, probs, .. } => {
+                sweep_sparse(row_ptr, cols, probs, ns, na, reward, gamma, v)
+            }
+        };
+        stats.sweeps += 1;
+        stats.last_change = change;
+        if change.is_nan() {
+            break;
+        }
+        if change < opts.tol {
+            stats.converged = true;
+            break;
+        }
+    }
+    stats
+}
+
+/// Value iteration from `V = 0`; returns the values and the statistics.
+pub fn value_iteration_counted(t: &Transitions, reward: &[f64], gamma: f64, opts: ViOptions) -> (Vec<f64>, ViStats) {
+    let mut v = vec![0.0; t.n_states()];
+    let st = value_iteration(t, reward, gamma, opts, &mut v);
+    (v, st)
+}
+
+#[inline]
+fn sweep_dense(probs: &[f64], ns: usize, na: usize, reward: &[f64], gamma: f64, v: &mut [f64]) -> f64 {
+    let mut change = 0.0f64;
+    for s in 0..ns {
+        let base = s * na * ns;
+        let mut best = f64::NEG_INFINITY;
+        for a in 0..na {
+            let row = &probs[base + a * ns..base + (a + 1) * ns];
+            let q = crate::transitions::dense_dot(row, v);
+            best = best.max(q);
+        }
+        let nv = reward[s] + gamma * best;
+        change = change.max((nv - v[s]).abs());
+        v[s] = nv;
+    }
+    change
+}
+
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn sweep_sparse(
+    row_ptr: &[u32],
+    cols: &[u32],
+    probs: &[f64],
+    ns: usize,
+    na: usize,
+    reward: &[f64],
+    gamma: f64,
+    v: &mut [f64],
+) -> f64 {
+    let mut change = 0.0f64;
+    for s in 0..ns {
+        let mut best = f64::NEG_INFINITY;
+        for r in s * na..(s + 1) * na {
+            let (lo, hi) = (row_ptr[r] as usize, row_ptr[r + 1] as usize);
+            let mut q = 0.0;
+            for k in lo..hi {
+                q += probs[k] * v[cols[k] as usize];
+            }
+            best = best.max(q);
+        }
+        let nv = reward[s] + gamma * best;
+        change = change.max((nv - v[s]).abs());
+        v[s] = nv;
+    }
+    change
+}
+
+/// `Q(s, a) = r(s) + gamma * T(s, a) . V`, row-major `[s * A + a]`.
+pub fn q_values(t: &Transitions, reward: &[f64], gamma: f64, v: &[f64]) -> Vec<f64> {
+    let (ns, na) = (t.n_states(), t.n_actions());
+    let mut q = vec![0.0; ns * na];
+    for s in 0..ns {
+        for a in 0..na {
+            q[s * na + a] = reward[s] + gamma * t.expect(s, a, v);
+        }
+    }
+    q
+}
+
+/// Relative tolerance under which two Q-values count as tied in [`greedy_policy`].
+pub const TIE_TOLERANCE: f64 = 1e-9;
+
+/// The greedy policy of `q` (`[s * A + a]`). Ties (within [`TIE_TOLERANCE`], relative) go to the lowest action
+/// index, so the result does not depend on rounding noise in the values.
+pub fn greedy_policy(q: &[f64], n_actions: usize) -> Vec<usize> {
+    q.chunks_exact(n_actions)
+        .map(|row| {
+            let m = row.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+            let tol = TIE_TOLERANCE * (1.0 + m.abs());
+            row.iter().position(|&x| x >= m - tol).unwrap_or(0)
+        })
+        .collect()
+}
+
+/// Log-probabilities of the Boltzmann (softmax) policy `pi(a|s) ∝ exp(beta * Q(s, a))`, computed stably.
+pub fn log_boltzmann_policy(q: &[f64], n_actions: usize, beta: f64) -> Vec<f64> {
+    let mut out = vec![0.0; q.len()];
+    for (row, o) in q.chunks_exact(n_actions).zip(out.chunks_exact_mut(n_actions)) {
+        let m = row.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+        let lse = m * beta + row.iter().map(|&x| (beta * (x - m)).exp()).sum::<f64>().ln();
+        for (oi, &x) in o.iter_mut().zip(row) {
+            *oi = beta * x - lse;
+        }
+    }
+    out
+}
+
+/// Probabilities of the Boltzmann policy with inverse temperature `beta`.
+pub fn boltzmann_policy(q: &[f64], n_actions: usize, beta: f64) -> Vec<f64> {
+    log_boltzmann_policy(q, n_actions, beta).into_iter().map(f64::exp).collect()
+}
+
+/// A policy: deterministic (one action per state) or stochastic (`[s * A + a]` probabilities).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Policy {
+    Deterministic(Vec<usize>),
+    Stochastic { n_actions: usize, probs: Vec<f64> },
+}
+
+impl Policy {
+    fn weights(&self, s: usize) -> Vec<(usize, f64)> {
+        match self {
+            Policy::Deterministic(a) => vec![(a[s], 1.0)],
+            Policy::Stochastic { n_actions, probs } => {
+                (0..*n_actions).map(|a| (a, probs[s * n_actions + a])).filter(|e| e.1 != 0.0).collect()
+            }
+        }
+    }
+}
+
+/// How [`policy_evaluation`] computes `V^pi`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum EvalMethod {
+    /// Solve `(I - gamma P_pi) V = r` by LU with partial pivoting (O(S^3); exact up to rounding).
+    Exact,
+    /// Iterate `V <- r + gamma P_pi V` (Gauss-Seidel) until the sup-norm change is below the tolerance.
+    Iterative(ViOptions),
+}
+
+/// `V^pi` for a state-only reward.
+pub fn policy_evaluation(
+    t: &Transitions,
+    reward: &[f64],
+    gamma: f64,
+    policy: &Policy,
+    method: EvalMethod,
+) -> Result<Vec<f64>, MdpError> {
+    let (ns, na) = (t.n_states(), t.n_actions());
+    match policy {
+        Policy::Deterministic(a) => {
+            if a.len() != ns {
+                return Err(MdpError::Dimension {
+                    field: "policy".into(),
+                    expected: format!("{ns} actions"),
+                    found: a.len().to_string(),
+                });
+            }
+            if let Some((s, &bad)) = a.iter().enumerate().find(|(_, &x)| x >= na) {
+                return Err(MdpError::ActionOutOfRange { field: format!("policy[{s}]"), action: bad, n_actions: na });
+            }
+        }
+        Policy::Stochastic { n_actions, probs } => {
+            if *n_actions != na || probs.len() != ns * na {
+                return Err(MdpError::Dimension {
+                    field: "policy".into(),
+                    expected: format!("{} probabilities", ns * na),
+                    found: probs.len().to_string(),
+                });
+            }
+            for s in 0..ns {
+                crate::error::check_distribution(&format!("policy[{s}]"), &probs[s * na..(s + 1) * na], 1e-6)?;
+            }
+        }
+    }
+    match method {
+        EvalMethod::Exact => {
+            let mut m = nalgebra::DMatrix::<f64>::identity(ns, ns);
+            for s in 0..ns {
+                for (a, w) in policy.weights(s) {
+                    for (j, p) in t.row(s, a).entries() {
+                        m[(s, j)] -= gamma * w * p;
+                    }
+                }
+            }
+            let b = nalgebra::DVector::from_column_slice(reward);
+            let x = m.lu().solve(&b).ok_or_else(|| MdpError::Invalid {
+                field: "policy".into(),
+                message: "I - gamma P_pi is singular".into(),
+            })?;
+            Ok(x.iter().cloned().collect())
+        }
+        EvalMethod::Iterative(opts) => {
+            let mut v = vec![0.0; ns];
+            let weights: Vec<Vec<(usize, f64)>> = (0..ns).map(|s| policy.weights(s)).collect();
+            for _ in 0..opts.max_sweeps {
+                let mut change = 0.0f64;
+                for s in 0..ns {
+                    let e: f64 = weights[s].iter().map(|&(a, w)| w * t.expect(s, a, &v)).sum();
+                    let nv = reward[s] + gamma * e;
+                    change = change.max((nv - v[s]).abs());
+                    v[s] = nv;
+                }
+                if change < opts.tol {
+                    break;
+                }
+            }
+            Ok(v)
+        }
+    }
+}
+
+/// `E_{s ~ omega}[V(s)]`.
+pub fn value_at_init(v: &[f64], initial: &[f64]) -> f64 {
+    v.iter().zip(initial).map(|(a, b)| a * b).sum()
+}
+
+/// Values, Q-values and the greedy policy of one reward on one transition function.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Solution {
+    pub values: Vec<f64>,
+    pub q: Vec<f64>,
+    pub policy: Vec<usize>,
+    pub stats: ViStats,
+}
+
+/// Solve for `V*`, `Q*` and a greedy optimal policy from `V = 0`.
+pub fn solve(t: &Transitions, reward: &[f64], gamma: f64, opts: ViOptions) -> Solution {
+    let (values, stats) = value_iteration_counted(t, reward, gamma, opts);
+    let q = q_values(t, reward, gamma, &values);
+    let policy = greedy_policy(&q, t.n_actions());
+    Solution { values, q, policy, stats }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Two states, two actions: action 0 stays, action 1 switches. r = (0, 1), gamma = 0.5.
+    /// V*(1) = 1 / (1 - 0.5) = 2 (stay), V*(0) = 0 + 0.5 * 2 = 1 (switch).
+    fn two_state() -> Transitions {
+        Transitions::deterministic(2, 2, &[0, 1, 1, 0]).unwrap()
+    }
+
+    #[test]
+    fn hand_computed_two_state() {
+        let t = two_state();
+        let sol = solve(&t, &[0.0, 1.0], 0.5, ViOptions::with_tol(1e-12));
+        assert!(sol.stats.converged);
+        assert!((sol.values[0] - 1.0).abs() < 1e-10);
+        assert!((sol.values[1] - 2.0).abs() < 1e-10);
+        assert_eq!(sol.policy, vec![1, 0]);
+        // Q(0, stay) = 0 + 0.5 * 1 = 0.5, Q(0, switch) = 1, Q(1, stay) = 2, Q(1, switch) = 1 + 0.5 = 1.5.
+        let want = [0.5, 1.0, 2.0, 1.5];
+        for (a, b) in sol.q.iter().zip(want) {
+            assert!((a - b).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn hand_computed_stochastic_chain() {
+        // One action: from 0 go to 1 w.p. 0.5 else stay; 1 is absorbing. r = (1, 0), gamma = 0.9.
+        // V(1) = 0, V(0) = 1 + 0.9 * 0.5 * V(0) => V(0) = 1 / 0.55.
+        let t = Transitions::sparse(2, 1, vec![vec![(0, 0.5), (1, 0.5)], vec![(1, 1.0)]]).unwrap();
+        let sol = solve(&t, &[1.0, 0.0], 0.9, ViOptions::with_tol(1e-13));
+        assert!((sol.values[0] - 1.0 / 0.55).abs() < 1e-10);
+        let exact = policy_evaluation(&t, &[1.0, 0.0], 0.9, &Policy::Deterministic(vec![0, 0]), EvalMethod::Exact)
+            .unwrap();
+        assert!((exact[0] - 1.0 / 0.55).abs() < 1e-12);
+    }
+
+    #[test]
+    fn ties_go_to_lowest_action() {
+        assert_eq!(greedy_policy(&[1.0, 1.0, 0.0, 2.0, 2.0 + 1e-13, 1.0], 3), vec![0, 0]);
+    }
+
+    #[test]
+    fn boltzmann_is_normalised_and_stable() {
+        let q = [1000.0, 1000.0, 0.0];
+        let p = boltzmann_policy(&q, 3, 50.0);
+        assert!((p[0] - 0.5).abs() < 1e-12 && (p[1] - 0.5).abs() < 1e-12);
+        assert!(p[2] >= 0.0 && p[2] < 1e-300);
+        let lp = log_boltzmann_policy(&q, 3, 50.0);
+        assert!(lp.iter().all(|x| x.is_finite()));
+    }
+
+    #[test]
+    fn warm_start_reaches_same_fixed_point() {
+        let t = two_state();
+        let mut v = vec![10.0, -3.0];
+        let st = value_iteration(&t, &[0.0, 1.0], 0.5, ViOptions::with_tol(1e-12), &mut v);
+        assert!(st.converged);
+        assert!((v[0] - 1.0).abs() < 1e-10 && (v[1] - 2.0).abs() < 1e-10);
+        // Starting at the fixed point takes one sweep.
+        let st = value_iteration(&t, &[0.0, 1.0], 0.5, ViOptions::with_tol(1e-9), &mut v);
+        assert_eq!(st.sweeps, 1);
+    }
+
+    #[test]
+    fn max_sweeps_reports_non_convergence() {
+        let t = two_state();
+        let mut v = vec![0.0; 2];
+        let st = value_iteration(&t, &[0.0, 1.0], 0.99, ViOptions { tol: 1e-12, max_sweeps: 3 }, &mut v);
+        assert!(!st.converged);
+        assert_eq!(st.sweeps, 3);
+    }
+}
