@@ -10,7 +10,9 @@
 //! Every environment has a stable [`EnvId`]: for a structured set it spells the non-base choices
 //! (`"base"`, `"s3=2,s17=1"`), for a candidate set it is the candidate's name. Demonstrations carry this id.
 
-use edirl_mdp::io::{transitions_from_dense_nested, transitions_from_nested, transitions_to_nested, FileError};
+use edirl_mdp::io::{
+    transitions_from_dense_nested, transitions_from_nested, transitions_to_nested, FileError,
+};
 use edirl_mdp::{MdpError, Transitions};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -68,7 +70,11 @@ pub struct StructuredSet {
 
 impl StructuredSet {
     /// Validate and build. Each state needs at least one choice, each choice one valid row per action.
-    pub fn new(n_states: usize, n_actions: usize, choices: Vec<Vec<StateChoice>>) -> Result<Self, EnvSetError> {
+    pub fn new(
+        n_states: usize,
+        n_actions: usize,
+        choices: Vec<Vec<StateChoice>>,
+    ) -> Result<Self, EnvSetError> {
         if choices.len() != n_states {
             return Err(MdpError::Dimension {
                 field: "choices".into(),
@@ -97,16 +103,25 @@ impl StructuredSet {
                 // Validate the block as a one-state slice of a transition function.
                 let rows: Vec<Vec<(usize, f64)>> = ch.rows.clone();
                 nnz += rows.iter().map(|r| r.len()).sum::<usize>();
-                validate_block(n_states, n_actions, &rows).map_err(|e| e.within(&format!("choices[{s}][{c}]")))?;
+                validate_block(n_states, n_actions, &rows)
+                    .map_err(|e| e.within(&format!("choices[{s}][{c}]")))?;
             }
         }
         let total: usize = choices.iter().map(|c| c.len()).sum();
         let density = nnz as f64 / (total * n_actions * n_states) as f64;
-        Ok(StructuredSet { n_states, n_actions, choices, sparse: density <= edirl_mdp::transitions::DENSE_THRESHOLD })
+        Ok(StructuredSet {
+            n_states,
+            n_actions,
+            choices,
+            sparse: density <= edirl_mdp::transitions::DENSE_THRESHOLD,
+        })
     }
 
     /// A structured set whose state `s` offers the base rows plus the given alternatives.
-    pub fn from_base(base: &Transitions, alternatives: Vec<Vec<StateChoice>>) -> Result<Self, EnvSetError> {
+    pub fn from_base(
+        base: &Transitions,
+        alternatives: Vec<Vec<StateChoice>>,
+    ) -> Result<Self, EnvSetError> {
         let (ns, na) = (base.n_states(), base.n_actions());
         if alternatives.len() != ns {
             return Err(MdpError::Dimension {
@@ -180,7 +195,10 @@ impl StructuredSet {
             if c >= self.choices[s].len() {
                 return Err(EnvSetError::Invalid {
                     field: format!("choice[{s}]"),
-                    message: format!("choice {c} out of range (state {s} has {})", self.choices[s].len()),
+                    message: format!(
+                        "choice {c} out of range (state {s} has {})",
+                        self.choices[s].len()
+                    ),
                 });
             }
         }
@@ -189,8 +207,12 @@ impl StructuredSet {
 
     /// The stable id of a choice vector: `"base"`, or the non-base choices as `s{state}={choice}` joined by commas.
     pub fn id_of(&self, choice: &[usize]) -> EnvId {
-        let parts: Vec<String> =
-            choice.iter().enumerate().filter(|(_, &c)| c != 0).map(|(s, c)| format!("s{s}={c}")).collect();
+        let parts: Vec<String> = choice
+            .iter()
+            .enumerate()
+            .filter(|(_, &c)| c != 0)
+            .map(|(s, c)| format!("s{s}={c}"))
+            .collect();
         if parts.is_empty() {
             EnvId("base".into())
         } else {
@@ -200,7 +222,10 @@ impl StructuredSet {
 
     /// Parse an id produced by [`StructuredSet::id_of`].
     pub fn parse_id(&self, id: &EnvId) -> Result<Vec<usize>, EnvSetError> {
-        let unknown = |why: String| EnvSetError::UnknownId { id: id.0.clone(), why };
+        let unknown = |why: String| EnvSetError::UnknownId {
+            id: id.0.clone(),
+            why,
+        };
         let mut choice = self.base();
         if id.0 == "base" {
             return Ok(choice);
@@ -210,13 +235,24 @@ impl StructuredSet {
                 .strip_prefix('s')
                 .and_then(|p| p.split_once('='))
                 .ok_or_else(|| unknown(format!("`{part}` is not of the form s<state>=<choice>")))?;
-            let s: usize = s.parse().map_err(|_| unknown(format!("`{part}`: bad state")))?;
-            let c: usize = c.parse().map_err(|_| unknown(format!("`{part}`: bad choice")))?;
+            let s: usize = s
+                .parse()
+                .map_err(|_| unknown(format!("`{part}`: bad state")))?;
+            let c: usize = c
+                .parse()
+                .map_err(|_| unknown(format!("`{part}`: bad choice")))?;
             if s >= self.n_states {
-                return Err(unknown(format!("state {s} out of range ({} states)", self.n_states)));
+                return Err(unknown(format!(
+                    "state {s} out of range ({} states)",
+                    self.n_states
+                )));
             }
             if c >= self.choices[s].len() {
-                return Err(unknown(format!("state {s} has {} choices, not {}", self.choices[s].len(), c + 1)));
+                return Err(unknown(format!(
+                    "state {s} has {} choices, not {}",
+                    self.choices[s].len(),
+                    c + 1
+                )));
             }
             choice[s] = c;
         }
@@ -225,12 +261,18 @@ impl StructuredSet {
 
     /// A uniformly random choice vector (domain randomisation over the structured set).
     pub fn random<R: Rng + ?Sized>(&self, rng: &mut R) -> Vec<usize> {
-        self.choices.iter().map(|c| rng.random_range(0..c.len())).collect()
+        self.choices
+            .iter()
+            .map(|c| rng.random_range(0..c.len()))
+            .collect()
     }
 
     /// Every choice vector, in lexicographic order; `None` if there are more than `limit`.
     pub fn enumerate(&self, limit: usize) -> Option<Vec<Vec<usize>>> {
-        let size = self.choices.iter().try_fold(1usize, |acc, c| acc.checked_mul(c.len()))?;
+        let size = self
+            .choices
+            .iter()
+            .try_fold(1usize, |acc, c| acc.checked_mul(c.len()))?;
         if size > limit {
             return None;
         }
@@ -254,14 +296,22 @@ impl StructuredSet {
     }
 }
 
-fn validate_block(n_states: usize, n_actions: usize, rows: &[Vec<(usize, f64)>]) -> Result<(), MdpError> {
+fn validate_block(
+    n_states: usize,
+    n_actions: usize,
+    rows: &[Vec<(usize, f64)>],
+) -> Result<(), MdpError> {
     // Build a 1-state-wide check by validating each row against n_states.
     for (a, row) in rows.iter().enumerate() {
         let mut sum = 0.0;
         for &(j, p) in row {
             let field = format!("transitions[{a}]");
             if j >= n_states {
-                return Err(MdpError::StateOutOfRange { field, state: j, n_states });
+                return Err(MdpError::StateOutOfRange {
+                    field,
+                    state: j,
+                    n_states,
+                });
             }
             if !p.is_finite() {
                 return Err(MdpError::NotFinite { field, value: p });
@@ -272,7 +322,11 @@ fn validate_block(n_states: usize, n_actions: usize, rows: &[Vec<(usize, f64)>])
             sum += p;
         }
         if (sum - 1.0).abs() > edirl_mdp::PROB_TOLERANCE {
-            return Err(MdpError::RowSum { field: format!("transitions[{a}]"), sum, tol: edirl_mdp::PROB_TOLERANCE });
+            return Err(MdpError::RowSum {
+                field: format!("transitions[{a}]"),
+                sum,
+                tol: edirl_mdp::PROB_TOLERANCE,
+            });
         }
     }
     let _ = n_actions;
@@ -323,7 +377,10 @@ impl CandidateSet {
         if base >= candidates.len() {
             return Err(EnvSetError::Invalid {
                 field: "base".into(),
-                message: format!("index {base} out of range ({} environments)", candidates.len()),
+                message: format!(
+                    "index {base} out of range ({} environments)",
+                    candidates.len()
+                ),
             });
         }
         Ok(CandidateSet { candidates, base })
@@ -390,9 +447,14 @@ impl EnvironmentSet {
     pub fn resolve(&self, id: &EnvId) -> Result<Arc<Transitions>, EnvSetError> {
         match self {
             EnvironmentSet::Structured(s) => Ok(Arc::new(s.compose(&s.parse_id(id)?)?)),
-            EnvironmentSet::Candidates(c) => c.get(id).map(|c| c.transitions.clone()).ok_or_else(|| {
-                EnvSetError::UnknownId { id: id.0.clone(), why: format!("not among the {} candidates", c.len()) }
-            }),
+            EnvironmentSet::Candidates(c) => {
+                c.get(id)
+                    .map(|c| c.transitions.clone())
+                    .ok_or_else(|| EnvSetError::UnknownId {
+                        id: id.0.clone(),
+                        why: format!("not among the {} candidates", c.len()),
+                    })
+            }
         }
     }
 
@@ -434,7 +496,11 @@ pub struct CandidateFile {
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum EnvSetFile {
     /// `choices[s]` lists state `s`'s choices; the first is the base.
-    Structured { n_states: usize, n_actions: usize, choices: Vec<Vec<ChoiceFile>> },
+    Structured {
+        n_states: usize,
+        n_actions: usize,
+        choices: Vec<Vec<ChoiceFile>>,
+    },
     /// `environments` with the id of the base member (default: the first).
     Candidates {
         #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -446,12 +512,25 @@ pub enum EnvSetFile {
 impl EnvSetFile {
     pub fn into_set(self) -> Result<EnvironmentSet, EnvSetError> {
         match self {
-            EnvSetFile::Structured { n_states, n_actions, choices } => {
+            EnvSetFile::Structured {
+                n_states,
+                n_actions,
+                choices,
+            } => {
                 let choices = choices
                     .into_iter()
-                    .map(|cs| cs.into_iter().map(|c| StateChoice { label: c.label, rows: c.transitions }).collect())
+                    .map(|cs| {
+                        cs.into_iter()
+                            .map(|c| StateChoice {
+                                label: c.label,
+                                rows: c.transitions,
+                            })
+                            .collect()
+                    })
                     .collect();
-                Ok(EnvironmentSet::Structured(StructuredSet::new(n_states, n_actions, choices)?))
+                Ok(EnvironmentSet::Structured(StructuredSet::new(
+                    n_states, n_actions, choices,
+                )?))
             }
             EnvSetFile::Candidates { base, environments } => {
                 let mut cands = Vec::with_capacity(environments.len());
@@ -470,20 +549,28 @@ impl EnvSetFile {
                         }
                         _ => Err(MdpError::Invalid {
                             field: String::new(),
-                            message: "give exactly one of `transitions` and `dense_transitions`".into(),
+                            message: "give exactly one of `transitions` and `dense_transitions`"
+                                .into(),
                         }),
                     }
                     .map_err(|err| err.within(&field))?;
-                    cands.push(Candidate { id: EnvId(e.id), transitions: Arc::new(t) });
+                    cands.push(Candidate {
+                        id: EnvId(e.id),
+                        transitions: Arc::new(t),
+                    });
                 }
                 let base_idx = match base {
                     None => 0,
-                    Some(b) => cands.iter().position(|c| c.id.0 == b).ok_or_else(|| EnvSetError::Invalid {
-                        field: "base".into(),
-                        message: format!("no environment has id `{b}`"),
+                    Some(b) => cands.iter().position(|c| c.id.0 == b).ok_or_else(|| {
+                        EnvSetError::Invalid {
+                            field: "base".into(),
+                            message: format!("no environment has id `{b}`"),
+                        }
                     })?,
                 };
-                Ok(EnvironmentSet::Candidates(CandidateSet::new(cands, base_idx)?))
+                Ok(EnvironmentSet::Candidates(CandidateSet::new(
+                    cands, base_idx,
+                )?))
             }
         }
     }
@@ -497,7 +584,12 @@ impl EnvSetFile {
                     .choices
                     .iter()
                     .map(|cs| {
-                        cs.iter().map(|c| ChoiceFile { label: c.label.clone(), transitions: c.rows.clone() }).collect()
+                        cs.iter()
+                            .map(|c| ChoiceFile {
+                                label: c.label.clone(),
+                                transitions: c.rows.clone(),
+                            })
+                            .collect()
                     })
                     .collect(),
             },
@@ -539,8 +631,14 @@ mod tests {
         StructuredSet::from_base(
             &base,
             vec![
-                vec![StateChoice { label: None, rows: vec![vec![(1, 1.0)]] }],
-                vec![StateChoice { label: None, rows: vec![vec![(0, 1.0)]] }],
+                vec![StateChoice {
+                    label: None,
+                    rows: vec![vec![(1, 1.0)]],
+                }],
+                vec![StateChoice {
+                    label: None,
+                    rows: vec![vec![(0, 1.0)]],
+                }],
             ],
         )
         .unwrap()
@@ -571,7 +669,10 @@ mod tests {
     #[test]
     fn candidate_set_checks() {
         let t = Arc::new(Transitions::deterministic(2, 1, &[0, 1]).unwrap());
-        let c = |id: &str| Candidate { id: EnvId(id.into()), transitions: t.clone() };
+        let c = |id: &str| Candidate {
+            id: EnvId(id.into()),
+            transitions: t.clone(),
+        };
         assert!(CandidateSet::new(vec![c("a"), c("a")], 0).is_err());
         assert!(CandidateSet::new(vec![], 0).is_err());
         let set = CandidateSet::new(vec![c("a"), c("b"), c("c")], 1).unwrap();
@@ -595,12 +696,18 @@ mod tests {
             "choices": [[{"transitions": [[[0, 1.0]]]}], [{"transitions": [[[1, 0.7]]]}]]}"#;
         std::fs::write(&p, bad).unwrap();
         let e = load_env_set(&p).unwrap_err().to_string();
-        assert!(e.contains("set.json: choices[1][0].transitions[0]: probabilities sum to 0.7"), "{e}");
+        assert!(
+            e.contains("set.json: choices[1][0].transitions[0]: probabilities sum to 0.7"),
+            "{e}"
+        );
         let bad = r#"{"kind": "candidates", "base": "q", "environments": [{"id": "a", "transitions": [[[[0, 1.0]]]]}]}"#;
         std::fs::write(&p, bad).unwrap();
         let e = load_env_set(&p).unwrap_err().to_string();
         assert!(e.contains("base") && e.contains("`q`"), "{e}");
         std::fs::write(&p, r#"{"kind": "other"}"#).unwrap();
-        assert!(load_env_set(&p).unwrap_err().to_string().contains("set.json"));
+        assert!(load_env_set(&p)
+            .unwrap_err()
+            .to_string()
+            .contains("set.json"));
     }
 }

@@ -18,9 +18,10 @@ pub mod solve;
 pub mod transitions;
 
 pub use error::MdpError;
-pub use mdp::Mdp;
+pub use mdp::{point_mass, Mdp};
 pub use solve::{
     boltzmann_policy, greedy_policy, log_boltzmann_policy, policy_evaluation, q_values, solve,
-    value_iteration, value_iteration_counted, value_at_init, EvalMethod, Policy, Solution, ViOptions, ViStats,
+    value_at_init, value_iteration, value_iteration_counted, EvalMethod, Policy, Solution,
+    ViOptions, ViStats,
 };
 pub use transitions::{Row, Transitions, PROB_TOLERANCE};

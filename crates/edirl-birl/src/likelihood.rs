@@ -1,0 +1,213 @@
+//! The likelihood of demonstrations from several environments (paper equation (3)):
+//! `log P(D | r) = sum_i sum_{(s,a) in tau_i} log pi^softmax_{r, T_i}(a | s)`, computed in log space.
+//!
+//! Demonstrations are grouped by environment and reduced to counts `n_T(s, a)`, so the cost per evaluation is
+//! one value-iteration solve per *distinct* environment plus `O(visited states x A)` terms. The reward term
+//! `r(s)` of `Q(s, a) = r(s) + gamma T(s,a).V` is the same for every action and cancels in the softmax, so only
+//! `gamma T(s,a).V` is formed.
+
+use crate::trajectory::Trajectory;
+use edirl_envset::EnvId;
+use edirl_mdp::{value_iteration, Transitions, ViOptions};
+use std::collections::BTreeMap;
+use std::sync::Arc;
+
+/// The evidence from one environment: which states were visited and how often each action was taken there.
+#[derive(Debug, Clone)]
+pub struct EnvEvidence {
+    pub id: EnvId,
+    pub transitions: Arc<Transitions>,
+    /// Visited states, ascending.
+    pub visited: Vec<usize>,
+    /// `counts[i * A + a]`: how often action `a` was taken in `visited[i]`.
+    pub counts: Vec<f64>,
+    pub n_steps: usize,
+}
+
+/// The multi-environment likelihood.
+#[derive(Debug, Clone)]
+pub struct Likelihood {
+    pub envs: Vec<EnvEvidence>,
+    pub gamma: f64,
+    pub n_states: usize,
+    pub n_actions: usize,
+}
+
+impl Likelihood {
+    /// Group `trajectories` by environment. `resolve` maps an id to its transition function; environments appear
+    /// in order of first appearance. Errors name the trajectory and the step.
+    pub fn new(
+        gamma: f64,
+        n_states: usize,
+        n_actions: usize,
+        trajectories: &[Trajectory],
+        mut resolve: impl FnMut(&EnvId) -> Result<Arc<Transitions>, String>,
+    ) -> Result<Self, String> {
+        let mut order: Vec<EnvId> = Vec::new();
+        let mut per_env: BTreeMap<EnvId, BTreeMap<(usize, usize), usize>> = BTreeMap::new();
+        for (i, tr) in trajectories.iter().enumerate() {
+            tr.validate(n_states, n_actions)
+                .map_err(|e| format!("trajectory {i}: {e}"))?;
+            if !per_env.contains_key(&tr.env) {
+                order.push(tr.env.clone());
+            }
+            let m = per_env.entry(tr.env.clone()).or_default();
+            for &(s, a) in &tr.steps {
+                *m.entry((s, a)).or_insert(0) += 1;
+            }
+        }
+        let mut envs = Vec::with_capacity(order.len());
+        for id in order {
+            let t = resolve(&id).map_err(|e| format!("environment `{id}`: {e}"))?;
+            if t.n_states() != n_states || t.n_actions() != n_actions {
+                return Err(format!(
+                    "environment `{id}` has {}x{} states x actions, expected {n_states}x{n_actions}",
+                    t.n_states(),
+                    t.n_actions()
+                ));
+            }
+            let m = &per_env[&id];
+            let mut visited: Vec<usize> = m.keys().map(|k| k.0).collect();
+            visited.dedup();
+            let mut counts = vec![0.0; visited.len() * n_actions];
+            let mut n_steps = 0;
+            for (&(s, a), &c) in m {
+                let i = visited.binary_search(&s).expect("visited state");
+                counts[i * n_actions + a] += c as f64;
+                n_steps += c;
+            }
+            envs.push(EnvEvidence {
+                id,
+                transitions: t,
+                visited,
+                counts,
+                n_steps,
+            });
+        }
+        Ok(Likelihood {
+            envs,
+            gamma,
+            n_states,
+            n_actions,
+        })
+    }
+
+    /// Total number of observed `(s, a)` pairs.
+    pub fn n_steps(&self) -> usize {
+        self.envs.iter().map(|e| e.n_steps).sum()
+    }
+
+    /// `gamma T(s,a).V` at the visited states of environment `e`, written into `qv` (`[i * A + a]`).
+    pub fn continuation_values(&self, e: usize, v: &[f64], qv: &mut Vec<f64>) {
+        let env = &self.envs[e];
+        let na = self.n_actions;
+        qv.clear();
+        for &s in &env.visited {
+            for a in 0..na {
+                qv.push(self.gamma * env.transitions.expect(s, a, v));
+            }
+        }
+    }
+
+    /// `sum n(s,a) [beta q(s,a) - logsumexp_b beta q(s,b)]` for environment `e`, from continuation values.
+    pub fn env_log_likelihood(&self, e: usize, qv: &[f64], beta: f64) -> f64 {
+        log_likelihood_from_q(&self.envs[e].counts, qv, self.n_actions, beta)
+    }
+
+    /// The full log-likelihood of `reward`, solving every environment from scratch (used by tests and tools;
+    /// the sampler warm-starts instead).
+    pub fn log_likelihood(&self, reward: &[f64], beta: f64, vi: ViOptions) -> f64 {
+        let mut total = 0.0;
+        let mut qv = Vec::new();
+        for e in 0..self.envs.len() {
+            let mut v = vec![0.0; self.n_states];
+            value_iteration(&self.envs[e].transitions, reward, self.gamma, vi, &mut v);
+            self.continuation_values(e, &v, &mut qv);
+            total += self.env_log_likelihood(e, &qv, beta);
+        }
+        total
+    }
+}
+
+/// Log-likelihood of action counts under a Boltzmann policy over `q` rows, stable for any `beta`.
+pub fn log_likelihood_from_q(counts: &[f64], q: &[f64], n_actions: usize, beta: f64) -> f64 {
+    let mut total = 0.0;
+    for (c, row) in counts
+        .chunks_exact(n_actions)
+        .zip(q.chunks_exact(n_actions))
+    {
+        let n: f64 = c.iter().sum();
+        if n == 0.0 {
+            continue;
+        }
+        let m = row.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+        let lse = row
+            .iter()
+            .map(|&x| (beta * (x - m)).exp())
+            .sum::<f64>()
+            .ln();
+        for (&ci, &x) in c.iter().zip(row) {
+            if ci != 0.0 {
+                total += ci * (beta * (x - m) - lse);
+            }
+        }
+    }
+    total
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use edirl_mdp::{log_boltzmann_policy, q_values, solve};
+
+    #[test]
+    fn matches_direct_product_of_softmax_probabilities() {
+        // 3-state chain, actions: 0 right, 1 stay.
+        let t = Arc::new(Transitions::deterministic(3, 2, &[1, 0, 2, 1, 2, 2]).unwrap());
+        let r = [0.0, 0.2, 1.0];
+        let trajs = vec![
+            Trajectory {
+                env: EnvId("a".into()),
+                steps: vec![(0, 0), (1, 0), (2, 1)],
+                end: None,
+            },
+            Trajectory {
+                env: EnvId("a".into()),
+                steps: vec![(0, 1), (0, 0)],
+                end: None,
+            },
+        ];
+        let lik = Likelihood::new(0.9, 3, 2, &trajs, |_| Ok(t.clone())).unwrap();
+        assert_eq!(lik.envs.len(), 1);
+        assert_eq!(lik.n_steps(), 5);
+        let sol = solve(&t, &r, 0.9, ViOptions::with_tol(1e-12));
+        let q = q_values(&t, &r, 0.9, &sol.values);
+        let lp = log_boltzmann_policy(&q, 2, 5.0);
+        let direct: f64 = trajs
+            .iter()
+            .flat_map(|tr| tr.steps.iter())
+            .map(|&(s, a)| lp[s * 2 + a])
+            .sum();
+        let ours = lik.log_likelihood(&r, 5.0, ViOptions::with_tol(1e-12));
+        assert!((direct - ours).abs() < 1e-9, "{direct} vs {ours}");
+    }
+
+    #[test]
+    fn unknown_environment_is_an_error() {
+        let trajs = vec![Trajectory {
+            env: EnvId("zz".into()),
+            steps: vec![(0, 0)],
+            end: None,
+        }];
+        let e =
+            Likelihood::new(0.9, 1, 1, &trajs, |id| Err(format!("unknown id {id}"))).unwrap_err();
+        assert!(e.contains("zz"));
+    }
+
+    #[test]
+    fn extreme_beta_is_finite() {
+        let ll = log_likelihood_from_q(&[1.0, 0.0], &[0.0, 1.0], 2, 1e6);
+        assert!(ll.is_finite() && ll < -1e5);
+        assert_eq!(log_likelihood_from_q(&[0.0, 2.0], &[0.0, 1.0], 2, 1e6), 0.0);
+    }
+}

@@ -1,0 +1,469 @@
+//! Multi-environment Bayesian IRL by Metropolis-Hastings (paper Section 5.1, after Ramachandran & Amir 2007).
+//!
+//! One step: propose `r'` from a symmetric random walk, solve every distinct environment's `V*_{r'}` by value
+//! iteration *warm-started from the current state's values* (successive rewards differ little, so few sweeps
+//! are needed), and accept with probability `min(1, P(D|r') P(r') / (P(D|r) P(r)))`, all in log space.
+//! The step size adapts only during burn-in, so the kept chain is a valid Metropolis-Hastings chain.
+//! Chains run in parallel with rayon; each chain's random stream depends only on the seed and its index.
+
+use crate::diagnostics::{ess, split_rhat};
+use crate::likelihood::Likelihood;
+use crate::posterior::{Belief, PosteriorSummary};
+use crate::prior::{reflect, Prior, Proposal};
+use crate::progress::Progress;
+use crate::seed;
+use edirl_mdp::{value_iteration, ViOptions};
+use rand::Rng;
+use rand_distr::{Distribution, StandardNormal};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// Inference over the expert's inverse temperature: uniform prior on `[lo, hi]`, reflected random walk.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BetaInference {
+    pub lo: f64,
+    pub hi: f64,
+    /// Standard deviation of the random-walk move on beta.
+    pub step: f64,
+    /// Probability that a step proposes a new beta (with the reward fixed) instead of a new reward.
+    #[serde(default = "default_beta_move")]
+    pub move_prob: f64,
+}
+
+fn default_beta_move() -> f64 {
+    0.2
+}
+
+/// Settings of one BIRL run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BirlConfig {
+    /// Inverse temperature of the Boltzmann likelihood (the starting value when `infer_beta` is set).
+    pub beta: f64,
+    #[serde(default)]
+    pub prior: Prior,
+    #[serde(default)]
+    pub proposal: Proposal,
+    /// Steps per chain during burn-in (discarded; the step size adapts here).
+    pub burn_in: usize,
+    /// Steps per chain after burn-in.
+    pub steps: usize,
+    /// Keep every `thin`-th state after burn-in.
+    #[serde(default = "one")]
+    pub thin: usize,
+    #[serde(default = "two")]
+    pub chains: usize,
+    /// Adapt the step size during burn-in towards `target_accept`.
+    #[serde(default = "yes")]
+    pub adapt: bool,
+    #[serde(default = "default_target")]
+    pub target_accept: f64,
+    /// Value-iteration tolerance inside the likelihood.
+    #[serde(default = "default_vi_tol")]
+    pub vi_tol: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub infer_beta: Option<BetaInference>,
+}
+
+fn one() -> usize {
+    1
+}
+fn two() -> usize {
+    2
+}
+fn yes() -> bool {
+    true
+}
+fn default_target() -> f64 {
+    0.25
+}
+fn default_vi_tol() -> f64 {
+    1e-7
+}
+
+impl Default for BirlConfig {
+    fn default() -> Self {
+        BirlConfig {
+            beta: 20.0,
+            prior: Prior::default(),
+            proposal: Proposal::default(),
+            burn_in: 2000,
+            steps: 3000,
+            thin: 1,
+            chains: 2,
+            adapt: true,
+            target_accept: default_target(),
+            vi_tol: default_vi_tol(),
+            infer_beta: None,
+        }
+    }
+}
+
+impl BirlConfig {
+    pub fn validate(&self) -> Result<(), BirlError> {
+        let bad = |m: String| Err(BirlError::Config(m));
+        self.prior.validate().map_err(BirlError::Config)?;
+        self.proposal.validate().map_err(BirlError::Config)?;
+        if !(self.beta.is_finite() && self.beta > 0.0) {
+            return bad(format!("beta: must be positive, got {}", self.beta));
+        }
+        if self.chains == 0 {
+            return bad("chains: need at least one chain".into());
+        }
+        if self.thin == 0 {
+            return bad("thin: must be at least 1".into());
+        }
+        if self.steps < self.thin {
+            return bad(format!(
+                "steps: need at least thin = {} steps after burn-in",
+                self.thin
+            ));
+        }
+        if !(self.vi_tol.is_finite() && self.vi_tol > 0.0) {
+            return bad(format!("vi_tol: must be positive, got {}", self.vi_tol));
+        }
+        if !(0.0 < self.target_accept && self.target_accept < 1.0) {
+            return bad(format!(
+                "target_accept: must lie in (0, 1), got {}",
+                self.target_accept
+            ));
+        }
+        if let Some(b) = &self.infer_beta {
+            if !(b.lo > 0.0
+                && b.lo < b.hi
+                && b.hi.is_finite()
+                && b.step > 0.0
+                && (0.0..1.0).contains(&b.move_prob))
+            {
+                return bad("infer_beta: need 0 < lo < hi, step > 0, move_prob in [0, 1)".into());
+            }
+            if !(b.lo..=b.hi).contains(&self.beta) {
+                return bad(format!(
+                    "beta: starting value {} lies outside infer_beta's [{}, {}]",
+                    self.beta, b.lo, b.hi
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+#[derive(Debug, thiserror::Error, Clone, PartialEq)]
+pub enum BirlError {
+    #[error("{0}")]
+    Config(String),
+    #[error("{0}")]
+    Data(String),
+}
+
+/// What one chain produced.
+#[derive(Debug, Clone)]
+pub struct ChainResult {
+    pub samples: Vec<Vec<f64>>,
+    pub betas: Vec<f64>,
+    pub log_posterior: Vec<f64>,
+    pub accepted: usize,
+    pub proposed: usize,
+    pub final_step: f64,
+    pub best: (f64, Vec<f64>),
+    /// Value-iteration sweeps spent, for profiling.
+    pub sweeps: u64,
+}
+
+/// The result of a BIRL run: the empirical belief (all chains' kept samples, chain by chain) and its summary.
+#[derive(Debug, Clone)]
+pub struct BirlResult {
+    pub belief: Belief,
+    pub summary: PosteriorSummary,
+    pub chains: Vec<ChainResult>,
+}
+
+/// The state of one chain.
+struct State {
+    r: Vec<f64>,
+    beta: f64,
+    /// `V*_r` per environment (the warm start for the next proposal).
+    v: Vec<Vec<f64>>,
+    /// Continuation values at visited states per environment (for cheap beta moves).
+    qv: Vec<Vec<f64>>,
+    ll: f64,
+    lp: f64,
+}
+
+fn evaluate(
+    lik: &Likelihood,
+    vi: ViOptions,
+    r: &[f64],
+    beta: f64,
+    st: &mut State,
+    sweeps: &mut u64,
+) -> f64 {
+    let mut ll = 0.0;
+    for e in 0..lik.envs.len() {
+        let stats = value_iteration(&lik.envs[e].transitions, r, lik.gamma, vi, &mut st.v[e]);
+        *sweeps += stats.sweeps as u64;
+        lik.continuation_values(e, &st.v[e], &mut st.qv[e]);
+        ll += lik.env_log_likelihood(e, &st.qv[e], beta);
+    }
+    ll
+}
+
+fn run_chain(
+    lik: &Likelihood,
+    cfg: &BirlConfig,
+    init: Option<&[f64]>,
+    seed: u64,
+    chain: usize,
+    progress: &dyn Progress,
+) -> ChainResult {
+    let mut rng = seed::rng(seed, chain as u64);
+    let ns = lik.n_states;
+    let bounds = cfg.prior.bounds();
+    let vi = ViOptions {
+        tol: cfg.vi_tol,
+        max_sweeps: 100_000,
+    };
+    let ne = lik.envs.len();
+    let r0 = match init {
+        Some(r) => r
+            .iter()
+            .map(|&x| bounds.map_or(x, |(lo, hi)| x.clamp(lo, hi)))
+            .collect(),
+        None => cfg.prior.initial(ns, &mut rng),
+    };
+    let mut sweeps = 0u64;
+    let mut cur = State {
+        r: r0,
+        beta: cfg.beta,
+        v: vec![vec![0.0; ns]; ne],
+        qv: vec![Vec::new(); ne],
+        ll: 0.0,
+        lp: 0.0,
+    };
+    let r0 = cur.r.clone();
+    cur.ll = evaluate(lik, vi, &r0, cur.beta, &mut cur, &mut sweeps);
+    cur.lp = cfg.prior.log_density(&cur.r);
+    let mut prop = State {
+        r: cur.r.clone(),
+        beta: cur.beta,
+        v: cur.v.clone(),
+        qv: cur.qv.clone(),
+        ll: 0.0,
+        lp: 0.0,
+    };
+
+    let mut step = cfg.proposal.step;
+    // Cap the step at a quarter of the prior scale: a grid move of the whole box width only mirrors a
+    // coordinate (x -> 1 - x under reflection), which makes the chain reducible.
+    let (step_min, step_max) = (1e-4 * cfg.prior.scale(), 0.25 * cfg.prior.scale());
+    let total = cfg.burn_in + cfg.steps;
+    let kept = cfg.steps / cfg.thin;
+    let mut out = ChainResult {
+        samples: Vec::with_capacity(kept),
+        betas: Vec::with_capacity(kept),
+        log_posterior: Vec::with_capacity(kept),
+        accepted: 0,
+        proposed: 0,
+        final_step: step,
+        best: (cur.ll + cur.lp, cur.r.clone()),
+        sweeps: 0,
+    };
+    let (mut window_acc, mut window_n) = (0usize, 0usize);
+    const WINDOW: usize = 50;
+    const PROGRESS_EVERY: usize = 256;
+    for t in 0..total {
+        let burning = t < cfg.burn_in;
+        let beta_move = cfg
+            .infer_beta
+            .is_some_and(|b| rng.random::<f64>() < b.move_prob);
+        let accepted = if beta_move {
+            let b = cfg.infer_beta.expect("beta inference");
+            let nb = reflect(
+                cur.beta
+                    + b.step * {
+                        let z: f64 = StandardNormal.sample(&mut rng);
+                        z
+                    },
+                b.lo,
+                b.hi,
+            );
+            let ll: f64 = (0..ne)
+                .map(|e| lik.env_log_likelihood(e, &cur.qv[e], nb))
+                .sum();
+            let log_alpha = ll - cur.ll;
+            let ok = log_alpha >= 0.0 || rng.random::<f64>().ln() < log_alpha;
+            if ok {
+                cur.beta = nb;
+                cur.ll = ll;
+            }
+            ok
+        } else {
+            let moved = cfg
+                .proposal
+                .propose(&cur.r, step, bounds, &mut rng, &mut prop.r);
+            // Always consume the acceptance uniform so streams stay aligned whether or not anything moved.
+            let u: f64 = rng.random();
+            if !moved {
+                true
+            } else {
+                prop.lp = cfg.prior.log_density(&prop.r);
+                if prop.lp == f64::NEG_INFINITY {
+                    false
+                } else {
+                    for e in 0..ne {
+                        prop.v[e].copy_from_slice(&cur.v[e]);
+                    }
+                    let r = std::mem::take(&mut prop.r);
+                    prop.ll = evaluate(lik, vi, &r, cur.beta, &mut prop, &mut sweeps);
+                    prop.r = r;
+                    let log_alpha = (prop.ll + prop.lp) - (cur.ll + cur.lp);
+                    let ok = !log_alpha.is_nan() && (log_alpha >= 0.0 || u.ln() < log_alpha);
+                    if ok {
+                        prop.beta = cur.beta;
+                        std::mem::swap(&mut cur, &mut prop);
+                    }
+                    ok
+                }
+            }
+        };
+        if cur.ll + cur.lp > out.best.0 {
+            out.best = (cur.ll + cur.lp, cur.r.clone());
+        }
+        if burning {
+            if !beta_move {
+                window_n += 1;
+                window_acc += accepted as usize;
+            }
+            if cfg.adapt && window_n == WINDOW {
+                let rate = window_acc as f64 / WINDOW as f64;
+                step = (step * (rate - cfg.target_accept).exp()).clamp(step_min, step_max);
+                window_acc = 0;
+                window_n = 0;
+            }
+        } else {
+            out.proposed += 1;
+            out.accepted += accepted as usize;
+            if (t - cfg.burn_in + 1) % cfg.thin == 0 {
+                out.samples.push(cur.r.clone());
+                out.betas.push(cur.beta);
+                out.log_posterior.push(cur.ll + cur.lp);
+            }
+        }
+        if (t + 1) % PROGRESS_EVERY == 0 {
+            progress.inc(PROGRESS_EVERY as u64);
+        }
+    }
+    progress.inc((total % PROGRESS_EVERY) as u64);
+    out.final_step = step;
+    out.sweeps = sweeps;
+    out
+}
+
+/// Run BIRL: `cfg.chains` chains in parallel, then pool their kept samples into a [`Belief`] and summarise.
+///
+/// `init` warm-starts every chain at a given reward (e.g. the previous round's posterior mean); otherwise each
+/// chain starts from the prior. Progress is reported in MCMC steps (`chains * (burn_in + steps)` in total).
+pub fn run_birl(
+    lik: &Likelihood,
+    cfg: &BirlConfig,
+    init: Option<&[f64]>,
+    seed: u64,
+    progress: &dyn Progress,
+) -> Result<BirlResult, BirlError> {
+    cfg.validate()?;
+    if let Some(r) = init {
+        if r.len() != lik.n_states || r.iter().any(|x| !x.is_finite()) {
+            return Err(BirlError::Data(format!(
+                "init: expected {} finite values",
+                lik.n_states
+            )));
+        }
+    }
+    let chains: Vec<ChainResult> = (0..cfg.chains)
+        .into_par_iter()
+        .map(|c| run_chain(lik, cfg, init, seed, c, progress))
+        .collect();
+    let samples: Vec<Vec<f64>> = chains
+        .iter()
+        .flat_map(|c| c.samples.iter().cloned())
+        .collect();
+    let belief = Belief::new(samples).map_err(BirlError::Data)?;
+
+    let ns = lik.n_states;
+    let mut rhat_max: f64 = 1.0;
+    let mut ess_min = f64::INFINITY;
+    let mut ess_sum = 0.0;
+    let mut coord = vec![Vec::new(); chains.len()];
+    let scalar = |series: &[Vec<f64>]| {
+        let refs: Vec<&[f64]> = series.iter().map(|c| c.as_slice()).collect();
+        let r = split_rhat(&refs);
+        let e = ess(&refs);
+        (r, e)
+    };
+    for s in 0..ns {
+        for (c, ch) in chains.iter().enumerate() {
+            coord[c].clear();
+            coord[c].extend(ch.samples.iter().map(|x| x[s]));
+        }
+        let (r, e) = scalar(&coord);
+        if r.is_finite() || r == f64::INFINITY {
+            rhat_max = rhat_max.max(r);
+        }
+        if e.is_finite() {
+            ess_min = ess_min.min(e);
+            ess_sum += e;
+        }
+    }
+    let (mut beta_mean, mut beta_sd) = (None, None);
+    if cfg.infer_beta.is_some() {
+        let series: Vec<Vec<f64>> = chains.iter().map(|c| c.betas.clone()).collect();
+        let (r, e) = scalar(&series);
+        if r.is_finite() {
+            rhat_max = rhat_max.max(r);
+        }
+        if e.is_finite() {
+            ess_min = ess_min.min(e);
+        }
+        let all: Vec<f64> = series.concat();
+        let m = all.iter().sum::<f64>() / all.len() as f64;
+        let v =
+            all.iter().map(|b| (b - m).powi(2)).sum::<f64>() / (all.len() as f64 - 1.0).max(1.0);
+        beta_mean = Some(m);
+        beta_sd = Some(v.sqrt());
+    }
+    let best = chains
+        .iter()
+        .map(|c| &c.best)
+        .fold(None::<&(f64, Vec<f64>)>, |acc, b| match acc {
+            Some(a) if a.0 >= b.0 => Some(a),
+            _ => Some(b),
+        })
+        .expect("at least one chain");
+    let proposed: usize = chains.iter().map(|c| c.proposed).sum();
+    let accepted: usize = chains.iter().map(|c| c.accepted).sum();
+    let summary = PosteriorSummary {
+        mean: belief.mean(),
+        sd: belief.sd(),
+        map: best.1.clone(),
+        map_log_posterior: best.0,
+        rhat_max,
+        ess_min: if ess_min.is_finite() {
+            ess_min
+        } else {
+            f64::NAN
+        },
+        ess_mean: ess_sum / ns as f64,
+        acceptance: accepted as f64 / proposed.max(1) as f64,
+        n_samples: belief.len(),
+        n_chains: chains.len(),
+        beta_mean,
+        beta_sd,
+        final_step: chains.iter().map(|c| c.final_step).collect(),
+    };
+    Ok(BirlResult {
+        belief,
+        summary,
+        chains,
+    })
+}

@@ -1,0 +1,259 @@
+//! Priors over state-only rewards and the random-walk proposals of the sampler.
+
+use rand::Rng;
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+
+/// A prior over rewards `r ∈ R^S`, independent across states.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Prior {
+    /// Independent uniform on `[lo, hi]` per state (the paper's prior, with `[0, 1]`).
+    Uniform { lo: f64, hi: f64 },
+    /// Independent `N(mean, sd^2)` per state.
+    Gaussian { mean: f64, sd: f64 },
+}
+
+impl Default for Prior {
+    fn default() -> Self {
+        Prior::Uniform { lo: 0.0, hi: 1.0 }
+    }
+}
+
+impl Prior {
+    /// Check the parameters.
+    pub fn validate(&self) -> Result<(), String> {
+        match *self {
+            Prior::Uniform { lo, hi } if !(lo.is_finite() && hi.is_finite() && lo < hi) => {
+                Err(format!("prior: need finite lo < hi, got [{lo}, {hi}]"))
+            }
+            Prior::Gaussian { mean, sd } if !(mean.is_finite() && sd.is_finite() && sd > 0.0) => {
+                Err(format!(
+                    "prior: need finite mean and sd > 0, got mean {mean}, sd {sd}"
+                ))
+            }
+            _ => Ok(()),
+        }
+    }
+
+    /// Log-density up to a constant (`-inf` outside the support).
+    pub fn log_density(&self, r: &[f64]) -> f64 {
+        match *self {
+            Prior::Uniform { lo, hi } => {
+                if r.iter().all(|&x| (lo..=hi).contains(&x)) {
+                    0.0
+                } else {
+                    f64::NEG_INFINITY
+                }
+            }
+            Prior::Gaussian { mean, sd } => {
+                r.iter().map(|&x| -0.5 * ((x - mean) / sd).powi(2)).sum()
+            }
+        }
+    }
+
+    /// The bounds of the support, if bounded.
+    pub fn bounds(&self) -> Option<(f64, f64)> {
+        match *self {
+            Prior::Uniform { lo, hi } => Some((lo, hi)),
+            Prior::Gaussian { .. } => None,
+        }
+    }
+
+    /// A typical scale of one coordinate (used to bound step-size adaptation).
+    pub fn scale(&self) -> f64 {
+        match *self {
+            Prior::Uniform { lo, hi } => hi - lo,
+            Prior::Gaussian { sd, .. } => sd,
+        }
+    }
+
+    /// A starting point. The uniform prior starts on the grid `lo + k (hi - lo) / 10` (the paper's grid prior);
+    /// the Gaussian prior at a draw from itself.
+    pub fn initial<R: Rng + ?Sized>(&self, n: usize, rng: &mut R) -> Vec<f64> {
+        match *self {
+            Prior::Uniform { lo, hi } => (0..n)
+                .map(|_| lo + (hi - lo) * rng.random_range(0..=10) as f64 / 10.0)
+                .collect(),
+            Prior::Gaussian { mean, sd } => (0..n)
+                .map(|_| {
+                    mean + sd * {
+                        let z: f64 = StandardNormal.sample(&mut *rng);
+                        z
+                    }
+                })
+                .collect::<Vec<f64>>(),
+        }
+    }
+}
+
+/// What a proposal does at the border of a bounded prior.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Boundary {
+    /// Reflect into the box. Symmetric for every step size, so the Metropolis-Hastings ratio stays exact
+    /// (the default, because burn-in adaptation moves the step off the grid).
+    #[default]
+    Reflect,
+    /// Clip to the box, as the paper's code does. Symmetric only while the values stay on a lattice of the step
+    /// that contains both bounds (e.g. step 0.1 on [0, 1] from the grid start, with adaptation off).
+    Clip,
+}
+
+/// The kind of random-walk move applied to each coordinate that moves.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum MoveKind {
+    /// `±step` with equal probability (the paper's grid proposal).
+    #[default]
+    Grid,
+    /// `N(0, step^2)`.
+    Gaussian,
+}
+
+/// A symmetric random-walk proposal: each coordinate moves independently with probability `2 * move_prob`
+/// (the paper: up by `step` with probability 0.15, down with probability 0.15).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Proposal {
+    #[serde(default)]
+    pub kind: MoveKind,
+    pub step: f64,
+    #[serde(default = "default_move_prob")]
+    pub move_prob: f64,
+    #[serde(default)]
+    pub boundary: Boundary,
+}
+
+fn default_move_prob() -> f64 {
+    0.15
+}
+
+impl Default for Proposal {
+    fn default() -> Self {
+        Proposal {
+            kind: MoveKind::Grid,
+            step: 0.1,
+            move_prob: 0.15,
+            boundary: Boundary::Reflect,
+        }
+    }
+}
+
+impl Proposal {
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.step.is_finite() && self.step > 0.0) {
+            return Err(format!(
+                "proposal.step: must be positive, got {}",
+                self.step
+            ));
+        }
+        if !(self.move_prob > 0.0 && self.move_prob <= 0.5) {
+            return Err(format!(
+                "proposal.move_prob: must lie in (0, 0.5], got {}",
+                self.move_prob
+            ));
+        }
+        Ok(())
+    }
+
+    /// Write a proposal from `r` into `out` with step `step`; returns whether any coordinate moved.
+    pub fn propose<R: Rng + ?Sized>(
+        &self,
+        r: &[f64],
+        step: f64,
+        bounds: Option<(f64, f64)>,
+        rng: &mut R,
+        out: &mut [f64],
+    ) -> bool {
+        let mut moved = false;
+        for (o, &x) in out.iter_mut().zip(r) {
+            let u: f64 = rng.random();
+            let d = if u < self.move_prob {
+                match self.kind {
+                    MoveKind::Grid => step,
+                    MoveKind::Gaussian => {
+                        step * {
+                            let z: f64 = StandardNormal.sample(&mut *rng);
+                            z
+                        }
+                    }
+                }
+            } else if u < 2.0 * self.move_prob {
+                match self.kind {
+                    MoveKind::Grid => -step,
+                    MoveKind::Gaussian => {
+                        step * {
+                            let z: f64 = StandardNormal.sample(&mut *rng);
+                            z
+                        }
+                    }
+                }
+            } else {
+                *o = x;
+                continue;
+            };
+            let y = x + d;
+            *o = match bounds {
+                None => y,
+                Some((lo, hi)) => match self.boundary {
+                    Boundary::Clip => y.clamp(lo, hi),
+                    Boundary::Reflect => reflect(y, lo, hi),
+                },
+            };
+            moved |= *o != x;
+        }
+        moved
+    }
+}
+
+/// Reflect `y` into `[lo, hi]` (repeatedly, for steps larger than the box).
+pub fn reflect(y: f64, lo: f64, hi: f64) -> f64 {
+    let w = hi - lo;
+    if w <= 0.0 {
+        return lo;
+    }
+    let mut z = (y - lo).rem_euclid(2.0 * w);
+    if z > w {
+        z = 2.0 * w - z;
+    }
+    lo + z
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    #[test]
+    fn reflect_hand_cases() {
+        assert!((reflect(1.05, 0.0, 1.0) - 0.95).abs() < 1e-12);
+        assert!((reflect(-0.2, 0.0, 1.0) - 0.2).abs() < 1e-12);
+        assert!((reflect(2.5, 0.0, 1.0) - 0.5).abs() < 1e-12);
+        assert_eq!(reflect(0.3, 0.0, 1.0), 0.3);
+    }
+
+    #[test]
+    fn uniform_prior_density() {
+        let p = Prior::Uniform { lo: 0.0, hi: 1.0 };
+        assert_eq!(p.log_density(&[0.0, 1.0, 0.5]), 0.0);
+        assert_eq!(p.log_density(&[1.1]), f64::NEG_INFINITY);
+        assert!(Prior::Uniform { lo: 1.0, hi: 0.0 }.validate().is_err());
+        assert!(Prior::Gaussian { mean: 0.0, sd: 0.0 }.validate().is_err());
+    }
+
+    proptest! {
+        #[test]
+        fn proposals_stay_in_the_box(x in proptest::collection::vec(0.0f64..=1.0, 1..20), step in 0.01f64..3.0, seed in 0u64..1000) {
+            let mut rng = crate::seed::rng(seed, 0);
+            for boundary in [Boundary::Reflect, Boundary::Clip] {
+                for kind in [MoveKind::Grid, MoveKind::Gaussian] {
+                    let p = Proposal { kind, step, move_prob: 0.15, boundary };
+                    let mut out = vec![0.0; x.len()];
+                    p.propose(&x, step, Some((0.0, 1.0)), &mut rng, &mut out);
+                    prop_assert!(out.iter().all(|v| (0.0..=1.0).contains(v)));
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,476 @@
+//! The random-MDP experiment of the paper's appendix (Figures 4a and 4b), following the authors' code:
+//!
+//! * rewards `Beta(0.45, 0.6)` rounded to 0.1; every transition row `Dirichlet(1/(0.9 S), ..., 1/(0.9 S))`
+//!   rounded to 5 decimals and repaired to sum to 1; start state 0; discount 0.9 ([`RandomMdp::generate`]);
+//! * a perturbed row `Dirichlet((5/rho) p + 0.1)` whose L1 distance to the base row `p` lies in
+//!   `[max(0.01, rho - 0.3), rho + 0.15]` ([`perturb_row`]);
+//! * the demo set: per state the base block plus perturbed blocks, state-individual ([`RandomMdp::demo_set`]);
+//! * the test set: the base plus fully perturbed transition functions ([`RandomMdp::test_set`]).
+//!
+//! The paper uses 50 states, 4 actions, 15 choices per state at `rho_demo = 0.5` and 500 test environments.
+//! Unlike the reference code, `demo_set(n, ..)` really offers `n` choices per state (the code offers the base
+//! plus only the first `n_demo - 1` of its `n_demo` perturbed blocks).
+//!
+//! Draw order, fixed so that a seed determines everything: rewards (one per state), then rows in order
+//! `s * A + a`; the demo set perturbs state by state, choice by choice, action by action.
+
+use edirl_envset::{StateChoice, StructuredSet};
+use edirl_mdp::mdp::point_mass;
+use edirl_mdp::{Mdp, Transitions};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Beta, Distribution, Gamma, Open01};
+
+/// Discount of the random-MDP experiment.
+pub const GAMMA: f64 = 0.9;
+/// Parameters `(alpha, beta)` of the reward distribution.
+pub const REWARD_BETA: (f64, f64) = (0.45, 0.6);
+/// Decimals kept in the base transition rows.
+pub const ROW_DECIMALS: i32 = 5;
+/// Draws [`perturb_row`] makes before settling for the draw closest to the L1 band.
+pub const PERTURB_ATTEMPTS: usize = 1000;
+/// Redraws of a degenerate Dirichlet sample before falling back on a one-hot row.
+const DIRICHLET_REDRAWS: usize = 100;
+
+/// A random MDP: dense transitions, a state-only reward on the 0.1 grid in `[0, 1]`, discount and start state.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RandomMdp {
+    /// Dense transition function; every row sums to 1 (within 1e-12) and is non-negative.
+    pub transitions: Transitions,
+    /// `reward[s]` in `{0.0, 0.1, ..., 1.0}`.
+    pub reward: Vec<f64>,
+    /// Discount, [`GAMMA`] = 0.9.
+    pub gamma: f64,
+    /// Start state, 0.
+    pub start: usize,
+}
+
+impl RandomMdp {
+    /// Draw a random MDP with `n_states` states and `n_actions` actions. Panics if either is zero.
+    pub fn generate<R: Rng + ?Sized>(n_states: usize, n_actions: usize, rng: &mut R) -> Self {
+        assert!(
+            n_states > 0 && n_actions > 0,
+            "a random MDP needs at least one state and one action"
+        );
+        let beta = Beta::new(REWARD_BETA.0, REWARD_BETA.1).expect("valid Beta parameters");
+        let reward: Vec<f64> = (0..n_states)
+            .map(|_| round_to(beta.sample(rng), 1).clamp(0.0, 1.0))
+            .collect();
+        let alpha = vec![1.0 / (0.9 * n_states as f64); n_states];
+        let mut probs = Vec::with_capacity(n_states * n_actions * n_states);
+        for _ in 0..n_states * n_actions {
+            probs.extend(rounded_row(&dirichlet(&alpha, rng)));
+        }
+        let transitions = Transitions::dense(n_states, n_actions, probs)
+            .expect("rows are repaired distributions");
+        RandomMdp {
+            transitions,
+            reward,
+            gamma: GAMMA,
+            start: 0,
+        }
+    }
+
+    /// [`RandomMdp::generate`] with a `ChaCha8Rng` seeded from `seed`.
+    pub fn from_seed(n_states: usize, n_actions: usize, seed: u64) -> Self {
+        Self::generate(n_states, n_actions, &mut ChaCha8Rng::seed_from_u64(seed))
+    }
+
+    /// Number of states.
+    pub fn n_states(&self) -> usize {
+        self.transitions.n_states()
+    }
+
+    /// Number of actions.
+    pub fn n_actions(&self) -> usize {
+        self.transitions.n_actions()
+    }
+
+    /// As an [`Mdp`] with all initial mass on the start state.
+    pub fn to_mdp(&self) -> Mdp {
+        Mdp::new(
+            self.transitions.clone(),
+            self.reward.clone(),
+            self.gamma,
+            point_mass(self.n_states(), self.start),
+        )
+        .expect("a generated MDP is valid")
+    }
+
+    /// The base row `T(. | s, a)` as a dense vector.
+    pub fn row(&self, s: usize, a: usize) -> Vec<f64> {
+        dense_row(&self.transitions, s, a)
+    }
+
+    /// The demo set: state `s` offers the base block plus `n_choices_per_state - 1` perturbed blocks (labelled
+    /// `perturbed-1`, ...), every action row perturbed independently at `rho_demo` ([`perturb_row`]).
+    /// The paper uses 15 choices per state at `rho_demo = 0.5`. Panics if `n_choices_per_state` is 0.
+    pub fn demo_set<R: Rng + ?Sized>(
+        &self,
+        n_choices_per_state: usize,
+        rho_demo: f64,
+        rng: &mut R,
+    ) -> StructuredSet {
+        assert!(
+            n_choices_per_state >= 1,
+            "every state needs at least its base choice"
+        );
+        let (ns, na) = (self.n_states(), self.n_actions());
+        let alternatives = (0..ns)
+            .map(|s| {
+                (1..n_choices_per_state)
+                    .map(|c| StateChoice {
+                        label: Some(format!("perturbed-{c}")),
+                        rows: (0..na)
+                            .map(|a| sparse_entries(&perturb_row(&self.row(s, a), rho_demo, rng)))
+                            .collect(),
+                    })
+                    .collect()
+            })
+            .collect();
+        StructuredSet::from_base(&self.transitions, alternatives)
+            .expect("perturbed rows are distributions")
+    }
+
+    /// The test set: the base transition function first, then `n_test` transition functions whose every row is
+    /// perturbed independently at `rho_test` (dense), `n_test + 1` in all.
+    pub fn test_set<R: Rng + ?Sized>(
+        &self,
+        n_test: usize,
+        rho_test: f64,
+        rng: &mut R,
+    ) -> Vec<Transitions> {
+        let (ns, na) = (self.n_states(), self.n_actions());
+        let mut out = Vec::with_capacity(n_test + 1);
+        out.push(self.transitions.clone());
+        for _ in 0..n_test {
+            let mut probs = Vec::with_capacity(ns * na * ns);
+            for s in 0..ns {
+                for a in 0..na {
+                    probs.extend(perturb_row(&self.row(s, a), rho_test, rng));
+                }
+            }
+            out.push(Transitions::dense(ns, na, probs).expect("perturbed rows are distributions"));
+        }
+        out
+    }
+}
+
+/// `sum_i |a_i - b_i|`.
+pub fn l1_distance(a: &[f64], b: &[f64]) -> f64 {
+    debug_assert_eq!(a.len(), b.len());
+    a.iter().zip(b).map(|(x, y)| (x - y).abs()).sum()
+}
+
+/// A Dirichlet draw with parameters `alpha` (all positive and finite; panics otherwise).
+///
+/// Parameters like `1/(0.9 * 50) = 0.022` make plain Gamma draws underflow to 0 (then normalising gives NaN),
+/// so each component is drawn in log space, `ln G(a) = ln G(a + 1) + ln(U) / a` (Marsaglia-Tsang's boost),
+/// and normalised after subtracting the maximum: the largest component is never 0. A draw whose log
+/// components are all non-finite is redrawn; if that keeps happening, a one-hot vector at a uniformly chosen
+/// index is returned. The result never contains NaN and sums to 1 up to rounding.
+pub fn dirichlet<R: Rng + ?Sized>(alpha: &[f64], rng: &mut R) -> Vec<f64> {
+    assert!(
+        !alpha.is_empty(),
+        "a Dirichlet needs at least one parameter"
+    );
+    let gammas: Vec<Gamma<f64>> = alpha
+        .iter()
+        .map(|&a| {
+            assert!(
+                a > 0.0 && a.is_finite(),
+                "Dirichlet parameter {a} must be positive and finite"
+            );
+            Gamma::new(a + 1.0, 1.0).expect("shape a + 1 > 1")
+        })
+        .collect();
+    for _ in 0..DIRICHLET_REDRAWS {
+        let logs: Vec<f64> = alpha
+            .iter()
+            .zip(&gammas)
+            .map(|(&a, g)| {
+                let u: f64 = Open01.sample(rng);
+                let l = g.sample(rng).ln() + u.ln() / a;
+                if l.is_nan() {
+                    f64::NEG_INFINITY
+                } else {
+                    l
+                }
+            })
+            .collect();
+        let m = logs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        if !m.is_finite() {
+            continue;
+        }
+        let mut x: Vec<f64> = logs.iter().map(|&l| (l - m).exp()).collect();
+        let sum: f64 = x.iter().sum();
+        x.iter_mut().for_each(|v| *v /= sum);
+        return x;
+    }
+    let mut x = vec![0.0; alpha.len()];
+    x[rng.random_range(0..alpha.len())] = 1.0;
+    x
+}
+
+/// Perturb a distribution `p`: draws from `Dirichlet((5/rho) p + 0.1)` until one lies at L1 distance
+/// `[max(0.01, rho - 0.3), rho + 0.15]` from `p`; after [`PERTURB_ATTEMPTS`] draws the one closest to that band
+/// is returned. `rho = 0` returns `p` unchanged. Panics if `rho` is negative or not finite.
+pub fn perturb_row<R: Rng + ?Sized>(p: &[f64], rho: f64, rng: &mut R) -> Vec<f64> {
+    assert!(
+        rho >= 0.0 && rho.is_finite(),
+        "perturbation size rho = {rho} must be finite and non-negative"
+    );
+    if rho == 0.0 {
+        return p.to_vec();
+    }
+    let (lo, hi) = ((rho - 0.3).max(0.01), rho + 0.15);
+    let alpha: Vec<f64> = p.iter().map(|&x| (5.0 / rho) * x.max(0.0) + 0.1).collect();
+    let mut best: Option<(f64, Vec<f64>)> = None;
+    for _ in 0..PERTURB_ATTEMPTS {
+        let q = dirichlet(&alpha, rng);
+        let d = l1_distance(&q, p);
+        // Distance to the band, 0 inside it.
+        let gap = (lo - d).max(d - hi).max(0.0);
+        if gap == 0.0 {
+            return q;
+        }
+        let better = match &best {
+            None => true,
+            Some((g, _)) => gap < *g,
+        };
+        if better {
+            best = Some((gap, q));
+        }
+    }
+    best.expect("at least one draw").1
+}
+
+/// Round to `decimals` decimals.
+fn round_to(x: f64, decimals: i32) -> f64 {
+    let f = 10f64.powi(decimals);
+    (x * f).round() / f
+}
+
+/// Round a distribution to [`ROW_DECIMALS`] decimals and put the rounding residual on the largest entry, so
+/// that it sums to 1; falls back on a one-hot row at the largest entry should the repair go negative (it
+/// cannot for fewer than 10^5 / 2 states, the residual being at most `S * 0.5e-5` and the largest entry at
+/// least `1/S`).
+fn rounded_row(p: &[f64]) -> Vec<f64> {
+    let mut q: Vec<f64> = p.iter().map(|&x| round_to(x, ROW_DECIMALS)).collect();
+    let imax = argmax(&q);
+    let residual = 1.0 - q.iter().sum::<f64>();
+    q[imax] += residual;
+    if q.iter().any(|&x| !(x >= 0.0)) {
+        let mut one_hot = vec![0.0; p.len()];
+        one_hot[argmax(p)] = 1.0;
+        return one_hot;
+    }
+    q
+}
+
+/// Index of the first largest entry.
+fn argmax(x: &[f64]) -> usize {
+    let mut best = 0;
+    for (i, &v) in x.iter().enumerate() {
+        if v > x[best] {
+            best = i;
+        }
+    }
+    best
+}
+
+fn dense_row(t: &Transitions, s: usize, a: usize) -> Vec<f64> {
+    let mut row = vec![0.0; t.n_states()];
+    for (j, p) in t.row(s, a).entries() {
+        row[j] = p;
+    }
+    row
+}
+
+fn sparse_entries(row: &[f64]) -> Vec<(usize, f64)> {
+    row.iter()
+        .enumerate()
+        .filter(|(_, &p)| p != 0.0)
+        .map(|(j, &p)| (j, p))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rng(seed: u64) -> ChaCha8Rng {
+        ChaCha8Rng::seed_from_u64(seed)
+    }
+
+    fn check_rows(t: &Transitions) {
+        for s in 0..t.n_states() {
+            for a in 0..t.n_actions() {
+                let row = dense_row(t, s, a);
+                assert!(
+                    row.iter().all(|&p| p >= 0.0 && p.is_finite()),
+                    "row ({s}, {a}): {row:?}"
+                );
+                let sum: f64 = row.iter().sum();
+                assert!((sum - 1.0).abs() < 1e-9, "row ({s}, {a}) sums to {sum}");
+            }
+        }
+    }
+
+    #[test]
+    fn generated_mdp_has_the_reference_shape() {
+        let m = RandomMdp::generate(50, 4, &mut rng(1));
+        assert_eq!(
+            (m.n_states(), m.n_actions(), m.gamma, m.start),
+            (50, 4, 0.9, 0)
+        );
+        assert!(!m.transitions.is_sparse());
+        check_rows(&m.transitions);
+        for &r in &m.reward {
+            assert!((0.0..=1.0).contains(&r));
+            assert!(
+                (r * 10.0 - (r * 10.0).round()).abs() < 1e-12,
+                "{r} is not on the 0.1 grid"
+            );
+        }
+        // Beta(0.45, 0.6) has mean 0.43 and is U-shaped: over 50 states both ends of the grid show up.
+        let mean = m.reward.iter().sum::<f64>() / 50.0;
+        assert!((0.25..0.6).contains(&mean), "mean reward {mean}");
+        // All but the largest entry of a base row sit on the 1e-5 grid.
+        for s in 0..50 {
+            let row = m.row(s, 0);
+            let imax = argmax(&row);
+            for (j, &p) in row.iter().enumerate() {
+                if j != imax {
+                    assert!((p * 1e5 - (p * 1e5).round()).abs() < 1e-6, "{p}");
+                }
+            }
+        }
+        // Tiny Dirichlet parameters make rows concentrated: most entries round to zero.
+        let zeros = (0..50)
+            .flat_map(|s| m.row(s, 1))
+            .filter(|&p| p == 0.0)
+            .count();
+        assert!(zeros > 50 * 50 / 2, "{zeros} zero entries");
+        m.to_mdp().validate().unwrap();
+    }
+
+    #[test]
+    fn same_seed_same_mdp() {
+        let a = RandomMdp::from_seed(20, 3, 42);
+        assert_eq!(a, RandomMdp::generate(20, 3, &mut rng(42)));
+        assert_ne!(a, RandomMdp::from_seed(20, 3, 43));
+        let (d1, d2) = (
+            a.demo_set(3, 0.5, &mut rng(5)),
+            a.demo_set(3, 0.5, &mut rng(5)),
+        );
+        assert_eq!(d1, d2);
+        assert_eq!(
+            a.test_set(2, 0.3, &mut rng(6)),
+            a.test_set(2, 0.3, &mut rng(6))
+        );
+    }
+
+    #[test]
+    fn dirichlet_never_degenerates() {
+        let mut r = rng(9);
+        // Parameters far below the reference's 0.022: plain Gamma draws would all underflow.
+        for alpha in [
+            vec![1e-3; 50],
+            vec![1e-6; 5],
+            vec![0.02; 1],
+            vec![500.0, 0.1, 0.1],
+        ] {
+            for _ in 0..200 {
+                let x = dirichlet(&alpha, &mut r);
+                assert!(x.iter().all(|&v| v.is_finite() && v >= 0.0));
+                assert!((x.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+            }
+        }
+        // Mean of Dirichlet(1, 2, 7) is (0.1, 0.2, 0.7).
+        let n = 4000;
+        let mut mean = [0.0; 3];
+        for _ in 0..n {
+            for (m, v) in mean.iter_mut().zip(dirichlet(&[1.0, 2.0, 7.0], &mut r)) {
+                *m += v / n as f64;
+            }
+        }
+        for (m, e) in mean.iter().zip([0.1, 0.2, 0.7]) {
+            assert!((m - e).abs() < 0.01, "{mean:?}");
+        }
+    }
+
+    #[test]
+    fn rounding_repair_by_hand() {
+        let q = rounded_row(&[0.333334, 0.333333, 0.333333]);
+        assert_eq!(q[1], 0.33333);
+        assert_eq!(q[2], 0.33333);
+        assert!((q[0] - 0.33334).abs() < 1e-15);
+        assert!((q.iter().sum::<f64>() - 1.0).abs() < 1e-15);
+        let q = rounded_row(&[1e-9, 1.0 - 1e-9]);
+        assert_eq!(q, vec![0.0, 1.0]);
+    }
+
+    #[test]
+    fn perturbations_land_in_the_l1_band() {
+        let m = RandomMdp::from_seed(50, 4, 3);
+        let mut r = rng(11);
+        for rho in [0.1, 0.5, 1.0] {
+            let (lo, hi) = ((rho - 0.3f64).max(0.01), rho + 0.15);
+            let mut inside = 0;
+            let total = 100;
+            for i in 0..total {
+                let p = m.row(i % 50, i % 4);
+                let q = perturb_row(&p, rho, &mut r);
+                assert!(q.iter().all(|&v| v >= 0.0) && (q.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+                let d = l1_distance(&p, &q);
+                if (lo..=hi).contains(&d) {
+                    inside += 1;
+                }
+            }
+            assert!(
+                inside >= 98,
+                "rho {rho}: only {inside}/{total} in [{lo}, {hi}]"
+            );
+        }
+        let p = m.row(0, 0);
+        assert_eq!(perturb_row(&p, 0.0, &mut r), p);
+    }
+
+    #[test]
+    fn demo_and_test_sets() {
+        let m = RandomMdp::from_seed(10, 3, 4);
+        let demo = m.demo_set(15, 0.5, &mut rng(2));
+        assert_eq!((demo.n_states(), demo.n_actions()), (10, 3));
+        assert_eq!(demo.n_choices(), vec![15; 10]);
+        assert_eq!(demo.compose(&demo.base()).unwrap(), m.transitions);
+        assert_eq!(demo.choice(3, 0).label.as_deref(), Some("base"));
+        assert_eq!(demo.choice(3, 14).label.as_deref(), Some("perturbed-14"));
+        // Each action row of a perturbed block is its own draw, near the base row.
+        let c = demo.choice(3, 7);
+        for a in 0..3 {
+            let mut q = vec![0.0; 10];
+            for &(j, p) in &c.rows[a] {
+                q[j] = p;
+            }
+            let d = l1_distance(&q, &m.row(3, a));
+            assert!((0.2..=0.65).contains(&d), "L1 {d}");
+        }
+        assert_ne!(c.rows[0], c.rows[1]);
+        let mixed = demo.compose(&[1, 2, 3, 4, 5, 6, 7, 8, 9, 14]).unwrap();
+        check_rows(&mixed);
+        assert_eq!(m.demo_set(1, 0.5, &mut rng(2)).n_choices(), vec![1; 10]);
+
+        let test = m.test_set(4, 0.8, &mut rng(3));
+        assert_eq!(test.len(), 5);
+        assert_eq!(test[0], m.transitions);
+        for t in &test[1..] {
+            check_rows(t);
+            for s in 0..10 {
+                let d = l1_distance(&dense_row(t, s, 1), &m.row(s, 1));
+                assert!(d > 0.0);
+            }
+        }
+        assert_ne!(test[1], test[2]);
+    }
+}
