@@ -53,11 +53,7 @@ pub fn ess(chains: &[&[f64]]) -> f64 {
     let mut prev_pair = f64::INFINITY;
     let mut t = 0;
     while t + 1 < n {
-        let pair = if t == 0 {
-            1.0 + rho(1)
-        } else {
-            rho(t) + rho(t + 1)
-        };
+        let pair = if t == 0 { 1.0 + rho(1) } else { rho(t) + rho(t + 1) };
         if pair <= 0.0 {
             break;
         }
@@ -101,11 +97,7 @@ fn within_between(chains: &[&[f64]]) -> (f64, f64) {
         .map(|(c, &mu)| c.iter().map(|x| (x - mu).powi(2)).sum::<f64>() / (n - 1.0))
         .sum::<f64>()
         / m;
-    let b = if m > 1.0 {
-        n * means.iter().map(|mu| (mu - grand).powi(2)).sum::<f64>() / (m - 1.0)
-    } else {
-        0.0
-    };
+    let b = if m > 1.0 { n * means.iter().map(|mu| (mu - grand).powi(2)).sum::<f64>() / (m - 1.0) } else { 0.0 };
     (w, b)
 }
 
@@ -117,9 +109,7 @@ mod tests {
     #[test]
     fn iid_draws_have_rhat_near_one_and_full_ess() {
         let mut rng = crate::seed::rng(7, 0);
-        let chains: Vec<Vec<f64>> = (0..4)
-            .map(|_| (0..1000).map(|_| rng.random::<f64>()).collect())
-            .collect();
+        let chains: Vec<Vec<f64>> = (0..4).map(|_| (0..1000).map(|_| rng.random::<f64>()).collect()).collect();
         let refs: Vec<&[f64]> = chains.iter().map(|c| c.as_slice()).collect();
         let r = split_rhat(&refs);
         assert!((r - 1.0).abs() < 0.02, "rhat {r}");

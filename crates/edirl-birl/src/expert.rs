@@ -17,10 +17,7 @@ impl BoltzmannExpert {
     pub fn policy(&self, t: &Transitions, reward: &[f64], gamma: f64) -> Vec<f64> {
         let (v, _) = value_iteration_counted(t, reward, gamma, ViOptions::with_tol(1e-10));
         let q = q_values(t, reward, gamma, &v);
-        log_boltzmann_policy(&q, t.n_actions(), self.beta)
-            .into_iter()
-            .map(f64::exp)
-            .collect()
+        log_boltzmann_policy(&q, t.n_actions(), self.beta).into_iter().map(f64::exp).collect()
     }
 
     /// `n` demonstrations of `horizon` steps from the initial distribution, in environment `env`.
@@ -45,11 +42,7 @@ impl BoltzmannExpert {
                     steps.push((s, a));
                     s = t.sample_next(s, a, rng.random::<f64>());
                 }
-                Trajectory {
-                    env: env.clone(),
-                    steps,
-                    end: Some(s),
-                }
+                Trajectory { env: env.clone(), steps, end: Some(s) }
             })
             .collect()
     }
@@ -77,20 +70,9 @@ mod tests {
     fn near_greedy_expert_follows_optimal_policy() {
         // Chain 0 -> 1 -> 2 (goal, absorbing); action 0 moves right, action 1 stays.
         let t = Transitions::deterministic(3, 2, &[1, 0, 2, 1, 2, 2]).unwrap();
-        let e = BoltzmannExpert {
-            beta: 1000.0,
-            horizon: 3,
-        };
+        let e = BoltzmannExpert { beta: 1000.0, horizon: 3 };
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-        let d = e.demonstrate(
-            &EnvId("base".into()),
-            &t,
-            &[0.0, 0.0, 1.0],
-            0.9,
-            &[1.0, 0.0, 0.0],
-            2,
-            &mut rng,
-        );
+        let d = e.demonstrate(&EnvId("base".into()), &t, &[0.0, 0.0, 1.0], 0.9, &[1.0, 0.0, 0.0], 2, &mut rng);
         assert_eq!(d.len(), 2);
         assert_eq!(d[0].steps[..2], [(0, 0), (1, 0)]);
         assert_eq!(d[0].end, Some(2));

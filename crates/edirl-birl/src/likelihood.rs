@@ -46,8 +46,7 @@ impl Likelihood {
         let mut order: Vec<EnvId> = Vec::new();
         let mut per_env: BTreeMap<EnvId, BTreeMap<(usize, usize), usize>> = BTreeMap::new();
         for (i, tr) in trajectories.iter().enumerate() {
-            tr.validate(n_states, n_actions)
-                .map_err(|e| format!("trajectory {i}: {e}"))?;
+            tr.validate(n_states, n_actions).map_err(|e| format!("trajectory {i}: {e}"))?;
             if !per_env.contains_key(&tr.env) {
                 order.push(tr.env.clone());
             }
@@ -76,20 +75,9 @@ impl Likelihood {
                 counts[i * n_actions + a] += c as f64;
                 n_steps += c;
             }
-            envs.push(EnvEvidence {
-                id,
-                transitions: t,
-                visited,
-                counts,
-                n_steps,
-            });
+            envs.push(EnvEvidence { id, transitions: t, visited, counts, n_steps });
         }
-        Ok(Likelihood {
-            envs,
-            gamma,
-            n_states,
-            n_actions,
-        })
+        Ok(Likelihood { envs, gamma, n_states, n_actions })
     }
 
     /// Total number of observed `(s, a)` pairs.
@@ -132,20 +120,13 @@ impl Likelihood {
 /// Log-likelihood of action counts under a Boltzmann policy over `q` rows, stable for any `beta`.
 pub fn log_likelihood_from_q(counts: &[f64], q: &[f64], n_actions: usize, beta: f64) -> f64 {
     let mut total = 0.0;
-    for (c, row) in counts
-        .chunks_exact(n_actions)
-        .zip(q.chunks_exact(n_actions))
-    {
+    for (c, row) in counts.chunks_exact(n_actions).zip(q.chunks_exact(n_actions)) {
         let n: f64 = c.iter().sum();
         if n == 0.0 {
             continue;
         }
         let m = row.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
-        let lse = row
-            .iter()
-            .map(|&x| (beta * (x - m)).exp())
-            .sum::<f64>()
-            .ln();
+        let lse = row.iter().map(|&x| (beta * (x - m)).exp()).sum::<f64>().ln();
         for (&ci, &x) in c.iter().zip(row) {
             if ci != 0.0 {
                 total += ci * (beta * (x - m) - lse);
@@ -166,16 +147,8 @@ mod tests {
         let t = Arc::new(Transitions::deterministic(3, 2, &[1, 0, 2, 1, 2, 2]).unwrap());
         let r = [0.0, 0.2, 1.0];
         let trajs = vec![
-            Trajectory {
-                env: EnvId("a".into()),
-                steps: vec![(0, 0), (1, 0), (2, 1)],
-                end: None,
-            },
-            Trajectory {
-                env: EnvId("a".into()),
-                steps: vec![(0, 1), (0, 0)],
-                end: None,
-            },
+            Trajectory { env: EnvId("a".into()), steps: vec![(0, 0), (1, 0), (2, 1)], end: None },
+            Trajectory { env: EnvId("a".into()), steps: vec![(0, 1), (0, 0)], end: None },
         ];
         let lik = Likelihood::new(0.9, 3, 2, &trajs, |_| Ok(t.clone())).unwrap();
         assert_eq!(lik.envs.len(), 1);
@@ -183,24 +156,15 @@ mod tests {
         let sol = solve(&t, &r, 0.9, ViOptions::with_tol(1e-12));
         let q = q_values(&t, &r, 0.9, &sol.values);
         let lp = log_boltzmann_policy(&q, 2, 5.0);
-        let direct: f64 = trajs
-            .iter()
-            .flat_map(|tr| tr.steps.iter())
-            .map(|&(s, a)| lp[s * 2 + a])
-            .sum();
+        let direct: f64 = trajs.iter().flat_map(|tr| tr.steps.iter()).map(|&(s, a)| lp[s * 2 + a]).sum();
         let ours = lik.log_likelihood(&r, 5.0, ViOptions::with_tol(1e-12));
         assert!((direct - ours).abs() < 1e-9, "{direct} vs {ours}");
     }
 
     #[test]
     fn unknown_environment_is_an_error() {
-        let trajs = vec![Trajectory {
-            env: EnvId("zz".into()),
-            steps: vec![(0, 0)],
-            end: None,
-        }];
-        let e =
-            Likelihood::new(0.9, 1, 1, &trajs, |id| Err(format!("unknown id {id}"))).unwrap_err();
+        let trajs = vec![Trajectory { env: EnvId("zz".into()), steps: vec![(0, 0)], end: None }];
+        let e = Likelihood::new(0.9, 1, 1, &trajs, |id| Err(format!("unknown id {id}"))).unwrap_err();
         assert!(e.contains("zz"));
     }
 

@@ -115,27 +115,16 @@ impl BirlConfig {
             return bad("thin: must be at least 1".into());
         }
         if self.steps < self.thin {
-            return bad(format!(
-                "steps: need at least thin = {} steps after burn-in",
-                self.thin
-            ));
+            return bad(format!("steps: need at least thin = {} steps after burn-in", self.thin));
         }
         if !(self.vi_tol.is_finite() && self.vi_tol > 0.0) {
             return bad(format!("vi_tol: must be positive, got {}", self.vi_tol));
         }
         if !(0.0 < self.target_accept && self.target_accept < 1.0) {
-            return bad(format!(
-                "target_accept: must lie in (0, 1), got {}",
-                self.target_accept
-            ));
+            return bad(format!("target_accept: must lie in (0, 1), got {}", self.target_accept));
         }
         if let Some(b) = &self.infer_beta {
-            if !(b.lo > 0.0
-                && b.lo < b.hi
-                && b.hi.is_finite()
-                && b.step > 0.0
-                && (0.0..1.0).contains(&b.move_prob))
-            {
+            if !(b.lo > 0.0 && b.lo < b.hi && b.hi.is_finite() && b.step > 0.0 && (0.0..1.0).contains(&b.move_prob)) {
                 return bad("infer_beta: need 0 < lo < hi, step > 0, move_prob in [0, 1)".into());
             }
             if !(b.lo..=b.hi).contains(&self.beta) {
@@ -191,14 +180,7 @@ struct State {
     lp: f64,
 }
 
-fn evaluate(
-    lik: &Likelihood,
-    vi: ViOptions,
-    r: &[f64],
-    beta: f64,
-    st: &mut State,
-    sweeps: &mut u64,
-) -> f64 {
+fn evaluate(lik: &Likelihood, vi: ViOptions, r: &[f64], beta: f64, st: &mut State, sweeps: &mut u64) -> f64 {
     let mut ll = 0.0;
     for e in 0..lik.envs.len() {
         let stats = value_iteration(&lik.envs[e].transitions, r, lik.gamma, vi, &mut st.v[e]);
@@ -220,38 +202,19 @@ fn run_chain(
     let mut rng = seed::rng(seed, chain as u64);
     let ns = lik.n_states;
     let bounds = cfg.prior.bounds();
-    let vi = ViOptions {
-        tol: cfg.vi_tol,
-        max_sweeps: 100_000,
-    };
+    let vi = ViOptions { tol: cfg.vi_tol, max_sweeps: 100_000 };
     let ne = lik.envs.len();
     let r0 = match init {
-        Some(r) => r
-            .iter()
-            .map(|&x| bounds.map_or(x, |(lo, hi)| x.clamp(lo, hi)))
-            .collect(),
+        Some(r) => r.iter().map(|&x| bounds.map_or(x, |(lo, hi)| x.clamp(lo, hi))).collect(),
         None => cfg.prior.initial(ns, &mut rng),
     };
     let mut sweeps = 0u64;
-    let mut cur = State {
-        r: r0,
-        beta: cfg.beta,
-        v: vec![vec![0.0; ns]; ne],
-        qv: vec![Vec::new(); ne],
-        ll: 0.0,
-        lp: 0.0,
-    };
+    let mut cur =
+        State { r: r0, beta: cfg.beta, v: vec![vec![0.0; ns]; ne], qv: vec![Vec::new(); ne], ll: 0.0, lp: 0.0 };
     let r0 = cur.r.clone();
     cur.ll = evaluate(lik, vi, &r0, cur.beta, &mut cur, &mut sweeps);
     cur.lp = cfg.prior.log_density(&cur.r);
-    let mut prop = State {
-        r: cur.r.clone(),
-        beta: cur.beta,
-        v: cur.v.clone(),
-        qv: cur.qv.clone(),
-        ll: 0.0,
-        lp: 0.0,
-    };
+    let mut prop = State { r: cur.r.clone(), beta: cur.beta, v: cur.v.clone(), qv: cur.qv.clone(), ll: 0.0, lp: 0.0 };
 
     let mut step = cfg.proposal.step;
     // Cap the step at a quarter of the prior scale: a grid move of the whole box width only mirrors a
@@ -274,9 +237,7 @@ fn run_chain(
     const PROGRESS_EVERY: usize = 256;
     for t in 0..total {
         let burning = t < cfg.burn_in;
-        let beta_move = cfg
-            .infer_beta
-            .is_some_and(|b| rng.random::<f64>() < b.move_prob);
+        let beta_move = cfg.infer_beta.is_some_and(|b| rng.random::<f64>() < b.move_prob);
         let accepted = if beta_move {
             let b = cfg.infer_beta.expect("beta inference");
             let nb = reflect(
@@ -288,9 +249,7 @@ fn run_chain(
                 b.lo,
                 b.hi,
             );
-            let ll: f64 = (0..ne)
-                .map(|e| lik.env_log_likelihood(e, &cur.qv[e], nb))
-                .sum();
+            let ll: f64 = (0..ne).map(|e| lik.env_log_likelihood(e, &cur.qv[e], nb)).sum();
             let log_alpha = ll - cur.ll;
             let ok = log_alpha >= 0.0 || rng.random::<f64>().ln() < log_alpha;
             if ok {
@@ -299,9 +258,7 @@ fn run_chain(
             }
             ok
         } else {
-            let moved = cfg
-                .proposal
-                .propose(&cur.r, step, bounds, &mut rng, &mut prop.r);
+            let moved = cfg.proposal.propose(&cur.r, step, bounds, &mut rng, &mut prop.r);
             // Always consume the acceptance uniform so streams stay aligned whether or not anything moved.
             let u: f64 = rng.random();
             if !moved {
@@ -374,20 +331,12 @@ pub fn run_birl(
     cfg.validate()?;
     if let Some(r) = init {
         if r.len() != lik.n_states || r.iter().any(|x| !x.is_finite()) {
-            return Err(BirlError::Data(format!(
-                "init: expected {} finite values",
-                lik.n_states
-            )));
+            return Err(BirlError::Data(format!("init: expected {} finite values", lik.n_states)));
         }
     }
-    let chains: Vec<ChainResult> = (0..cfg.chains)
-        .into_par_iter()
-        .map(|c| run_chain(lik, cfg, init, seed, c, progress))
-        .collect();
-    let samples: Vec<Vec<f64>> = chains
-        .iter()
-        .flat_map(|c| c.samples.iter().cloned())
-        .collect();
+    let chains: Vec<ChainResult> =
+        (0..cfg.chains).into_par_iter().map(|c| run_chain(lik, cfg, init, seed, c, progress)).collect();
+    let samples: Vec<Vec<f64>> = chains.iter().flat_map(|c| c.samples.iter().cloned()).collect();
     let belief = Belief::new(samples).map_err(BirlError::Data)?;
 
     let ns = lik.n_states;
@@ -427,8 +376,7 @@ pub fn run_birl(
         }
         let all: Vec<f64> = series.concat();
         let m = all.iter().sum::<f64>() / all.len() as f64;
-        let v =
-            all.iter().map(|b| (b - m).powi(2)).sum::<f64>() / (all.len() as f64 - 1.0).max(1.0);
+        let v = all.iter().map(|b| (b - m).powi(2)).sum::<f64>() / (all.len() as f64 - 1.0).max(1.0);
         beta_mean = Some(m);
         beta_sd = Some(v.sqrt());
     }
@@ -448,11 +396,7 @@ pub fn run_birl(
         map: best.1.clone(),
         map_log_posterior: best.0,
         rhat_max,
-        ess_min: if ess_min.is_finite() {
-            ess_min
-        } else {
-            f64::NAN
-        },
+        ess_min: if ess_min.is_finite() { ess_min } else { f64::NAN },
         ess_mean: ess_sum / ns as f64,
         acceptance: accepted as f64 / proposed.max(1) as f64,
         n_samples: belief.len(),
@@ -461,9 +405,5 @@ pub fn run_birl(
         beta_sd,
         final_step: chains.iter().map(|c| c.final_step).collect(),
     };
-    Ok(BirlResult {
-        belief,
-        summary,
-        chains,
-    })
+    Ok(BirlResult { belief, summary, chains })
 }

@@ -10,22 +10,13 @@ pub struct Belief {
 
 impl Belief {
     pub fn new(samples: Vec<Vec<f64>>) -> Result<Self, String> {
-        let n = samples
-            .first()
-            .map(|s| s.len())
-            .ok_or("a belief needs at least one sample")?;
+        let n = samples.first().map(|s| s.len()).ok_or("a belief needs at least one sample")?;
         for (i, s) in samples.iter().enumerate() {
             if s.len() != n {
-                return Err(format!(
-                    "samples[{i}]: expected {n} values, found {}",
-                    s.len()
-                ));
+                return Err(format!("samples[{i}]: expected {n} values, found {}", s.len()));
             }
             if let Some(j) = s.iter().position(|x| !x.is_finite()) {
-                return Err(format!(
-                    "samples[{i}][{j}]: {} is not a finite number",
-                    s[j]
-                ));
+                return Err(format!("samples[{i}][{j}]: {} is not a finite number", s[j]));
             }
         }
         Ok(Belief { samples })
@@ -33,9 +24,7 @@ impl Belief {
 
     /// A point mass on one reward.
     pub fn point(reward: Vec<f64>) -> Self {
-        Belief {
-            samples: vec![reward],
-        }
+        Belief { samples: vec![reward] }
     }
 
     pub fn n_states(&self) -> usize {

@@ -28,9 +28,7 @@ impl Prior {
                 Err(format!("prior: need finite lo < hi, got [{lo}, {hi}]"))
             }
             Prior::Gaussian { mean, sd } if !(mean.is_finite() && sd.is_finite() && sd > 0.0) => {
-                Err(format!(
-                    "prior: need finite mean and sd > 0, got mean {mean}, sd {sd}"
-                ))
+                Err(format!("prior: need finite mean and sd > 0, got mean {mean}, sd {sd}"))
             }
             _ => Ok(()),
         }
@@ -46,9 +44,7 @@ impl Prior {
                     f64::NEG_INFINITY
                 }
             }
-            Prior::Gaussian { mean, sd } => {
-                r.iter().map(|&x| -0.5 * ((x - mean) / sd).powi(2)).sum()
-            }
+            Prior::Gaussian { mean, sd } => r.iter().map(|&x| -0.5 * ((x - mean) / sd).powi(2)).sum(),
         }
     }
 
@@ -72,9 +68,9 @@ impl Prior {
     /// the Gaussian prior at a draw from itself.
     pub fn initial<R: Rng + ?Sized>(&self, n: usize, rng: &mut R) -> Vec<f64> {
         match *self {
-            Prior::Uniform { lo, hi } => (0..n)
-                .map(|_| lo + (hi - lo) * rng.random_range(0..=10) as f64 / 10.0)
-                .collect(),
+            Prior::Uniform { lo, hi } => {
+                (0..n).map(|_| lo + (hi - lo) * rng.random_range(0..=10) as f64 / 10.0).collect()
+            }
             Prior::Gaussian { mean, sd } => (0..n)
                 .map(|_| {
                     mean + sd * {
@@ -131,28 +127,17 @@ fn default_move_prob() -> f64 {
 
 impl Default for Proposal {
     fn default() -> Self {
-        Proposal {
-            kind: MoveKind::Grid,
-            step: 0.1,
-            move_prob: 0.15,
-            boundary: Boundary::Reflect,
-        }
+        Proposal { kind: MoveKind::Grid, step: 0.1, move_prob: 0.15, boundary: Boundary::Reflect }
     }
 }
 
 impl Proposal {
     pub fn validate(&self) -> Result<(), String> {
         if !(self.step.is_finite() && self.step > 0.0) {
-            return Err(format!(
-                "proposal.step: must be positive, got {}",
-                self.step
-            ));
+            return Err(format!("proposal.step: must be positive, got {}", self.step));
         }
         if !(self.move_prob > 0.0 && self.move_prob <= 0.5) {
-            return Err(format!(
-                "proposal.move_prob: must lie in (0, 0.5], got {}",
-                self.move_prob
-            ));
+            return Err(format!("proposal.move_prob: must lie in (0, 0.5], got {}", self.move_prob));
         }
         Ok(())
     }

@@ -24,9 +24,7 @@ impl Trajectory {
     pub fn validate(&self, n_states: usize, n_actions: usize) -> Result<(), String> {
         for (t, &(s, a)) in self.steps.iter().enumerate() {
             if s >= n_states {
-                return Err(format!(
-                    "steps[{t}]: state {s} is out of range (the environment has {n_states} states)"
-                ));
+                return Err(format!("steps[{t}]: state {s} is out of range (the environment has {n_states} states)"));
             }
             if a >= n_actions {
                 return Err(format!(
@@ -36,9 +34,7 @@ impl Trajectory {
         }
         if let Some(e) = self.end {
             if e >= n_states {
-                return Err(format!(
-                    "end: state {e} is out of range (the environment has {n_states} states)"
-                ));
+                return Err(format!("end: state {e} is out of range (the environment has {n_states} states)"));
             }
         }
         Ok(())
@@ -74,8 +70,7 @@ pub fn validate_trajectories(
 ) -> Result<(), FileError> {
     for (i, t) in trajs.iter().enumerate() {
         known_env(&t.env).map_err(|e| FileError::new(path, format!("line {}: env: {e}", i + 1)))?;
-        t.validate(n_states, n_actions)
-            .map_err(|e| FileError::new(path, format!("line {}: {e}", i + 1)))?;
+        t.validate(n_states, n_actions).map_err(|e| FileError::new(path, format!("line {}: {e}", i + 1)))?;
     }
     Ok(())
 }
@@ -101,38 +96,19 @@ mod tests {
 
     #[test]
     fn round_trip_and_errors() {
-        let t = Trajectory {
-            env: EnvId("base".into()),
-            steps: vec![(0, 1), (1, 0)],
-            end: Some(0),
-        };
+        let t = Trajectory { env: EnvId("base".into()), steps: vec![(0, 1), (1, 0)], end: Some(0) };
         let text = to_jsonl(&[t.clone(), t.clone()]);
         let p = Path::new("d.jsonl");
-        assert_eq!(
-            parse_trajectories(p, &text).unwrap(),
-            vec![t.clone(), t.clone()]
-        );
-        let e =
-            parse_trajectories(p, "{\"env\": \"base\", \"steps\": [[0, \"a\"]]}\n").unwrap_err();
-        assert!(
-            e.to_string().starts_with("d.jsonl: line 1: steps[0][1]"),
-            "{e}"
-        );
+        assert_eq!(parse_trajectories(p, &text).unwrap(), vec![t.clone(), t.clone()]);
+        let e = parse_trajectories(p, "{\"env\": \"base\", \"steps\": [[0, \"a\"]]}\n").unwrap_err();
+        assert!(e.to_string().starts_with("d.jsonl: line 1: steps[0][1]"), "{e}");
         let e = parse_trajectories(p, "\n{oops\n").unwrap_err();
         assert!(e.to_string().starts_with("d.jsonl: line 2:"), "{e}");
-        assert!(t
-            .validate(1, 2)
+        assert!(t.validate(1, 2).unwrap_err().contains("steps[1]: state 1 is out of range"));
+        assert!(t.validate(2, 1).unwrap_err().contains("steps[0]: action 1 is out of range"));
+        let err = validate_trajectories(p, &[t], 2, 2, |id| Err(format!("unknown environment id `{id}`")))
             .unwrap_err()
-            .contains("steps[1]: state 1 is out of range"));
-        assert!(t
-            .validate(2, 1)
-            .unwrap_err()
-            .contains("steps[0]: action 1 is out of range"));
-        let err = validate_trajectories(p, &[t], 2, 2, |id| {
-            Err(format!("unknown environment id `{id}`"))
-        })
-        .unwrap_err()
-        .to_string();
+            .to_string();
         assert_eq!(err, "d.jsonl: line 1: env: unknown environment id `base`");
     }
 }

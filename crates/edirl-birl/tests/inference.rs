@@ -15,23 +15,14 @@ fn corridor(n: usize) -> Transitions {
 }
 
 fn cfg(steps: usize) -> BirlConfig {
-    BirlConfig {
-        beta: 10.0,
-        burn_in: steps / 2,
-        steps: steps / 2,
-        chains: 2,
-        ..Default::default()
-    }
+    BirlConfig { beta: 10.0, burn_in: steps / 2, steps: steps / 2, chains: 2, ..Default::default() }
 }
 
 #[test]
 fn posterior_mean_recovers_optimal_behaviour_on_a_corridor() {
     let t = Arc::new(corridor(6));
     let truth = [0.0, 0.0, 0.0, 0.0, 0.0, 1.0];
-    let expert = BoltzmannExpert {
-        beta: 30.0,
-        horizon: 8,
-    };
+    let expert = BoltzmannExpert { beta: 30.0, horizon: 8 };
     let mut rng = seed::rng(1, 0);
     let id = EnvId("base".into());
     let demos = expert.demonstrate(&id, &t, &truth, 0.9, &point_mass(6, 0), 3, &mut rng);
@@ -43,17 +34,8 @@ fn posterior_mean_recovers_optimal_behaviour_on_a_corridor() {
     // The expert walks right from 0 to 5 and then stays: behaviour at every state must match.
     assert_eq!(got, want, "posterior mean {mean:?}");
     assert!(mean[5] > 0.7, "goal reward {}", mean[5]);
-    assert!(
-        res.summary.acceptance > 0.05 && res.summary.acceptance < 0.9,
-        "{}",
-        res.summary.acceptance
-    );
-    assert!(
-        res.summary.rhat_max < 1.2,
-        "rhat {} {:?}",
-        res.summary.rhat_max,
-        res.summary
-    );
+    assert!(res.summary.acceptance > 0.05 && res.summary.acceptance < 0.9, "{}", res.summary.acceptance);
+    assert!(res.summary.rhat_max < 1.2, "rhat {} {:?}", res.summary.rhat_max, res.summary);
 }
 
 /// A hub (state 0) with two goals A = 1 and B = 2 and a dead end 3; actions 0 stay, 1 to A, 2 to B, 3 to the
@@ -71,47 +53,20 @@ fn hub(block_b: bool) -> Transitions {
 fn prob_b_beats_dead_end(demos: &[Trajectory]) -> (f64, f64) {
     let a = Arc::new(hub(true));
     let b = Arc::new(hub(false));
-    let lik = Likelihood::new(0.9, 4, 4, demos, |id| {
-        Ok(if id.0 == "a-only" {
-            a.clone()
-        } else {
-            b.clone()
-        })
-    })
-    .unwrap();
+    let lik = Likelihood::new(0.9, 4, 4, demos, |id| Ok(if id.0 == "a-only" { a.clone() } else { b.clone() })).unwrap();
     let res = run_birl(&lik, &cfg(8000), None, 5, &()).unwrap();
-    let p =
-        res.belief.samples.iter().filter(|r| r[2] > r[3]).count() as f64 / res.belief.len() as f64;
+    let p = res.belief.samples.iter().filter(|r| r[2] > r[3]).count() as f64 / res.belief.len() as f64;
     (p, res.summary.sd[2])
 }
 
 #[test]
 fn two_environments_identify_what_one_cannot() {
     let truth = [0.0, 1.0, 1.0, 0.0];
-    let expert = BoltzmannExpert {
-        beta: 30.0,
-        horizon: 2,
-    };
+    let expert = BoltzmannExpert { beta: 30.0, horizon: 2 };
     let mut rng = seed::rng(2, 0);
     let init = point_mass(4, 0);
-    let a_demos = expert.demonstrate(
-        &EnvId("a-only".into()),
-        &hub(true),
-        &truth,
-        0.9,
-        &init,
-        3,
-        &mut rng,
-    );
-    let b_demos = expert.demonstrate(
-        &EnvId("b-only".into()),
-        &hub(false),
-        &truth,
-        0.9,
-        &init,
-        3,
-        &mut rng,
-    );
+    let a_demos = expert.demonstrate(&EnvId("a-only".into()), &hub(true), &truth, 0.9, &init, 3, &mut rng);
+    let b_demos = expert.demonstrate(&EnvId("b-only".into()), &hub(false), &truth, 0.9, &init, 3, &mut rng);
     // From "a-only" alone, goal B is never reachable: its reward stays at the prior (P(r_B > r_3) near 1/2).
     let (p_one, sd_one) = prob_b_beats_dead_end(&a_demos);
     assert!((0.3..0.7).contains(&p_one), "one environment: P = {p_one}");
@@ -125,28 +80,14 @@ fn two_environments_identify_what_one_cannot() {
 fn same_seed_same_samples_whatever_the_thread_count() {
     let t = Arc::new(corridor(5));
     let truth = [0.0, 0.0, 1.0, 0.0, 0.0];
-    let expert = BoltzmannExpert {
-        beta: 30.0,
-        horizon: 6,
-    };
+    let expert = BoltzmannExpert { beta: 30.0, horizon: 6 };
     let mut rng = seed::rng(3, 0);
-    let demos = expert.demonstrate(
-        &EnvId("base".into()),
-        &t,
-        &truth,
-        0.9,
-        &point_mass(5, 0),
-        2,
-        &mut rng,
-    );
+    let demos = expert.demonstrate(&EnvId("base".into()), &t, &truth, 0.9, &point_mass(5, 0), 2, &mut rng);
     let lik = Likelihood::new(0.9, 5, 3, &demos, |_| Ok(t.clone())).unwrap();
     let mut c = cfg(1000);
     c.chains = 3;
     let run = |threads: usize| {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap();
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
         pool.install(|| run_birl(&lik, &c, None, 42, &()).unwrap())
     };
     let one = run(1);
@@ -154,10 +95,7 @@ fn same_seed_same_samples_whatever_the_thread_count() {
     assert_eq!(one.belief, two.belief);
     assert_eq!(one.summary, two.summary);
     let other = pool_free_run(&lik, &c, 43);
-    assert_ne!(
-        one.belief, other,
-        "a different seed must give different samples"
-    );
+    assert_ne!(one.belief, other, "a different seed must give different samples");
 }
 
 fn pool_free_run(lik: &Likelihood, c: &BirlConfig, seed: u64) -> edirl_birl::Belief {
@@ -168,29 +106,13 @@ fn pool_free_run(lik: &Likelihood, c: &BirlConfig, seed: u64) -> edirl_birl::Bel
 fn inferring_beta_moves_towards_a_sharp_expert() {
     let t = Arc::new(corridor(6));
     let truth = [0.0, 0.0, 0.0, 0.0, 0.0, 1.0];
-    let expert = BoltzmannExpert {
-        beta: 50.0,
-        horizon: 10,
-    };
+    let expert = BoltzmannExpert { beta: 50.0, horizon: 10 };
     let mut rng = seed::rng(4, 0);
-    let demos = expert.demonstrate(
-        &EnvId("base".into()),
-        &t,
-        &truth,
-        0.9,
-        &point_mass(6, 0),
-        4,
-        &mut rng,
-    );
+    let demos = expert.demonstrate(&EnvId("base".into()), &t, &truth, 0.9, &point_mass(6, 0), 4, &mut rng);
     let lik = Likelihood::new(0.9, 6, 3, &demos, |_| Ok(t.clone())).unwrap();
     let mut c = cfg(8000);
     c.beta = 5.0;
-    c.infer_beta = Some(edirl_birl::BetaInference {
-        lo: 1.0,
-        hi: 100.0,
-        step: 5.0,
-        move_prob: 0.3,
-    });
+    c.infer_beta = Some(edirl_birl::BetaInference { lo: 1.0, hi: 100.0, step: 5.0, move_prob: 0.3 });
     let res = run_birl(&lik, &c, None, 9, &()).unwrap();
     let b = res.summary.beta_mean.unwrap();
     assert!(b > 15.0, "inferred beta {b}");
@@ -208,9 +130,5 @@ fn bad_config_is_an_error() {
     assert!(run_birl(&lik, &c, None, 0, &()).is_err());
     // No data: the sampler draws from the prior.
     let res = run_birl(&lik, &cfg(2000), None, 0, &()).unwrap();
-    assert!(
-        res.summary.mean.iter().all(|m| (m - 0.5).abs() < 0.2),
-        "{:?}",
-        res.summary.mean
-    );
+    assert!(res.summary.mean.iter().all(|m| (m - 0.5).abs() < 0.2), "{:?}", res.summary.mean);
 }

@@ -13,7 +13,7 @@ pub mod maze;
 pub mod random_mdp;
 
 pub use maze::{
-    load_maze, to_candidate_set, Cell, MazeError, MazeFile, MazeLayout, Move, ACTIONS, EAST, NORTH,
-    N_ACTIONS, SOUTH, STAY, WEST,
+    load_maze, to_candidate_set, Cell, MazeError, MazeFile, MazeLayout, Move, ACTIONS, EAST, NORTH, N_ACTIONS, SOUTH,
+    STAY, WEST,
 };
 pub use random_mdp::{dirichlet, l1_distance, perturb_row, RandomMdp};

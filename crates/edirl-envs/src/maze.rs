@@ -100,31 +100,11 @@ pub const N_ACTIONS: usize = 5;
 
 /// The maze actions in index order: stay, north, east, south, west (absolute, not minigrid's egocentric turns).
 pub const ACTIONS: [Move; N_ACTIONS] = [
-    Move {
-        name: "stay",
-        dx: 0,
-        dy: 0,
-    },
-    Move {
-        name: "north",
-        dx: 0,
-        dy: -1,
-    },
-    Move {
-        name: "east",
-        dx: 1,
-        dy: 0,
-    },
-    Move {
-        name: "south",
-        dx: 0,
-        dy: 1,
-    },
-    Move {
-        name: "west",
-        dx: -1,
-        dy: 0,
-    },
+    Move { name: "stay", dx: 0, dy: 0 },
+    Move { name: "north", dx: 0, dy: -1 },
+    Move { name: "east", dx: 1, dy: 0 },
+    Move { name: "south", dx: 0, dy: 1 },
+    Move { name: "west", dx: -1, dy: 0 },
 ];
 
 /// How many layouts [`MazeLayout::random_nonblocking`] samples before giving up and returning the base.
@@ -222,9 +202,7 @@ impl From<MazeLayout> for MazeFile {
 
 impl From<&MazeLayout> for MazeFile {
     fn from(m: &MazeLayout) -> Self {
-        MazeFile {
-            grid: m.text_rows(),
-        }
+        MazeFile { grid: m.text_rows() }
     }
 }
 
@@ -243,18 +221,8 @@ impl fmt::Display for MazeLayout {
 
 impl MazeLayout {
     /// A validated layout.
-    pub fn new(
-        width: usize,
-        height: usize,
-        cells: Vec<Cell>,
-        start: (usize, usize),
-    ) -> Result<Self, MazeError> {
-        let m = MazeLayout {
-            width,
-            height,
-            cells,
-            start,
-        };
+    pub fn new(width: usize, height: usize, cells: Vec<Cell>, start: (usize, usize)) -> Result<Self, MazeError> {
+        let m = MazeLayout { width, height, cells, start };
         m.validate()?;
         Ok(m)
     }
@@ -282,9 +250,7 @@ impl MazeLayout {
         }
         let c = self.cells[y * self.width + x];
         if c != Cell::Free {
-            return Err(MazeError::Invalid(format!(
-                "start ({x}, {y}) is a {c:?} cell, not a free one"
-            )));
+            return Err(MazeError::Invalid(format!("start ({x}, {y}) is a {c:?} cell, not a free one")));
         }
         Ok(())
     }
@@ -312,12 +278,7 @@ impl MazeLayout {
         for &(x, y) in lava {
             cells[y * width + x] = Cell::Lava;
         }
-        let m = MazeLayout {
-            width,
-            height,
-            cells,
-            start,
-        };
+        let m = MazeLayout { width, height, cells, start };
         debug_assert!(m.validate().is_ok());
         m
     }
@@ -325,35 +286,19 @@ impl MazeLayout {
     /// The layout "original" of Figures 1 and 2: 9x9 with the wall ring, start (1,1), goals at (6,6), (6,2),
     /// (2,6), lava at (1,4), (2,4), (3,2), (4,2), (6,5), (7,5).
     pub fn original() -> Self {
-        Self::ringed(
-            9,
-            9,
-            (1, 1),
-            &[(6, 6), (6, 2), (2, 6)],
-            &[(1, 4), (2, 4), (3, 2), (4, 2), (6, 5), (7, 5)],
-        )
+        Self::ringed(9, 9, (1, 1), &[(6, 6), (6, 2), (2, 6)], &[(1, 4), (2, 4), (3, 2), (4, 2), (6, 5), (7, 5)])
     }
 
     /// The layout "lava bars" of appendix Figure 6: 9x9 with the wall ring, start (1,1), goals at (7,4), (2,7),
     /// (5,1), lava at (3,2), (3,3), (3,4), (5,5), (5,6), (5,7).
     pub fn lava_bars() -> Self {
-        Self::ringed(
-            9,
-            9,
-            (1, 1),
-            &[(7, 4), (2, 7), (5, 1)],
-            &[(3, 2), (3, 3), (3, 4), (5, 5), (5, 6), (5, 7)],
-        )
+        Self::ringed(9, 9, (1, 1), &[(7, 4), (2, 7), (5, 1)], &[(3, 2), (3, 3), (3, 4), (5, 5), (5, 6), (5, 7)])
     }
 
     /// Parse the text form. Trailing whitespace (including `\r`) on a line and blank lines before the first
     /// and after the last row are ignored; a blank line between rows is a ragged row.
     pub fn parse(text: &str) -> Result<Self, MazeError> {
-        let lines: Vec<(usize, &str)> = text
-            .lines()
-            .enumerate()
-            .map(|(i, l)| (i + 1, l.trim_end()))
-            .collect();
+        let lines: Vec<(usize, &str)> = text.lines().enumerate().map(|(i, l)| (i + 1, l.trim_end())).collect();
         let first = lines.iter().position(|(_, l)| !l.is_empty());
         let last = lines.iter().rposition(|(_, l)| !l.is_empty());
         match (first, last) {
@@ -364,11 +309,7 @@ impl MazeLayout {
 
     /// Parse the rows of the JSON form (each string is one row, taken as is).
     pub fn from_grid<S: AsRef<str>>(grid: &[S]) -> Result<Self, MazeError> {
-        let lines: Vec<(usize, &str)> = grid
-            .iter()
-            .enumerate()
-            .map(|(i, l)| (i + 1, l.as_ref()))
-            .collect();
+        let lines: Vec<(usize, &str)> = grid.iter().enumerate().map(|(i, l)| (i + 1, l.as_ref())).collect();
         Self::parse_rows(&lines)
     }
 
@@ -389,40 +330,21 @@ impl MazeLayout {
                 let column = x + 1;
                 if ch == 'S' {
                     if let Some((_, _, first_line, first_column)) = start {
-                        return Err(MazeError::TwoStarts {
-                            line,
-                            column,
-                            first_line,
-                            first_column,
-                        });
+                        return Err(MazeError::TwoStarts { line, column, first_line, first_column });
                     }
                     start = Some((x, y, line, column));
                     cells.push(Cell::Free);
                 } else {
-                    cells.push(Cell::from_char(ch).ok_or(MazeError::UnknownChar {
-                        line,
-                        column,
-                        ch,
-                    })?);
+                    cells.push(Cell::from_char(ch).ok_or(MazeError::UnknownChar { line, column, ch })?);
                 }
             }
             let found = row.chars().count();
             if found != width {
-                return Err(MazeError::Ragged {
-                    line,
-                    found,
-                    first_line,
-                    expected: width,
-                });
+                return Err(MazeError::Ragged { line, found, first_line, expected: width });
             }
         }
         let (sx, sy, _, _) = start.ok_or(MazeError::NoStart)?;
-        Ok(MazeLayout {
-            width,
-            height: lines.len(),
-            cells,
-            start: (sx, sy),
-        })
+        Ok(MazeLayout { width, height: lines.len(), cells, start: (sx, sy) })
     }
 
     fn text_rows(&self) -> Vec<String> {
@@ -460,12 +382,7 @@ impl MazeLayout {
 
     /// The state of cell `(x, y)`: `y * width + x`. Panics outside the grid.
     pub fn state_of(&self, x: usize, y: usize) -> usize {
-        assert!(
-            x < self.width && y < self.height,
-            "cell ({x}, {y}) outside the {}x{} grid",
-            self.width,
-            self.height
-        );
+        assert!(x < self.width && y < self.height, "cell ({x}, {y}) outside the {}x{} grid", self.width, self.height);
         y * self.width + x
     }
 
@@ -486,17 +403,13 @@ impl MazeLayout {
 
     /// The states holding cells of kind `kind`, ascending.
     pub fn cells_of(&self, kind: Cell) -> Vec<usize> {
-        (0..self.cells.len())
-            .filter(|&s| self.cells[s] == kind)
-            .collect()
+        (0..self.cells.len()).filter(|&s| self.cells[s] == kind).collect()
     }
 
     /// The states where an obstacle may be placed: free cells other than the start, ascending.
     pub fn free_cells(&self) -> Vec<usize> {
         let start = self.start_state();
-        (0..self.cells.len())
-            .filter(|&s| self.cells[s] == Cell::Free && s != start)
-            .collect()
+        (0..self.cells.len()).filter(|&s| self.cells[s] == Cell::Free && s != start).collect()
     }
 
     /// The states holding obstacles, ascending.
@@ -510,21 +423,13 @@ impl MazeLayout {
         let mut m = self.clone();
         let start = self.start_state();
         for &s in states {
-            assert!(
-                s < m.cells.len(),
-                "state {s} outside the grid ({} states)",
-                m.cells.len()
-            );
+            assert!(s < m.cells.len(), "state {s} outside the grid ({} states)", m.cells.len());
             let c = m.cells[s];
             assert!(
                 (c == Cell::Free && s != start) || c == Cell::Obstacle,
                 "cannot place an obstacle on state {s} {:?}: it is {}",
                 self.coords(s),
-                if s == start {
-                    "the start".to_string()
-                } else {
-                    format!("a {c:?} cell")
-                }
+                if s == start { "the start".to_string() } else { format!("a {c:?} cell") }
             );
             m.cells[s] = Cell::Obstacle;
         }
@@ -535,10 +440,7 @@ impl MazeLayout {
     pub fn without_obstacles(&self, states: &[usize]) -> MazeLayout {
         let mut m = self.clone();
         for &s in states {
-            assert!(
-                m.cells.get(s) == Some(&Cell::Obstacle),
-                "state {s} holds no obstacle, so there is none to remove"
-            );
+            assert!(m.cells.get(s) == Some(&Cell::Obstacle), "state {s} holds no obstacle, so there is none to remove");
             m.cells[s] = Cell::Free;
         }
         m
@@ -570,10 +472,7 @@ impl MazeLayout {
     /// (blocked moves stay in place). The slip applies to "stay" as well. Walls and obstacles are absorbing under
     /// every action. `slip = 0` gives one successor per row. Panics if `slip` is outside `[0, 1]`.
     pub fn transitions(&self, slip: f64) -> Transitions {
-        assert!(
-            (0.0..=1.0).contains(&slip),
-            "slip probability {slip} outside [0, 1]"
-        );
+        assert!((0.0..=1.0).contains(&slip), "slip probability {slip} outside [0, 1]");
         let ns = self.n_states();
         let mut rows = Vec::with_capacity(ns * N_ACTIONS);
         for s in 0..ns {
@@ -638,10 +537,7 @@ impl MazeLayout {
     /// Whether some goal cell is reachable from the start.
     pub fn reachable_goal(&self) -> bool {
         let r = self.reachable();
-        self.cells
-            .iter()
-            .zip(&r)
-            .any(|(&c, &ok)| ok && c == Cell::Goal)
+        self.cells.iter().zip(&r).any(|(&c, &ok)| ok && c == Cell::Goal)
     }
 
     /// Domain randomisation: this layout with an obstacle placed on each free non-start cell independently with
@@ -651,12 +547,7 @@ impl MazeLayout {
         self.random_obstacles_on(&self.free_cells(), p, rng)
     }
 
-    fn random_obstacles_on<R: Rng + ?Sized>(
-        &self,
-        candidates: &[usize],
-        p: f64,
-        rng: &mut R,
-    ) -> MazeLayout {
+    fn random_obstacles_on<R: Rng + ?Sized>(&self, candidates: &[usize], p: f64, rng: &mut R) -> MazeLayout {
         let mut m = self.clone();
         for &s in candidates {
             if rng.random::<f64>() < p {
@@ -675,15 +566,8 @@ impl MazeLayout {
             return self.clone();
         }
         let start = self.start_state();
-        let protected: Vec<usize> = [NORTH, EAST, SOUTH, WEST]
-            .iter()
-            .map(|&d| self.step(start, d))
-            .collect();
-        let candidates: Vec<usize> = self
-            .free_cells()
-            .into_iter()
-            .filter(|s| !protected.contains(s))
-            .collect();
+        let protected: Vec<usize> = [NORTH, EAST, SOUTH, WEST].iter().map(|&d| self.step(start, d)).collect();
+        let candidates: Vec<usize> = self.free_cells().into_iter().filter(|s| !protected.contains(s)).collect();
         for _ in 0..NONBLOCKING_ATTEMPTS {
             let m = self.random_obstacles_on(&candidates, p, rng);
             if m.reachable_goal() {
@@ -729,16 +613,10 @@ impl MazeLayout {
 
 /// A candidate set of named mazes (the first is the base), each compiled with slip probability `slip`.
 /// Fails on an empty list, duplicate names or mazes of different sizes.
-pub fn to_candidate_set(
-    mazes: &[(String, MazeLayout)],
-    slip: f64,
-) -> Result<CandidateSet, EnvSetError> {
+pub fn to_candidate_set(mazes: &[(String, MazeLayout)], slip: f64) -> Result<CandidateSet, EnvSetError> {
     let candidates = mazes
         .iter()
-        .map(|(name, m)| Candidate {
-            id: EnvId(name.clone()),
-            transitions: Arc::new(m.transitions(slip)),
-        })
+        .map(|(name, m)| Candidate { id: EnvId(name.clone()), transitions: Arc::new(m.transitions(slip)) })
         .collect();
     CandidateSet::new(candidates, 0)
 }
@@ -794,10 +672,7 @@ mod tests {
     #[test]
     fn presets_match_the_reference_coordinates() {
         let m = MazeLayout::original();
-        assert_eq!(
-            (m.width, m.height, m.start, m.start_state()),
-            (9, 9, (1, 1), 10)
-        );
+        assert_eq!((m.width, m.height, m.start, m.start_state()), (9, 9, (1, 1), 10));
         assert_eq!(m.to_text(), ORIGINAL);
         assert_eq!(m.cells_of(Cell::Goal), vec![24, 56, 60]); // (6,2), (2,6), (6,6)
         assert_eq!(m.cells_of(Cell::Lava), vec![21, 22, 37, 38, 51, 52]);
@@ -832,16 +707,7 @@ mod tests {
         assert_eq!((t.n_states(), t.n_actions(), t.nnz()), (16, 5, 80));
         // From the start: stay, north into the wall, east, south, west into the wall.
         let succ: Vec<Vec<(usize, f64)>> = (0..5).map(|a| t.row(5, a).entries()).collect();
-        assert_eq!(
-            succ,
-            vec![
-                vec![(5, 1.0)],
-                vec![(5, 1.0)],
-                vec![(6, 1.0)],
-                vec![(9, 1.0)],
-                vec![(5, 1.0)]
-            ]
-        );
+        assert_eq!(succ, vec![vec![(5, 1.0)], vec![(5, 1.0)], vec![(6, 1.0)], vec![(9, 1.0)], vec![(5, 1.0)]]);
         assert_eq!(t.row(10, NORTH).entries(), vec![(6, 1.0)]);
         assert_eq!(t.row(10, WEST).entries(), vec![(9, 1.0)]);
         assert_eq!(t.row(10, EAST).entries(), vec![(10, 1.0)]);
@@ -856,11 +722,7 @@ mod tests {
         t.validate(1e-12).unwrap();
         let row = t.row(5, EAST).entries();
         let p = |j: usize| row.iter().find(|e| e.0 == j).map_or(0.0, |e| e.1);
-        assert!(
-            (p(5) - 0.1).abs() < 1e-12
-                && (p(6) - 0.85).abs() < 1e-12
-                && (p(9) - 0.05).abs() < 1e-12
-        );
+        assert!((p(5) - 0.1).abs() < 1e-12 && (p(6) - 0.85).abs() < 1e-12 && (p(9) - 0.05).abs() < 1e-12);
         assert!((row.iter().map(|e| e.1).sum::<f64>() - 1.0).abs() < 1e-12);
         // Stay slips too: 0.8 + 0.05 (N) + 0.05 (W) stay, 0.05 east, 0.05 south.
         let row = t.row(5, STAY).entries();
@@ -898,11 +760,7 @@ mod tests {
         assert!(r[5]);
         let one = blocked.without_obstacles(&[9]);
         assert!(one.reachable_goal());
-        assert_eq!(
-            one.with_obstacles(&[6]),
-            one,
-            "adding an existing obstacle is a no-op"
-        );
+        assert_eq!(one.with_obstacles(&[6]), one, "adding an existing obstacle is a no-op");
         assert_eq!(one.to_text(), "####\n#So#\n#.G#\n####\n");
     }
 
@@ -920,11 +778,7 @@ mod tests {
 
     #[test]
     fn text_and_json_round_trip() {
-        for m in [
-            MazeLayout::original(),
-            MazeLayout::lava_bars(),
-            tiny().with_obstacles(&[6]),
-        ] {
+        for m in [MazeLayout::original(), MazeLayout::lava_bars(), tiny().with_obstacles(&[6])] {
             assert_eq!(MazeLayout::parse(&m.to_text()).unwrap(), m);
             assert_eq!(m.to_text().parse::<MazeLayout>().unwrap(), m);
             let json = serde_json::to_string(&m).unwrap();
@@ -932,10 +786,7 @@ mod tests {
             assert_eq!(serde_json::from_str::<MazeLayout>(&json).unwrap(), m);
         }
         // CRLF and surrounding blank lines are accepted.
-        assert_eq!(
-            MazeLayout::parse("\n####\r\n#S.#\r\n#.G#\r\n####\r\n\n").unwrap(),
-            tiny()
-        );
+        assert_eq!(MazeLayout::parse("\n####\r\n#S.#\r\n#.G#\r\n####\r\n\n").unwrap(), tiny());
         let json = r#"{"grid": ["S.", ".G"]}"#;
         let m: MazeLayout = serde_json::from_str(json).unwrap();
         assert_eq!((m.width, m.height, m.start), (2, 2, (0, 0)));
@@ -945,43 +796,18 @@ mod tests {
     #[test]
     fn parse_errors_are_clear() {
         let e = |t: &str| MazeLayout::parse(t).unwrap_err().to_string();
-        assert_eq!(
-            e("#####\n#S..#\n#..x#\n"),
-            "line 3, column 4: unknown character 'x'"
-        );
-        assert_eq!(
-            e("####\n#S.#\n#..\n"),
-            "line 3: 3 cells, but line 1 has 4 (rows must have equal length)"
-        );
-        assert_eq!(
-            e("####\n\n####\n"),
-            "line 2: 0 cells, but line 1 has 4 (rows must have equal length)"
-        );
+        assert_eq!(e("#####\n#S..#\n#..x#\n"), "line 3, column 4: unknown character 'x'");
+        assert_eq!(e("####\n#S.#\n#..\n"), "line 3: 3 cells, but line 1 has 4 (rows must have equal length)");
+        assert_eq!(e("####\n\n####\n"), "line 2: 0 cells, but line 1 has 4 (rows must have equal length)");
         assert_eq!(e("#..#\n#..#\n"), "no start cell 'S'");
-        assert_eq!(
-            e("#S.#\n#.S#\n"),
-            "line 2, column 3: a second start cell 'S' (the first is at line 1, column 2)"
-        );
+        assert_eq!(e("#S.#\n#.S#\n"), "line 2, column 3: a second start cell 'S' (the first is at line 1, column 2)");
         assert_eq!(e("\n  \n"), "the grid is empty");
         assert_eq!(e(" S.\n"), "line 1, column 1: unknown character ' '");
         // A start not enclosed by walls is fine.
         assert!(MazeLayout::parse("S.G\n").is_ok());
         let e = MazeLayout::from_grid(&["S.", "G"]).unwrap_err();
-        assert_eq!(
-            e,
-            MazeError::Ragged {
-                line: 2,
-                found: 1,
-                first_line: 1,
-                expected: 2
-            }
-        );
-        let bad = MazeLayout {
-            width: 2,
-            height: 1,
-            cells: vec![Cell::Wall, Cell::Free],
-            start: (0, 0),
-        };
+        assert_eq!(e, MazeError::Ragged { line: 2, found: 1, first_line: 1, expected: 2 });
+        let bad = MazeLayout { width: 2, height: 1, cells: vec![Cell::Wall, Cell::Free], start: (0, 0) };
         assert!(bad.validate().unwrap_err().to_string().contains("Wall"));
     }
 
@@ -992,24 +818,14 @@ mod tests {
         std::fs::write(&p, ORIGINAL).unwrap();
         assert_eq!(load_maze(&p).unwrap(), MazeLayout::original());
         let j = dir.path().join("m.json");
-        std::fs::write(
-            &j,
-            serde_json::to_string_pretty(&MazeLayout::lava_bars()).unwrap(),
-        )
-        .unwrap();
+        std::fs::write(&j, serde_json::to_string_pretty(&MazeLayout::lava_bars()).unwrap()).unwrap();
         assert_eq!(load_maze(&j).unwrap(), MazeLayout::lava_bars());
         std::fs::write(&p, "#S#\n#x#\n").unwrap();
         let e = load_maze(&p).unwrap_err().to_string();
-        assert!(
-            e.ends_with("m.txt: line 2, column 2: unknown character 'x'"),
-            "{e}"
-        );
+        assert!(e.ends_with("m.txt: line 2, column 2: unknown character 'x'"), "{e}");
         std::fs::write(&j, r#"{"grid": ["S", "Q"]}"#).unwrap();
         let e = load_maze(&j).unwrap_err().to_string();
-        assert!(
-            e.ends_with("m.json: grid: line 2, column 1: unknown character 'Q'"),
-            "{e}"
-        );
+        assert!(e.ends_with("m.json: grid: line 2, column 1: unknown character 'Q'"), "{e}");
     }
 
     #[test]
@@ -1025,10 +841,7 @@ mod tests {
         }
         assert_eq!(dr.cells_of(Cell::Goal), base.cells_of(Cell::Goal));
         assert_eq!(base.random_obstacles(0.0, &mut rng), base);
-        assert_eq!(
-            base.random_obstacles(1.0, &mut rng).obstacles(),
-            base.free_cells()
-        );
+        assert_eq!(base.random_obstacles(1.0, &mut rng).obstacles(), base.free_cells());
 
         for _ in 0..50 {
             let m = base.random_nonblocking(0.3, &mut rng);
@@ -1057,10 +870,7 @@ mod tests {
         let distinct: HashSet<&Vec<Cell>> = c.iter().map(|(_, m)| &m.cells).collect();
         assert_eq!(distinct.len(), 20);
         assert!(c.iter().all(|(_, m)| m.reachable_goal()));
-        assert_eq!(
-            c,
-            base.candidate_mazes(20, &[0.1, 0.2, 0.3], &mut ChaCha8Rng::seed_from_u64(3))
-        );
+        assert_eq!(c, base.candidate_mazes(20, &[0.1, 0.2, 0.3], &mut ChaCha8Rng::seed_from_u64(3)));
 
         let set = to_candidate_set(&c, 0.0).unwrap();
         assert_eq!(set.len(), 20);

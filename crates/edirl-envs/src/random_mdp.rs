@@ -48,27 +48,16 @@ pub struct RandomMdp {
 impl RandomMdp {
     /// Draw a random MDP with `n_states` states and `n_actions` actions. Panics if either is zero.
     pub fn generate<R: Rng + ?Sized>(n_states: usize, n_actions: usize, rng: &mut R) -> Self {
-        assert!(
-            n_states > 0 && n_actions > 0,
-            "a random MDP needs at least one state and one action"
-        );
+        assert!(n_states > 0 && n_actions > 0, "a random MDP needs at least one state and one action");
         let beta = Beta::new(REWARD_BETA.0, REWARD_BETA.1).expect("valid Beta parameters");
-        let reward: Vec<f64> = (0..n_states)
-            .map(|_| round_to(beta.sample(rng), 1).clamp(0.0, 1.0))
-            .collect();
+        let reward: Vec<f64> = (0..n_states).map(|_| round_to(beta.sample(rng), 1).clamp(0.0, 1.0)).collect();
         let alpha = vec![1.0 / (0.9 * n_states as f64); n_states];
         let mut probs = Vec::with_capacity(n_states * n_actions * n_states);
         for _ in 0..n_states * n_actions {
             probs.extend(rounded_row(&dirichlet(&alpha, rng)));
         }
-        let transitions = Transitions::dense(n_states, n_actions, probs)
-            .expect("rows are repaired distributions");
-        RandomMdp {
-            transitions,
-            reward,
-            gamma: GAMMA,
-            start: 0,
-        }
+        let transitions = Transitions::dense(n_states, n_actions, probs).expect("rows are repaired distributions");
+        RandomMdp { transitions, reward, gamma: GAMMA, start: 0 }
     }
 
     /// [`RandomMdp::generate`] with a `ChaCha8Rng` seeded from `seed`.
@@ -88,13 +77,8 @@ impl RandomMdp {
 
     /// As an [`Mdp`] with all initial mass on the start state.
     pub fn to_mdp(&self) -> Mdp {
-        Mdp::new(
-            self.transitions.clone(),
-            self.reward.clone(),
-            self.gamma,
-            point_mass(self.n_states(), self.start),
-        )
-        .expect("a generated MDP is valid")
+        Mdp::new(self.transitions.clone(), self.reward.clone(), self.gamma, point_mass(self.n_states(), self.start))
+            .expect("a generated MDP is valid")
     }
 
     /// The base row `T(. | s, a)` as a dense vector.
@@ -105,41 +89,25 @@ impl RandomMdp {
     /// The demo set: state `s` offers the base block plus `n_choices_per_state - 1` perturbed blocks (labelled
     /// `perturbed-1`, ...), every action row perturbed independently at `rho_demo` ([`perturb_row`]).
     /// The paper uses 15 choices per state at `rho_demo = 0.5`. Panics if `n_choices_per_state` is 0.
-    pub fn demo_set<R: Rng + ?Sized>(
-        &self,
-        n_choices_per_state: usize,
-        rho_demo: f64,
-        rng: &mut R,
-    ) -> StructuredSet {
-        assert!(
-            n_choices_per_state >= 1,
-            "every state needs at least its base choice"
-        );
+    pub fn demo_set<R: Rng + ?Sized>(&self, n_choices_per_state: usize, rho_demo: f64, rng: &mut R) -> StructuredSet {
+        assert!(n_choices_per_state >= 1, "every state needs at least its base choice");
         let (ns, na) = (self.n_states(), self.n_actions());
         let alternatives = (0..ns)
             .map(|s| {
                 (1..n_choices_per_state)
                     .map(|c| StateChoice {
                         label: Some(format!("perturbed-{c}")),
-                        rows: (0..na)
-                            .map(|a| sparse_entries(&perturb_row(&self.row(s, a), rho_demo, rng)))
-                            .collect(),
+                        rows: (0..na).map(|a| sparse_entries(&perturb_row(&self.row(s, a), rho_demo, rng))).collect(),
                     })
                     .collect()
             })
             .collect();
-        StructuredSet::from_base(&self.transitions, alternatives)
-            .expect("perturbed rows are distributions")
+        StructuredSet::from_base(&self.transitions, alternatives).expect("perturbed rows are distributions")
     }
 
     /// The test set: the base transition function first, then `n_test` transition functions whose every row is
     /// perturbed independently at `rho_test` (dense), `n_test + 1` in all.
-    pub fn test_set<R: Rng + ?Sized>(
-        &self,
-        n_test: usize,
-        rho_test: f64,
-        rng: &mut R,
-    ) -> Vec<Transitions> {
+    pub fn test_set<R: Rng + ?Sized>(&self, n_test: usize, rho_test: f64, rng: &mut R) -> Vec<Transitions> {
         let (ns, na) = (self.n_states(), self.n_actions());
         let mut out = Vec::with_capacity(n_test + 1);
         out.push(self.transitions.clone());
@@ -170,17 +138,11 @@ pub fn l1_distance(a: &[f64], b: &[f64]) -> f64 {
 /// components are all non-finite is redrawn; if that keeps happening, a one-hot vector at a uniformly chosen
 /// index is returned. The result never contains NaN and sums to 1 up to rounding.
 pub fn dirichlet<R: Rng + ?Sized>(alpha: &[f64], rng: &mut R) -> Vec<f64> {
-    assert!(
-        !alpha.is_empty(),
-        "a Dirichlet needs at least one parameter"
-    );
+    assert!(!alpha.is_empty(), "a Dirichlet needs at least one parameter");
     let gammas: Vec<Gamma<f64>> = alpha
         .iter()
         .map(|&a| {
-            assert!(
-                a > 0.0 && a.is_finite(),
-                "Dirichlet parameter {a} must be positive and finite"
-            );
+            assert!(a > 0.0 && a.is_finite(), "Dirichlet parameter {a} must be positive and finite");
             Gamma::new(a + 1.0, 1.0).expect("shape a + 1 > 1")
         })
         .collect();
@@ -216,10 +178,7 @@ pub fn dirichlet<R: Rng + ?Sized>(alpha: &[f64], rng: &mut R) -> Vec<f64> {
 /// `[max(0.01, rho - 0.3), rho + 0.15]` from `p`; after [`PERTURB_ATTEMPTS`] draws the one closest to that band
 /// is returned. `rho = 0` returns `p` unchanged. Panics if `rho` is negative or not finite.
 pub fn perturb_row<R: Rng + ?Sized>(p: &[f64], rho: f64, rng: &mut R) -> Vec<f64> {
-    assert!(
-        rho >= 0.0 && rho.is_finite(),
-        "perturbation size rho = {rho} must be finite and non-negative"
-    );
+    assert!(rho >= 0.0 && rho.is_finite(), "perturbation size rho = {rho} must be finite and non-negative");
     if rho == 0.0 {
         return p.to_vec();
     }
@@ -260,7 +219,7 @@ fn rounded_row(p: &[f64]) -> Vec<f64> {
     let imax = argmax(&q);
     let residual = 1.0 - q.iter().sum::<f64>();
     q[imax] += residual;
-    if q.iter().any(|&x| !(x >= 0.0)) {
+    if q.iter().any(|&x| x.is_nan() || x < 0.0) {
         let mut one_hot = vec![0.0; p.len()];
         one_hot[argmax(p)] = 1.0;
         return one_hot;
@@ -288,11 +247,7 @@ fn dense_row(t: &Transitions, s: usize, a: usize) -> Vec<f64> {
 }
 
 fn sparse_entries(row: &[f64]) -> Vec<(usize, f64)> {
-    row.iter()
-        .enumerate()
-        .filter(|(_, &p)| p != 0.0)
-        .map(|(j, &p)| (j, p))
-        .collect()
+    row.iter().enumerate().filter(|(_, &p)| p != 0.0).map(|(j, &p)| (j, p)).collect()
 }
 
 #[cfg(test)]
@@ -307,10 +262,7 @@ mod tests {
         for s in 0..t.n_states() {
             for a in 0..t.n_actions() {
                 let row = dense_row(t, s, a);
-                assert!(
-                    row.iter().all(|&p| p >= 0.0 && p.is_finite()),
-                    "row ({s}, {a}): {row:?}"
-                );
+                assert!(row.iter().all(|&p| p >= 0.0 && p.is_finite()), "row ({s}, {a}): {row:?}");
                 let sum: f64 = row.iter().sum();
                 assert!((sum - 1.0).abs() < 1e-9, "row ({s}, {a}) sums to {sum}");
             }
@@ -320,18 +272,12 @@ mod tests {
     #[test]
     fn generated_mdp_has_the_reference_shape() {
         let m = RandomMdp::generate(50, 4, &mut rng(1));
-        assert_eq!(
-            (m.n_states(), m.n_actions(), m.gamma, m.start),
-            (50, 4, 0.9, 0)
-        );
+        assert_eq!((m.n_states(), m.n_actions(), m.gamma, m.start), (50, 4, 0.9, 0));
         assert!(!m.transitions.is_sparse());
         check_rows(&m.transitions);
         for &r in &m.reward {
             assert!((0.0..=1.0).contains(&r));
-            assert!(
-                (r * 10.0 - (r * 10.0).round()).abs() < 1e-12,
-                "{r} is not on the 0.1 grid"
-            );
+            assert!((r * 10.0 - (r * 10.0).round()).abs() < 1e-12, "{r} is not on the 0.1 grid");
         }
         // Beta(0.45, 0.6) has mean 0.43 and is U-shaped: over 50 states both ends of the grid show up.
         let mean = m.reward.iter().sum::<f64>() / 50.0;
@@ -347,10 +293,7 @@ mod tests {
             }
         }
         // Tiny Dirichlet parameters make rows concentrated: most entries round to zero.
-        let zeros = (0..50)
-            .flat_map(|s| m.row(s, 1))
-            .filter(|&p| p == 0.0)
-            .count();
+        let zeros = (0..50).flat_map(|s| m.row(s, 1)).filter(|&p| p == 0.0).count();
         assert!(zeros > 50 * 50 / 2, "{zeros} zero entries");
         m.to_mdp().validate().unwrap();
     }
@@ -360,27 +303,16 @@ mod tests {
         let a = RandomMdp::from_seed(20, 3, 42);
         assert_eq!(a, RandomMdp::generate(20, 3, &mut rng(42)));
         assert_ne!(a, RandomMdp::from_seed(20, 3, 43));
-        let (d1, d2) = (
-            a.demo_set(3, 0.5, &mut rng(5)),
-            a.demo_set(3, 0.5, &mut rng(5)),
-        );
+        let (d1, d2) = (a.demo_set(3, 0.5, &mut rng(5)), a.demo_set(3, 0.5, &mut rng(5)));
         assert_eq!(d1, d2);
-        assert_eq!(
-            a.test_set(2, 0.3, &mut rng(6)),
-            a.test_set(2, 0.3, &mut rng(6))
-        );
+        assert_eq!(a.test_set(2, 0.3, &mut rng(6)), a.test_set(2, 0.3, &mut rng(6)));
     }
 
     #[test]
     fn dirichlet_never_degenerates() {
         let mut r = rng(9);
         // Parameters far below the reference's 0.022: plain Gamma draws would all underflow.
-        for alpha in [
-            vec![1e-3; 50],
-            vec![1e-6; 5],
-            vec![0.02; 1],
-            vec![500.0, 0.1, 0.1],
-        ] {
+        for alpha in [vec![1e-3; 50], vec![1e-6; 5], vec![0.02; 1], vec![500.0, 0.1, 0.1]] {
             for _ in 0..200 {
                 let x = dirichlet(&alpha, &mut r);
                 assert!(x.iter().all(|&v| v.is_finite() && v >= 0.0));
@@ -428,10 +360,7 @@ mod tests {
                     inside += 1;
                 }
             }
-            assert!(
-                inside >= 98,
-                "rho {rho}: only {inside}/{total} in [{lo}, {hi}]"
-            );
+            assert!(inside >= 98, "rho {rho}: only {inside}/{total} in [{lo}, {hi}]");
         }
         let p = m.row(0, 0);
         assert_eq!(perturb_row(&p, 0.0, &mut r), p);

@@ -10,9 +10,7 @@
 //! Every environment has a stable [`EnvId`]: for a structured set it spells the non-base choices
 //! (`"base"`, `"s3=2,s17=1"`), for a candidate set it is the candidate's name. Demonstrations carry this id.
 
-use edirl_mdp::io::{
-    transitions_from_dense_nested, transitions_from_nested, transitions_to_nested, FileError,
-};
+use edirl_mdp::io::{transitions_from_dense_nested, transitions_from_nested, transitions_to_nested, FileError};
 use edirl_mdp::{MdpError, Transitions};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -70,11 +68,7 @@ pub struct StructuredSet {
 
 impl StructuredSet {
     /// Validate and build. Each state needs at least one choice, each choice one valid row per action.
-    pub fn new(
-        n_states: usize,
-        n_actions: usize,
-        choices: Vec<Vec<StateChoice>>,
-    ) -> Result<Self, EnvSetError> {
+    pub fn new(n_states: usize, n_actions: usize, choices: Vec<Vec<StateChoice>>) -> Result<Self, EnvSetError> {
         if choices.len() != n_states {
             return Err(MdpError::Dimension {
                 field: "choices".into(),
@@ -103,25 +97,16 @@ impl StructuredSet {
                 // Validate the block as a one-state slice of a transition function.
                 let rows: Vec<Vec<(usize, f64)>> = ch.rows.clone();
                 nnz += rows.iter().map(|r| r.len()).sum::<usize>();
-                validate_block(n_states, n_actions, &rows)
-                    .map_err(|e| e.within(&format!("choices[{s}][{c}]")))?;
+                validate_block(n_states, n_actions, &rows).map_err(|e| e.within(&format!("choices[{s}][{c}]")))?;
             }
         }
         let total: usize = choices.iter().map(|c| c.len()).sum();
         let density = nnz as f64 / (total * n_actions * n_states) as f64;
-        Ok(StructuredSet {
-            n_states,
-            n_actions,
-            choices,
-            sparse: density <= edirl_mdp::transitions::DENSE_THRESHOLD,
-        })
+        Ok(StructuredSet { n_states, n_actions, choices, sparse: density <= edirl_mdp::transitions::DENSE_THRESHOLD })
     }
 
     /// A structured set whose state `s` offers the base rows plus the given alternatives.
-    pub fn from_base(
-        base: &Transitions,
-        alternatives: Vec<Vec<StateChoice>>,
-    ) -> Result<Self, EnvSetError> {
+    pub fn from_base(base: &Transitions, alternatives: Vec<Vec<StateChoice>>) -> Result<Self, EnvSetError> {
         let (ns, na) = (base.n_states(), base.n_actions());
         if alternatives.len() != ns {
             return Err(MdpError::Dimension {
@@ -195,10 +180,7 @@ impl StructuredSet {
             if c >= self.choices[s].len() {
                 return Err(EnvSetError::Invalid {
                     field: format!("choice[{s}]"),
-                    message: format!(
-                        "choice {c} out of range (state {s} has {})",
-                        self.choices[s].len()
-                    ),
+                    message: format!("choice {c} out of range (state {s} has {})", self.choices[s].len()),
                 });
             }
         }
@@ -207,12 +189,8 @@ impl StructuredSet {
 
     /// The stable id of a choice vector: `"base"`, or the non-base choices as `s{state}={choice}` joined by commas.
     pub fn id_of(&self, choice: &[usize]) -> EnvId {
-        let parts: Vec<String> = choice
-            .iter()
-            .enumerate()
-            .filter(|(_, &c)| c != 0)
-            .map(|(s, c)| format!("s{s}={c}"))
-            .collect();
+        let parts: Vec<String> =
+            choice.iter().enumerate().filter(|(_, &c)| c != 0).map(|(s, c)| format!("s{s}={c}")).collect();
         if parts.is_empty() {
             EnvId("base".into())
         } else {
@@ -222,10 +200,7 @@ impl StructuredSet {
 
     /// Parse an id produced by [`StructuredSet::id_of`].
     pub fn parse_id(&self, id: &EnvId) -> Result<Vec<usize>, EnvSetError> {
-        let unknown = |why: String| EnvSetError::UnknownId {
-            id: id.0.clone(),
-            why,
-        };
+        let unknown = |why: String| EnvSetError::UnknownId { id: id.0.clone(), why };
         let mut choice = self.base();
         if id.0 == "base" {
             return Ok(choice);
@@ -235,24 +210,13 @@ impl StructuredSet {
                 .strip_prefix('s')
                 .and_then(|p| p.split_once('='))
                 .ok_or_else(|| unknown(format!("`{part}` is not of the form s<state>=<choice>")))?;
-            let s: usize = s
-                .parse()
-                .map_err(|_| unknown(format!("`{part}`: bad state")))?;
-            let c: usize = c
-                .parse()
-                .map_err(|_| unknown(format!("`{part}`: bad choice")))?;
+            let s: usize = s.parse().map_err(|_| unknown(format!("`{part}`: bad state")))?;
+            let c: usize = c.parse().map_err(|_| unknown(format!("`{part}`: bad choice")))?;
             if s >= self.n_states {
-                return Err(unknown(format!(
-                    "state {s} out of range ({} states)",
-                    self.n_states
-                )));
+                return Err(unknown(format!("state {s} out of range ({} states)", self.n_states)));
             }
             if c >= self.choices[s].len() {
-                return Err(unknown(format!(
-                    "state {s} has {} choices, not {}",
-                    self.choices[s].len(),
-                    c + 1
-                )));
+                return Err(unknown(format!("state {s} has {} choices, not {}", self.choices[s].len(), c + 1)));
             }
             choice[s] = c;
         }
@@ -261,18 +225,12 @@ impl StructuredSet {
 
     /// A uniformly random choice vector (domain randomisation over the structured set).
     pub fn random<R: Rng + ?Sized>(&self, rng: &mut R) -> Vec<usize> {
-        self.choices
-            .iter()
-            .map(|c| rng.random_range(0..c.len()))
-            .collect()
+        self.choices.iter().map(|c| rng.random_range(0..c.len())).collect()
     }
 
     /// Every choice vector, in lexicographic order; `None` if there are more than `limit`.
     pub fn enumerate(&self, limit: usize) -> Option<Vec<Vec<usize>>> {
-        let size = self
-            .choices
-            .iter()
-            .try_fold(1usize, |acc, c| acc.checked_mul(c.len()))?;
+        let size = self.choices.iter().try_fold(1usize, |acc, c| acc.checked_mul(c.len()))?;
         if size > limit {
             return None;
         }
@@ -296,22 +254,14 @@ impl StructuredSet {
     }
 }
 
-fn validate_block(
-    n_states: usize,
-    n_actions: usize,
-    rows: &[Vec<(usize, f64)>],
-) -> Result<(), MdpError> {
+fn validate_block(n_states: usize, n_actions: usize, rows: &[Vec<(usize, f64)>]) -> Result<(), MdpError> {
     // Build a 1-state-wide check by validating each row against n_states.
     for (a, row) in rows.iter().enumerate() {
         let mut sum = 0.0;
         for &(j, p) in row {
             let field = format!("transitions[{a}]");
             if j >= n_states {
-                return Err(MdpError::StateOutOfRange {
-                    field,
-                    state: j,
-                    n_states,
-                });
+                return Err(MdpError::StateOutOfRange { field, state: j, n_states });
             }
             if !p.is_finite() {
                 return Err(MdpError::NotFinite { field, value: p });
@@ -322,11 +272,7 @@ fn validate_block(
             sum += p;
         }
         if (sum - 1.0).abs() > edirl_mdp::PROB_TOLERANCE {
-            return Err(MdpError::RowSum {
-                field: format!("transitions[{a}]"),
-                sum,
-                tol: edirl_mdp::PROB_TOLERANCE,
-            });
+            return Err(MdpError::RowSum { field: format!("transitions[{a}]"), sum, tol: edirl_mdp::PROB_TOLERANCE });
         }
     }
     let _ = n_actions;
@@ -350,10 +296,9 @@ pub struct CandidateSet {
 impl CandidateSet {
     /// Validate: at least one candidate, unique ids, equal shapes, `base` in range.
     pub fn new(candidates: Vec<Candidate>, base: usize) -> Result<Self, EnvSetError> {
-        let first = candidates.first().ok_or_else(|| EnvSetError::Invalid {
-            field: "environments".into(),
-            message: "the set is empty".into(),
-        })?;
+        let first = candidates
+            .first()
+            .ok_or_else(|| EnvSetError::Invalid { field: "environments".into(), message: "the set is empty".into() })?;
         let (ns, na) = (first.transitions.n_states(), first.transitions.n_actions());
         let mut seen = HashSet::new();
         for (i, c) in candidates.iter().enumerate() {
@@ -377,10 +322,7 @@ impl CandidateSet {
         if base >= candidates.len() {
             return Err(EnvSetError::Invalid {
                 field: "base".into(),
-                message: format!(
-                    "index {base} out of range ({} environments)",
-                    candidates.len()
-                ),
+                message: format!("index {base} out of range ({} environments)", candidates.len()),
             });
         }
         Ok(CandidateSet { candidates, base })
@@ -447,14 +389,9 @@ impl EnvironmentSet {
     pub fn resolve(&self, id: &EnvId) -> Result<Arc<Transitions>, EnvSetError> {
         match self {
             EnvironmentSet::Structured(s) => Ok(Arc::new(s.compose(&s.parse_id(id)?)?)),
-            EnvironmentSet::Candidates(c) => {
-                c.get(id)
-                    .map(|c| c.transitions.clone())
-                    .ok_or_else(|| EnvSetError::UnknownId {
-                        id: id.0.clone(),
-                        why: format!("not among the {} candidates", c.len()),
-                    })
-            }
+            EnvironmentSet::Candidates(c) => c.get(id).map(|c| c.transitions.clone()).ok_or_else(|| {
+                EnvSetError::UnknownId { id: id.0.clone(), why: format!("not among the {} candidates", c.len()) }
+            }),
         }
     }
 
@@ -496,11 +433,7 @@ pub struct CandidateFile {
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum EnvSetFile {
     /// `choices[s]` lists state `s`'s choices; the first is the base.
-    Structured {
-        n_states: usize,
-        n_actions: usize,
-        choices: Vec<Vec<ChoiceFile>>,
-    },
+    Structured { n_states: usize, n_actions: usize, choices: Vec<Vec<ChoiceFile>> },
     /// `environments` with the id of the base member (default: the first).
     Candidates {
         #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -512,25 +445,12 @@ pub enum EnvSetFile {
 impl EnvSetFile {
     pub fn into_set(self) -> Result<EnvironmentSet, EnvSetError> {
         match self {
-            EnvSetFile::Structured {
-                n_states,
-                n_actions,
-                choices,
-            } => {
+            EnvSetFile::Structured { n_states, n_actions, choices } => {
                 let choices = choices
                     .into_iter()
-                    .map(|cs| {
-                        cs.into_iter()
-                            .map(|c| StateChoice {
-                                label: c.label,
-                                rows: c.transitions,
-                            })
-                            .collect()
-                    })
+                    .map(|cs| cs.into_iter().map(|c| StateChoice { label: c.label, rows: c.transitions }).collect())
                     .collect();
-                Ok(EnvironmentSet::Structured(StructuredSet::new(
-                    n_states, n_actions, choices,
-                )?))
+                Ok(EnvironmentSet::Structured(StructuredSet::new(n_states, n_actions, choices)?))
             }
             EnvSetFile::Candidates { base, environments } => {
                 let mut cands = Vec::with_capacity(environments.len());
@@ -549,28 +469,20 @@ impl EnvSetFile {
                         }
                         _ => Err(MdpError::Invalid {
                             field: String::new(),
-                            message: "give exactly one of `transitions` and `dense_transitions`"
-                                .into(),
+                            message: "give exactly one of `transitions` and `dense_transitions`".into(),
                         }),
                     }
                     .map_err(|err| err.within(&field))?;
-                    cands.push(Candidate {
-                        id: EnvId(e.id),
-                        transitions: Arc::new(t),
-                    });
+                    cands.push(Candidate { id: EnvId(e.id), transitions: Arc::new(t) });
                 }
                 let base_idx = match base {
                     None => 0,
-                    Some(b) => cands.iter().position(|c| c.id.0 == b).ok_or_else(|| {
-                        EnvSetError::Invalid {
-                            field: "base".into(),
-                            message: format!("no environment has id `{b}`"),
-                        }
+                    Some(b) => cands.iter().position(|c| c.id.0 == b).ok_or_else(|| EnvSetError::Invalid {
+                        field: "base".into(),
+                        message: format!("no environment has id `{b}`"),
                     })?,
                 };
-                Ok(EnvironmentSet::Candidates(CandidateSet::new(
-                    cands, base_idx,
-                )?))
+                Ok(EnvironmentSet::Candidates(CandidateSet::new(cands, base_idx)?))
             }
         }
     }
@@ -584,12 +496,7 @@ impl EnvSetFile {
                     .choices
                     .iter()
                     .map(|cs| {
-                        cs.iter()
-                            .map(|c| ChoiceFile {
-                                label: c.label.clone(),
-                                transitions: c.rows.clone(),
-                            })
-                            .collect()
+                        cs.iter().map(|c| ChoiceFile { label: c.label.clone(), transitions: c.rows.clone() }).collect()
                     })
                     .collect(),
             },
@@ -631,14 +538,8 @@ mod tests {
         StructuredSet::from_base(
             &base,
             vec![
-                vec![StateChoice {
-                    label: None,
-                    rows: vec![vec![(1, 1.0)]],
-                }],
-                vec![StateChoice {
-                    label: None,
-                    rows: vec![vec![(0, 1.0)]],
-                }],
+                vec![StateChoice { label: None, rows: vec![vec![(1, 1.0)]] }],
+                vec![StateChoice { label: None, rows: vec![vec![(0, 1.0)]] }],
             ],
         )
         .unwrap()
@@ -669,10 +570,7 @@ mod tests {
     #[test]
     fn candidate_set_checks() {
         let t = Arc::new(Transitions::deterministic(2, 1, &[0, 1]).unwrap());
-        let c = |id: &str| Candidate {
-            id: EnvId(id.into()),
-            transitions: t.clone(),
-        };
+        let c = |id: &str| Candidate { id: EnvId(id.into()), transitions: t.clone() };
         assert!(CandidateSet::new(vec![c("a"), c("a")], 0).is_err());
         assert!(CandidateSet::new(vec![], 0).is_err());
         let set = CandidateSet::new(vec![c("a"), c("b"), c("c")], 1).unwrap();
@@ -696,18 +594,13 @@ mod tests {
             "choices": [[{"transitions": [[[0, 1.0]]]}], [{"transitions": [[[1, 0.7]]]}]]}"#;
         std::fs::write(&p, bad).unwrap();
         let e = load_env_set(&p).unwrap_err().to_string();
-        assert!(
-            e.contains("set.json: choices[1][0].transitions[0]: probabilities sum to 0.7"),
-            "{e}"
-        );
-        let bad = r#"{"kind": "candidates", "base": "q", "environments": [{"id": "a", "transitions": [[[[0, 1.0]]]]}]}"#;
+        assert!(e.contains("set.json: choices[1][0].transitions[0]: probabilities sum to 0.7"), "{e}");
+        let bad =
+            r#"{"kind": "candidates", "base": "q", "environments": [{"id": "a", "transitions": [[[[0, 1.0]]]]}]}"#;
         std::fs::write(&p, bad).unwrap();
         let e = load_env_set(&p).unwrap_err().to_string();
         assert!(e.contains("base") && e.contains("`q`"), "{e}");
         std::fs::write(&p, r#"{"kind": "other"}"#).unwrap();
-        assert!(load_env_set(&p)
-            .unwrap_err()
-            .to_string()
-            .contains("set.json"));
+        assert!(load_env_set(&p).unwrap_err().to_string().contains("set.json"));
     }
 }

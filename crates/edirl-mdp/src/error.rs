@@ -5,11 +5,7 @@ use thiserror::Error;
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum MdpError {
     #[error("{field}: expected {expected}, found {found}")]
-    Dimension {
-        field: String,
-        expected: String,
-        found: String,
-    },
+    Dimension { field: String, expected: String, found: String },
     #[error("{field}: {value} is not a finite number")]
     NotFinite { field: String, value: f64 },
     #[error("{field}: probability {value} is negative")]
@@ -17,17 +13,9 @@ pub enum MdpError {
     #[error("{field}: probabilities sum to {sum}, not 1 (tolerance {tol:e})")]
     RowSum { field: String, sum: f64, tol: f64 },
     #[error("{field}: state {state} is out of range (the MDP has {n_states} states)")]
-    StateOutOfRange {
-        field: String,
-        state: usize,
-        n_states: usize,
-    },
+    StateOutOfRange { field: String, state: usize, n_states: usize },
     #[error("{field}: action {action} is out of range (the MDP has {n_actions} actions)")]
-    ActionOutOfRange {
-        field: String,
-        action: usize,
-        n_actions: usize,
-    },
+    ActionOutOfRange { field: String, action: usize, n_actions: usize },
     #[error("{field}: discount {value} must lie in [0, 1)")]
     Discount { field: String, value: f64 },
     #[error("{field}: {message}")]
@@ -45,54 +33,18 @@ impl MdpError {
             }
         };
         match self {
-            MdpError::Dimension {
-                field,
-                expected,
-                found,
-            } => MdpError::Dimension {
-                field: p(field),
-                expected,
-                found,
-            },
-            MdpError::NotFinite { field, value } => MdpError::NotFinite {
-                field: p(field),
-                value,
-            },
-            MdpError::Negative { field, value } => MdpError::Negative {
-                field: p(field),
-                value,
-            },
-            MdpError::RowSum { field, sum, tol } => MdpError::RowSum {
-                field: p(field),
-                sum,
-                tol,
-            },
-            MdpError::StateOutOfRange {
-                field,
-                state,
-                n_states,
-            } => MdpError::StateOutOfRange {
-                field: p(field),
-                state,
-                n_states,
-            },
-            MdpError::ActionOutOfRange {
-                field,
-                action,
-                n_actions,
-            } => MdpError::ActionOutOfRange {
-                field: p(field),
-                action,
-                n_actions,
-            },
-            MdpError::Discount { field, value } => MdpError::Discount {
-                field: p(field),
-                value,
-            },
-            MdpError::Invalid { field, message } => MdpError::Invalid {
-                field: p(field),
-                message,
-            },
+            MdpError::Dimension { field, expected, found } => MdpError::Dimension { field: p(field), expected, found },
+            MdpError::NotFinite { field, value } => MdpError::NotFinite { field: p(field), value },
+            MdpError::Negative { field, value } => MdpError::Negative { field: p(field), value },
+            MdpError::RowSum { field, sum, tol } => MdpError::RowSum { field: p(field), sum, tol },
+            MdpError::StateOutOfRange { field, state, n_states } => {
+                MdpError::StateOutOfRange { field: p(field), state, n_states }
+            }
+            MdpError::ActionOutOfRange { field, action, n_actions } => {
+                MdpError::ActionOutOfRange { field: p(field), action, n_actions }
+            }
+            MdpError::Discount { field, value } => MdpError::Discount { field: p(field), value },
+            MdpError::Invalid { field, message } => MdpError::Invalid { field: p(field), message },
         }
     }
 }
@@ -101,10 +53,7 @@ impl MdpError {
 pub fn check_finite(field: &str, values: &[f64]) -> Result<(), MdpError> {
     for (i, &v) in values.iter().enumerate() {
         if !v.is_finite() {
-            return Err(MdpError::NotFinite {
-                field: format!("{field}[{i}]"),
-                value: v,
-            });
+            return Err(MdpError::NotFinite { field: format!("{field}[{i}]"), value: v });
         }
     }
     Ok(())
@@ -115,19 +64,12 @@ pub fn check_distribution(field: &str, p: &[f64], tol: f64) -> Result<(), MdpErr
     check_finite(field, p)?;
     for (i, &v) in p.iter().enumerate() {
         if v < 0.0 {
-            return Err(MdpError::Negative {
-                field: format!("{field}[{i}]"),
-                value: v,
-            });
+            return Err(MdpError::Negative { field: format!("{field}[{i}]"), value: v });
         }
     }
     let sum: f64 = p.iter().sum();
     if (sum - 1.0).abs() > tol {
-        return Err(MdpError::RowSum {
-            field: field.to_string(),
-            sum,
-            tol,
-        });
+        return Err(MdpError::RowSum { field: field.to_string(), sum, tol });
     }
     Ok(())
 }

@@ -31,10 +31,7 @@ impl FileError {
     pub fn new(path: impl AsRef<Path>, message: impl fmt::Display) -> Self {
         // Keep it to one line whatever the message.
         let message = message.to_string().replace('\n', " ");
-        FileError {
-            path: path.as_ref().to_path_buf(),
-            message,
-        }
+        FileError { path: path.as_ref().to_path_buf(), message }
     }
 }
 
@@ -69,15 +66,11 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), FileError> {
         Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
         _ => PathBuf::from("."),
     };
-    std::fs::create_dir_all(&dir)
-        .map_err(|e| FileError::new(&dir, format!("cannot create folder: {e}")))?;
-    let mut tmp = tempfile::NamedTempFile::new_in(&dir)
-        .map_err(|e| FileError::new(path, format!("cannot write: {e}")))?;
-    tmp.write_all(bytes)
-        .and_then(|_| tmp.as_file().sync_all())
-        .map_err(|e| FileError::new(path, e))?;
-    tmp.persist(path)
-        .map_err(|e| FileError::new(path, format!("cannot write: {e}")))?;
+    std::fs::create_dir_all(&dir).map_err(|e| FileError::new(&dir, format!("cannot create folder: {e}")))?;
+    let mut tmp =
+        tempfile::NamedTempFile::new_in(&dir).map_err(|e| FileError::new(path, format!("cannot write: {e}")))?;
+    tmp.write_all(bytes).and_then(|_| tmp.as_file().sync_all()).map_err(|e| FileError::new(path, e))?;
+    tmp.persist(path).map_err(|e| FileError::new(path, format!("cannot write: {e}")))?;
     Ok(())
 }
 
@@ -172,20 +165,14 @@ pub fn transitions_from_dense_nested(
         }
     }
     Transitions::dense(n_states, n_actions, probs).map_err(|e| match e {
-        MdpError::RowSum { field, sum, tol } => MdpError::RowSum {
-            field: format!("dense_{field}"),
-            sum,
-            tol,
-        },
+        MdpError::RowSum { field, sum, tol } => MdpError::RowSum { field: format!("dense_{field}"), sum, tol },
         other => other,
     })
 }
 
 /// Nested `[s][a] -> [(s', p)]` lists of a transition function (the sparse file form).
 pub fn transitions_to_nested(t: &Transitions) -> Vec<Vec<Vec<(usize, f64)>>> {
-    (0..t.n_states())
-        .map(|s| (0..t.n_actions()).map(|a| t.row(s, a).entries()).collect())
-        .collect()
+    (0..t.n_states()).map(|s| (0..t.n_actions()).map(|a| t.row(s, a).entries()).collect()).collect()
 }
 
 impl MdpFile {
@@ -211,10 +198,7 @@ impl MdpFile {
         let reward = match self.reward {
             Some(r) => r,
             None if reward_required => {
-                return Err(MdpError::Invalid {
-                    field: "reward".into(),
-                    message: "missing".into(),
-                })
+                return Err(MdpError::Invalid { field: "reward".into(), message: "missing".into() })
             }
             None => vec![0.0; ns],
         };
@@ -227,13 +211,7 @@ impl MdpFile {
             }
             (Some(p), None) => p,
             (None, Some(s)) if s < ns => point_mass(ns, s),
-            (None, Some(s)) => {
-                return Err(MdpError::StateOutOfRange {
-                    field: "start".into(),
-                    state: s,
-                    n_states: ns,
-                })
-            }
+            (None, Some(s)) => return Err(MdpError::StateOutOfRange { field: "start".into(), state: s, n_states: ns }),
             (None, None) => point_mass(ns, 0),
         };
         Mdp::new(t, reward, self.gamma, initial)
@@ -276,15 +254,13 @@ impl MdpFile {
 /// Load an MDP from a JSON file; see [`MdpFile`].
 pub fn load_mdp(path: &Path, reward_required: bool) -> Result<Mdp, FileError> {
     let f: MdpFile = read_json(path)?;
-    f.into_mdp(reward_required)
-        .map_err(|e| FileError::new(path, e))
+    f.into_mdp(reward_required).map_err(|e| FileError::new(path, e))
 }
 
 /// Parse an MDP from JSON text (the `path` is only used in messages).
 pub fn parse_mdp(path: &Path, text: &str, reward_required: bool) -> Result<Mdp, FileError> {
     let f: MdpFile = parse_json(path, text)?;
-    f.into_mdp(reward_required)
-        .map_err(|e| FileError::new(path, e))
+    f.into_mdp(reward_required).map_err(|e| FileError::new(path, e))
 }
 
 #[cfg(test)]
@@ -295,9 +271,7 @@ mod tests {
         "transitions": [[[[0, 1.0]], [[1, 1.0]]], [[[1, 1.0]], [[0, 0.5], [1, 0.5]]]]}"#;
 
     fn err(text: &str) -> String {
-        parse_mdp(Path::new("m.json"), text, true)
-            .unwrap_err()
-            .to_string()
+        parse_mdp(Path::new("m.json"), text, true).unwrap_err().to_string()
     }
 
     #[test]
@@ -313,15 +287,9 @@ mod tests {
     #[test]
     fn bad_inputs_name_file_and_field() {
         let e = err(&GOOD.replace("[[0, 0.5], [1, 0.5]]", "[[0, 0.5], [1, 0.4]]"));
-        assert!(
-            e.starts_with("m.json: transitions[1][1]: probabilities sum to 0.9"),
-            "{e}"
-        );
+        assert!(e.starts_with("m.json: transitions[1][1]: probabilities sum to 0.9"), "{e}");
         let e = err(&GOOD.replace("[[1, 1.0]], [[0, 0.5]", "[[7, 1.0]], [[0, 0.5]"));
-        assert!(
-            e.contains("transitions[1][0]") && e.contains("state 7 is out of range"),
-            "{e}"
-        );
+        assert!(e.contains("transitions[1][0]") && e.contains("state 7 is out of range"), "{e}");
         let e = err(&GOOD.replace("\"gamma\": 0.9", "\"gamma\": 1.0"));
         assert!(e.contains("gamma"), "{e}");
         let e = err(&GOOD.replace("[0, 1]", "[0, \"x\"]"));
@@ -344,12 +312,7 @@ mod tests {
             "dense_transitions": [[[0.5, 0.5]], [[0.0, 1.0]]]}"#;
         let m = parse_mdp(Path::new("d.json"), text, true).unwrap();
         assert!(!m.transitions.is_sparse());
-        let e = parse_mdp(
-            Path::new("d.json"),
-            &text.replace("[[0.0, 1.0]]", "[[0.1, 1.0]]"),
-            true,
-        )
-        .unwrap_err();
+        let e = parse_mdp(Path::new("d.json"), &text.replace("[[0.0, 1.0]]", "[[0.1, 1.0]]"), true).unwrap_err();
         assert!(e.to_string().contains("dense_transitions[1][0]"), "{e}");
     }
 

@@ -17,18 +17,8 @@ pub struct Mdp {
 
 impl Mdp {
     /// Assemble and validate an MDP.
-    pub fn new(
-        transitions: Transitions,
-        reward: Vec<f64>,
-        gamma: f64,
-        initial: Vec<f64>,
-    ) -> Result<Self, MdpError> {
-        let m = Mdp {
-            transitions,
-            reward,
-            gamma,
-            initial,
-        };
+    pub fn new(transitions: Transitions, reward: Vec<f64>, gamma: f64, initial: Vec<f64>) -> Result<Self, MdpError> {
+        let m = Mdp { transitions, reward, gamma, initial };
         m.validate()?;
         Ok(m)
     }
@@ -62,10 +52,7 @@ impl Mdp {
 /// A discount must lie in `[0, 1)`.
 pub fn check_discount(gamma: f64) -> Result<(), MdpError> {
     if !(0.0..1.0).contains(&gamma) {
-        return Err(MdpError::Discount {
-            field: "gamma".into(),
-            value: gamma,
-        });
+        return Err(MdpError::Discount { field: "gamma".into(), value: gamma });
     }
     Ok(())
 }

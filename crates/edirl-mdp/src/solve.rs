@@ -15,19 +15,13 @@ pub struct ViOptions {
 
 impl Default for ViOptions {
     fn default() -> Self {
-        ViOptions {
-            tol: 1e-8,
-            max_sweeps: 100_000,
-        }
+        ViOptions { tol: 1e-8, max_sweeps: 100_000 }
     }
 }
 
 impl ViOptions {
     pub fn with_tol(tol: f64) -> Self {
-        ViOptions {
-            tol,
-            ..Default::default()
-        }
+        ViOptions { tol, ..Default::default() }
     }
 }
 
@@ -45,31 +39,18 @@ pub struct ViStats {
 /// Gauss-Seidel order: a state's new value is used by the states after it in the same sweep, which is a
 /// `gamma`-contraction in the sup norm like the textbook (Jacobi) update but converges in fewer sweeps.
 /// Cost per sweep: O(nnz(T)).
-pub fn value_iteration(
-    t: &Transitions,
-    reward: &[f64],
-    gamma: f64,
-    opts: ViOptions,
-    v: &mut [f64],
-) -> ViStats {
+pub fn value_iteration(t: &Transitions, reward: &[f64], gamma: f64, opts: ViOptions, v: &mut [f64]) -> ViStats {
     let ns = t.n_states();
     let na = t.n_actions();
     assert_eq!(reward.len(), ns, "reward length");
     assert_eq!(v.len(), ns, "value length");
-    let mut stats = ViStats {
-        sweeps: 0,
-        last_change: f64::INFINITY,
-        converged: false,
-    };
+    let mut stats = ViStats { sweeps: 0, last_change: f64::INFINITY, converged: false };
     while stats.sweeps < opts.max_sweeps {
         let change = match t {
             Transitions::Dense { probs, .. } => sweep_dense(probs, ns, na, reward, gamma, v),
-            Transitions::Sparse {
-                row_ptr,
-                cols,
-                probs,
-                ..
-            } => sweep_sparse(row_ptr, cols, probs, ns, na, reward, gamma, v),
+            Transitions::Sparse { row_ptr, cols, probs, .. } => {
+                sweep_sparse(row_ptr, cols, probs, ns, na, reward, gamma, v)
+            }
         };
         stats.sweeps += 1;
         stats.last_change = change;
@@ -85,26 +66,14 @@ pub fn value_iteration(
 }
 
 /// Value iteration from `V = 0`; returns the values and the statistics.
-pub fn value_iteration_counted(
-    t: &Transitions,
-    reward: &[f64],
-    gamma: f64,
-    opts: ViOptions,
-) -> (Vec<f64>, ViStats) {
+pub fn value_iteration_counted(t: &Transitions, reward: &[f64], gamma: f64, opts: ViOptions) -> (Vec<f64>, ViStats) {
     let mut v = vec![0.0; t.n_states()];
     let st = value_iteration(t, reward, gamma, opts, &mut v);
     (v, st)
 }
 
 #[inline]
-fn sweep_dense(
-    probs: &[f64],
-    ns: usize,
-    na: usize,
-    reward: &[f64],
-    gamma: f64,
-    v: &mut [f64],
-) -> f64 {
+fn sweep_dense(probs: &[f64], ns: usize, na: usize, reward: &[f64], gamma: f64, v: &mut [f64]) -> f64 {
     let mut change = 0.0f64;
     for s in 0..ns {
         let base = s * na * ns;
@@ -181,17 +150,9 @@ pub fn greedy_policy(q: &[f64], n_actions: usize) -> Vec<usize> {
 /// Log-probabilities of the Boltzmann (softmax) policy `pi(a|s) ∝ exp(beta * Q(s, a))`, computed stably.
 pub fn log_boltzmann_policy(q: &[f64], n_actions: usize, beta: f64) -> Vec<f64> {
     let mut out = vec![0.0; q.len()];
-    for (row, o) in q
-        .chunks_exact(n_actions)
-        .zip(out.chunks_exact_mut(n_actions))
-    {
+    for (row, o) in q.chunks_exact(n_actions).zip(out.chunks_exact_mut(n_actions)) {
         let m = row.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
-        let lse = m * beta
-            + row
-                .iter()
-                .map(|&x| (beta * (x - m)).exp())
-                .sum::<f64>()
-                .ln();
+        let lse = m * beta + row.iter().map(|&x| (beta * (x - m)).exp()).sum::<f64>().ln();
         for (oi, &x) in o.iter_mut().zip(row) {
             *oi = beta * x - lse;
         }
@@ -201,10 +162,7 @@ pub fn log_boltzmann_policy(q: &[f64], n_actions: usize, beta: f64) -> Vec<f64> 
 
 /// Probabilities of the Boltzmann policy with inverse temperature `beta`.
 pub fn boltzmann_policy(q: &[f64], n_actions: usize, beta: f64) -> Vec<f64> {
-    log_boltzmann_policy(q, n_actions, beta)
-        .into_iter()
-        .map(f64::exp)
-        .collect()
+    log_boltzmann_policy(q, n_actions, beta).into_iter().map(f64::exp).collect()
 }
 
 /// A policy: deterministic (one action per state) or stochastic (`[s * A + a]` probabilities).
@@ -218,10 +176,9 @@ impl Policy {
     fn weights(&self, s: usize) -> Vec<(usize, f64)> {
         match self {
             Policy::Deterministic(a) => vec![(a[s], 1.0)],
-            Policy::Stochastic { n_actions, probs } => (0..*n_actions)
-                .map(|a| (a, probs[s * n_actions + a]))
-                .filter(|e| e.1 != 0.0)
-                .collect(),
+            Policy::Stochastic { n_actions, probs } => {
+                (0..*n_actions).map(|a| (a, probs[s * n_actions + a])).filter(|e| e.1 != 0.0).collect()
+            }
         }
     }
 }
@@ -254,11 +211,7 @@ pub fn policy_evaluation(
                 });
             }
             if let Some((s, &bad)) = a.iter().enumerate().find(|(_, &x)| x >= na) {
-                return Err(MdpError::ActionOutOfRange {
-                    field: format!("policy[{s}]"),
-                    action: bad,
-                    n_actions: na,
-                });
+                return Err(MdpError::ActionOutOfRange { field: format!("policy[{s}]"), action: bad, n_actions: na });
             }
         }
         Policy::Stochastic { n_actions, probs } => {
@@ -270,11 +223,7 @@ pub fn policy_evaluation(
                 });
             }
             for s in 0..ns {
-                crate::error::check_distribution(
-                    &format!("policy[{s}]"),
-                    &probs[s * na..(s + 1) * na],
-                    1e-6,
-                )?;
+                crate::error::check_distribution(&format!("policy[{s}]"), &probs[s * na..(s + 1) * na], 1e-6)?;
             }
         }
     }
@@ -301,10 +250,7 @@ pub fn policy_evaluation(
             for _ in 0..opts.max_sweeps {
                 let mut change = 0.0f64;
                 for s in 0..ns {
-                    let e: f64 = weights[s]
-                        .iter()
-                        .map(|&(a, w)| w * t.expect(s, a, &v))
-                        .sum();
+                    let e: f64 = weights[s].iter().map(|&(a, w)| w * t.expect(s, a, &v)).sum();
                     let nv = reward[s] + gamma * e;
                     change = change.max((nv - v[s]).abs());
                     v[s] = nv;
@@ -337,12 +283,7 @@ pub fn solve(t: &Transitions, reward: &[f64], gamma: f64, opts: ViOptions) -> So
     let (values, stats) = value_iteration_counted(t, reward, gamma, opts);
     let q = q_values(t, reward, gamma, &values);
     let policy = greedy_policy(&q, t.n_actions());
-    Solution {
-        values,
-        q,
-        policy,
-        stats,
-    }
+    Solution { values, q, policy, stats }
 }
 
 #[cfg(test)]
@@ -377,23 +318,14 @@ mod tests {
         let t = Transitions::sparse(2, 1, vec![vec![(0, 0.5), (1, 0.5)], vec![(1, 1.0)]]).unwrap();
         let sol = solve(&t, &[1.0, 0.0], 0.9, ViOptions::with_tol(1e-13));
         assert!((sol.values[0] - 1.0 / 0.55).abs() < 1e-10);
-        let exact = policy_evaluation(
-            &t,
-            &[1.0, 0.0],
-            0.9,
-            &Policy::Deterministic(vec![0, 0]),
-            EvalMethod::Exact,
-        )
-        .unwrap();
+        let exact =
+            policy_evaluation(&t, &[1.0, 0.0], 0.9, &Policy::Deterministic(vec![0, 0]), EvalMethod::Exact).unwrap();
         assert!((exact[0] - 1.0 / 0.55).abs() < 1e-12);
     }
 
     #[test]
     fn ties_go_to_lowest_action() {
-        assert_eq!(
-            greedy_policy(&[1.0, 1.0, 0.0, 2.0, 2.0 + 1e-13, 1.0], 3),
-            vec![0, 0]
-        );
+        assert_eq!(greedy_policy(&[1.0, 1.0, 0.0, 2.0, 2.0 + 1e-13, 1.0], 3), vec![0, 0]);
     }
 
     #[test]
@@ -422,16 +354,7 @@ mod tests {
     fn max_sweeps_reports_non_convergence() {
         let t = two_state();
         let mut v = vec![0.0; 2];
-        let st = value_iteration(
-            &t,
-            &[0.0, 1.0],
-            0.99,
-            ViOptions {
-                tol: 1e-12,
-                max_sweeps: 3,
-            },
-            &mut v,
-        );
+        let st = value_iteration(&t, &[0.0, 1.0], 0.99, ViOptions { tol: 1e-12, max_sweeps: 3 }, &mut v);
         assert!(!st.converged);
         assert_eq!(st.sweeps, 3);
     }

@@ -18,19 +18,9 @@ pub const DENSE_THRESHOLD: f64 = 0.25;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Transitions {
     /// All `S * A * S` probabilities, row-major (`[(s * A + a) * S + s']`).
-    Dense {
-        n_states: usize,
-        n_actions: usize,
-        probs: Vec<f64>,
-    },
+    Dense { n_states: usize, n_actions: usize, probs: Vec<f64> },
     /// Compressed sparse rows: row `r = s * A + a` owns `cols[row_ptr[r]..row_ptr[r + 1]]`.
-    Sparse {
-        n_states: usize,
-        n_actions: usize,
-        row_ptr: Vec<u32>,
-        cols: Vec<u32>,
-        probs: Vec<f64>,
-    },
+    Sparse { n_states: usize, n_actions: usize, row_ptr: Vec<u32>, cols: Vec<u32>, probs: Vec<f64> },
 }
 
 /// One row `T(. | s, a)` of a transition function.
@@ -53,12 +43,7 @@ impl Row<'_> {
     /// The non-zero entries `(s', probability)`.
     pub fn entries(&self) -> Vec<(usize, f64)> {
         match *self {
-            Row::Dense(p) => p
-                .iter()
-                .enumerate()
-                .filter(|(_, &x)| x != 0.0)
-                .map(|(i, &x)| (i, x))
-                .collect(),
+            Row::Dense(p) => p.iter().enumerate().filter(|(_, &x)| x != 0.0).map(|(i, &x)| (i, x)).collect(),
             Row::Sparse(c, p) => c.iter().zip(p).map(|(&i, &x)| (i as usize, x)).collect(),
         }
     }
@@ -100,41 +85,22 @@ fn row_field(n_actions: usize, r: usize) -> String {
     format!("transitions[{}][{}]", r / n_actions, r % n_actions)
 }
 
-fn check_row(
-    field: &str,
-    n_states: usize,
-    entries: &[(usize, f64)],
-    tol: f64,
-) -> Result<(), MdpError> {
+fn check_row(field: &str, n_states: usize, entries: &[(usize, f64)], tol: f64) -> Result<(), MdpError> {
     let mut sum = 0.0;
     for &(j, p) in entries {
         if j >= n_states {
-            return Err(MdpError::StateOutOfRange {
-                field: field.to_string(),
-                state: j,
-                n_states,
-            });
+            return Err(MdpError::StateOutOfRange { field: field.to_string(), state: j, n_states });
         }
         if !p.is_finite() {
-            return Err(MdpError::NotFinite {
-                field: format!("{field}[{j}]"),
-                value: p,
-            });
+            return Err(MdpError::NotFinite { field: format!("{field}[{j}]"), value: p });
         }
         if p < 0.0 {
-            return Err(MdpError::Negative {
-                field: format!("{field}[{j}]"),
-                value: p,
-            });
+            return Err(MdpError::Negative { field: format!("{field}[{j}]"), value: p });
         }
         sum += p;
     }
     if (sum - 1.0).abs() > tol {
-        return Err(MdpError::RowSum {
-            field: field.to_string(),
-            sum,
-            tol,
-        });
+        return Err(MdpError::RowSum { field: field.to_string(), sum, tol });
     }
     Ok(())
 }
@@ -155,22 +121,14 @@ impl Transitions {
                 found: probs.len().to_string(),
             });
         }
-        let t = Transitions::Dense {
-            n_states,
-            n_actions,
-            probs,
-        };
+        let t = Transitions::Dense { n_states, n_actions, probs };
         t.validate(PROB_TOLERANCE)?;
         Ok(t)
     }
 
     /// A sparse transition function from rows `r = s * A + a` of `(s', probability)` pairs, validated.
     /// Duplicate successors are summed; explicit zeros are dropped.
-    pub fn sparse(
-        n_states: usize,
-        n_actions: usize,
-        rows: Vec<Vec<(usize, f64)>>,
-    ) -> Result<Self, MdpError> {
+    pub fn sparse(n_states: usize, n_actions: usize, rows: Vec<Vec<(usize, f64)>>) -> Result<Self, MdpError> {
         Self::check_rows(n_states, n_actions, &rows)?;
         let mut row_ptr = Vec::with_capacity(rows.len() + 1);
         let mut cols = Vec::new();
@@ -192,26 +150,13 @@ impl Transitions {
             }
             row_ptr.push(cols.len() as u32);
         }
-        Ok(Transitions::Sparse {
-            n_states,
-            n_actions,
-            row_ptr,
-            cols,
-            probs,
-        })
+        Ok(Transitions::Sparse { n_states, n_actions, row_ptr, cols, probs })
     }
 
     /// Build from rows, storing densely when more than [`DENSE_THRESHOLD`] of the entries are non-zero.
-    pub fn from_rows(
-        n_states: usize,
-        n_actions: usize,
-        rows: Vec<Vec<(usize, f64)>>,
-    ) -> Result<Self, MdpError> {
+    pub fn from_rows(n_states: usize, n_actions: usize, rows: Vec<Vec<(usize, f64)>>) -> Result<Self, MdpError> {
         Self::check_rows(n_states, n_actions, &rows)?;
-        let nnz: usize = rows
-            .iter()
-            .map(|r| r.iter().filter(|e| e.1 != 0.0).count())
-            .sum();
+        let nnz: usize = rows.iter().map(|r| r.iter().filter(|e| e.1 != 0.0).count()).sum();
         let density = nnz as f64 / (n_states * n_actions * n_states) as f64;
         if density > DENSE_THRESHOLD {
             let mut probs = vec![0.0; n_states * n_actions * n_states];
@@ -220,21 +165,13 @@ impl Transitions {
                     probs[r * n_states + j] += p;
                 }
             }
-            Ok(Transitions::Dense {
-                n_states,
-                n_actions,
-                probs,
-            })
+            Ok(Transitions::Dense { n_states, n_actions, probs })
         } else {
             Self::sparse(n_states, n_actions, rows)
         }
     }
 
-    fn check_rows(
-        n_states: usize,
-        n_actions: usize,
-        rows: &[Vec<(usize, f64)>],
-    ) -> Result<(), MdpError> {
+    fn check_rows(n_states: usize, n_actions: usize, rows: &[Vec<(usize, f64)>]) -> Result<(), MdpError> {
         if n_states == 0 || n_actions == 0 {
             return Err(MdpError::Invalid {
                 field: "transitions".into(),
@@ -255,16 +192,8 @@ impl Transitions {
     }
 
     /// A deterministic transition function: `next[s * A + a]` is the successor of `(s, a)`.
-    pub fn deterministic(
-        n_states: usize,
-        n_actions: usize,
-        next: &[usize],
-    ) -> Result<Self, MdpError> {
-        Self::sparse(
-            n_states,
-            n_actions,
-            next.iter().map(|&j| vec![(j, 1.0)]).collect(),
-        )
+    pub fn deterministic(n_states: usize, n_actions: usize, next: &[usize]) -> Result<Self, MdpError> {
+        Self::sparse(n_states, n_actions, next.iter().map(|&j| vec![(j, 1.0)]).collect())
     }
 
     pub fn n_states(&self) -> usize {
@@ -275,9 +204,7 @@ impl Transitions {
 
     pub fn n_actions(&self) -> usize {
         match self {
-            Transitions::Dense { n_actions, .. } | Transitions::Sparse { n_actions, .. } => {
-                *n_actions
-            }
+            Transitions::Dense { n_actions, .. } | Transitions::Sparse { n_actions, .. } => *n_actions,
         }
     }
 
@@ -297,21 +224,11 @@ impl Transitions {
     #[inline]
     pub fn row(&self, s: usize, a: usize) -> Row<'_> {
         match self {
-            Transitions::Dense {
-                n_states,
-                n_actions,
-                probs,
-            } => {
+            Transitions::Dense { n_states, n_actions, probs } => {
                 let r = s * n_actions + a;
                 Row::Dense(&probs[r * n_states..(r + 1) * n_states])
             }
-            Transitions::Sparse {
-                n_actions,
-                row_ptr,
-                cols,
-                probs,
-                ..
-            } => {
+            Transitions::Sparse { n_actions, row_ptr, cols, probs, .. } => {
                 let r = s * n_actions + a;
                 let (lo, hi) = (row_ptr[r] as usize, row_ptr[r + 1] as usize);
                 Row::Sparse(&cols[lo..hi], &probs[lo..hi])
@@ -342,9 +259,7 @@ impl Transitions {
     /// All rows as `(s', probability)` lists, indexed by `s * A + a`.
     pub fn to_rows(&self) -> Vec<Vec<(usize, f64)>> {
         let (ns, na) = (self.n_states(), self.n_actions());
-        (0..ns * na)
-            .map(|r| self.row(r / na, r % na).entries())
-            .collect()
+        (0..ns * na).map(|r| self.row(r / na, r % na).entries()).collect()
     }
 
     /// Validate every row: successors in range, probabilities finite, non-negative and summing to 1 within `tol`.
@@ -355,12 +270,7 @@ impl Transitions {
         }
         for s in 0..ns {
             for a in 0..na {
-                check_row(
-                    &row_field(na, s * na + a),
-                    ns,
-                    &self.row(s, a).entries(),
-                    tol,
-                )?;
+                check_row(&row_field(na, s * na + a), ns, &self.row(s, a).entries(), tol)?;
             }
         }
         Ok(())
@@ -409,12 +319,7 @@ mod tests {
 
     #[test]
     fn sparse_and_dense_agree() {
-        let rows = vec![
-            vec![(0, 0.5), (1, 0.5)],
-            vec![(1, 1.0)],
-            vec![(0, 1.0)],
-            vec![(0, 0.25), (1, 0.75)],
-        ];
+        let rows = vec![vec![(0, 0.5), (1, 0.5)], vec![(1, 1.0)], vec![(0, 1.0)], vec![(0, 0.25), (1, 0.75)]];
         let s = Transitions::sparse(2, 2, rows.clone()).unwrap();
         let mut probs = vec![0.0; 8];
         for (r, row) in rows.iter().enumerate() {
@@ -440,8 +345,7 @@ mod tests {
         assert!(e.to_string().starts_with("transitions[0][0]"), "{e}");
         let e = Transitions::sparse(2, 1, vec![vec![(2, 1.0)], vec![(1, 1.0)]]).unwrap_err();
         assert!(matches!(e, MdpError::StateOutOfRange { .. }));
-        let e =
-            Transitions::sparse(2, 1, vec![vec![(0, 1.5), (1, -0.5)], vec![(1, 1.0)]]).unwrap_err();
+        let e = Transitions::sparse(2, 1, vec![vec![(0, 1.5), (1, -0.5)], vec![(1, 1.0)]]).unwrap_err();
         assert!(matches!(e, MdpError::Negative { .. }));
         let e = Transitions::dense(1, 1, vec![f64::NAN]).unwrap_err();
         assert!(matches!(e, MdpError::NotFinite { .. }));
@@ -451,15 +355,9 @@ mod tests {
 
     #[test]
     fn from_rows_picks_storage() {
-        let det = Transitions::from_rows(4, 1, (0..4).map(|s| vec![((s + 1) % 4, 1.0)]).collect())
-            .unwrap();
+        let det = Transitions::from_rows(4, 1, (0..4).map(|s| vec![((s + 1) % 4, 1.0)]).collect()).unwrap();
         assert!(det.is_sparse());
-        let full = Transitions::from_rows(
-            2,
-            1,
-            vec![vec![(0, 0.5), (1, 0.5)], vec![(0, 0.5), (1, 0.5)]],
-        )
-        .unwrap();
+        let full = Transitions::from_rows(2, 1, vec![vec![(0, 0.5), (1, 0.5)], vec![(0, 0.5), (1, 0.5)]]).unwrap();
         assert!(!full.is_sparse());
     }
 
