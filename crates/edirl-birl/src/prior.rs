@@ -64,6 +64,19 @@ impl Prior {
         }
     }
 
+    /// `n`-dimensional independent draws from the prior itself.
+    pub fn sample<R: Rng + ?Sized>(&self, n: usize, rng: &mut R) -> Vec<f64> {
+        match *self {
+            Prior::Uniform { lo, hi } => (0..n).map(|_| lo + (hi - lo) * rng.random::<f64>()).collect(),
+            Prior::Gaussian { mean, sd } => (0..n)
+                .map(|_| {
+                    let z: f64 = StandardNormal.sample(&mut *rng);
+                    mean + sd * z
+                })
+                .collect(),
+        }
+    }
+
     /// A starting point. The uniform prior starts on the grid `lo + k (hi - lo) / 10` (the paper's grid prior);
     /// the Gaussian prior at a draw from itself.
     pub fn initial<R: Rng + ?Sized>(&self, n: usize, rng: &mut R) -> Vec<f64> {

@@ -1,0 +1,269 @@
+//! The learner-expert loop of Framework 1 / Algorithm 1 (ED-BIRL), with pluggable environment choosers
+//! (maximin regret, domain randomisation, the fixed base environment) and pluggable experts (simulated here;
+//! a person through files or a web page elsewhere).
+//!
+//! Round `k`: choose `T_k` with the belief after rounds `1..k-1` (the prior in round 1), observe the expert in
+//! `T_k`, run BIRL on everything observed so far, and record the round. Every random stream is derived from the
+//! seed and the round, so a resumed run continues exactly as an uninterrupted one would.
+
+use crate::extended_vi::{extended_value_iteration, EviOptions};
+use crate::regret::{bayesian_regret, RegretOptions};
+use crate::scoring::score_candidates;
+use edirl_birl::likelihood::Likelihood;
+use edirl_birl::mcmc::run_birl;
+use edirl_birl::{seed, Belief, BirlConfig, BoltzmannExpert, PosteriorSummary, Progress, Trajectory};
+use edirl_envset::{EnvId, EnvironmentSet};
+use edirl_mdp::Transitions;
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::sync::Arc;
+use std::time::Instant;
+
+/// How the learner picks the next demonstration environment.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Chooser {
+    /// Maximin Bayesian regret (ED-BIRL): extended value iteration on structured sets, candidate scoring on
+    /// arbitrary sets.
+    Ed,
+    /// Domain randomisation: a uniformly random member of the set.
+    Dr,
+    /// Always the base environment.
+    Fixed,
+}
+
+impl Chooser {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Chooser::Ed => "ed",
+            Chooser::Dr => "dr",
+            Chooser::Fixed => "fixed",
+        }
+    }
+}
+
+/// Settings of the loop.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LoopConfig {
+    pub rounds: usize,
+    pub trajectories_per_round: usize,
+    /// Demonstrations in round 1, if different (the random-MDP experiment uses two).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub first_round_trajectories: Option<usize>,
+    pub birl: BirlConfig,
+    /// Posterior samples `|P̂|` used for environment design.
+    pub design_samples: usize,
+    /// For candidate sets: score a uniformly sampled subset of this size each round (all if `None`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub candidate_subset: Option<usize>,
+    #[serde(default)]
+    pub evi: EviOptions,
+    /// Start each round's chains at the previous round's posterior mean.
+    #[serde(default)]
+    pub warm_start: bool,
+}
+
+impl Default for LoopConfig {
+    fn default() -> Self {
+        LoopConfig {
+            rounds: 3,
+            trajectories_per_round: 2,
+            first_round_trajectories: None,
+            birl: BirlConfig::default(),
+            design_samples: 200,
+            candidate_subset: None,
+            evi: EviOptions::default(),
+            warm_start: false,
+        }
+    }
+}
+
+/// Someone who demonstrates: given an environment, returns trajectories recorded in it.
+pub trait Expert {
+    fn demonstrate(&mut self, round: usize, env: &EnvId, t: &Transitions, n: usize) -> Result<Vec<Trajectory>, String>;
+}
+
+/// A simulated Boltzmann-rational expert with a known reward.
+#[derive(Debug, Clone)]
+pub struct SimulatedExpert {
+    pub expert: BoltzmannExpert,
+    pub reward: Vec<f64>,
+    pub gamma: f64,
+    pub initial: Vec<f64>,
+    pub seed: u64,
+}
+
+impl Expert for SimulatedExpert {
+    fn demonstrate(&mut self, round: usize, env: &EnvId, t: &Transitions, n: usize) -> Result<Vec<Trajectory>, String> {
+        let mut rng = seed::rng(self.seed, 3_000 + round as u64);
+        Ok(self.expert.demonstrate(env, t, &self.reward, self.gamma, &self.initial, n, &mut rng))
+    }
+}
+
+/// What happened in one round.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RoundRecord {
+    /// 1-based.
+    pub round: usize,
+    pub env: EnvId,
+    /// `min_pi BR` of the chosen environment under the belief it was chosen with.
+    pub chosen_regret: f64,
+    pub demonstrations: Vec<Trajectory>,
+    /// The posterior after this round's demonstrations.
+    pub posterior: PosteriorSummary,
+    pub design_seconds: f64,
+    pub inference_seconds: f64,
+}
+
+/// Errors of the loop: a bad configuration, an unknown environment, or an expert failure.
+#[derive(Debug, thiserror::Error)]
+pub enum LoopError {
+    #[error("{0}")]
+    Config(String),
+    #[error("{0}")]
+    Expert(String),
+    #[error("{0}")]
+    Inference(String),
+}
+
+/// The output of a loop: the records and the final belief.
+pub struct LoopResult {
+    pub rounds: Vec<RoundRecord>,
+    pub belief: Belief,
+}
+
+/// Run the loop. `resume` holds rounds already completed (e.g. read back from disk): their environments and
+/// demonstrations are reused and the run continues with the next round. `on_round` is called after every
+/// round with the record and the new belief (to write results as they come).
+#[allow(clippy::too_many_arguments)]
+pub fn run_loop(
+    set: &EnvironmentSet,
+    gamma: f64,
+    initial: &[f64],
+    chooser: Chooser,
+    cfg: &LoopConfig,
+    expert: &mut dyn Expert,
+    seed: u64,
+    resume: &[RoundRecord],
+    progress: &dyn Progress,
+    on_round: &mut dyn FnMut(&RoundRecord, &Belief) -> Result<(), String>,
+) -> Result<LoopResult, LoopError> {
+    cfg.birl.validate().map_err(|e| LoopError::Config(format!("birl.{e}")))?;
+    if cfg.rounds == 0 {
+        return Err(LoopError::Config("rounds: need at least one round".into()));
+    }
+    if cfg.design_samples == 0 {
+        return Err(LoopError::Config("design_samples: need at least one sample".into()));
+    }
+    if resume.len() > cfg.rounds {
+        return Err(LoopError::Config(format!("resume: {} rounds recorded but only {} configured", resume.len(), cfg.rounds)));
+    }
+    let ns = set.n_states();
+    let na = set.n_actions();
+    let mut cache: HashMap<EnvId, Arc<Transitions>> = HashMap::new();
+    let mut resolve = |id: &EnvId| -> Result<Arc<Transitions>, String> {
+        if let Some(t) = cache.get(id) {
+            return Ok(t.clone());
+        }
+        let t = set.resolve(id).map_err(|e| e.to_string())?;
+        cache.insert(id.clone(), t.clone());
+        Ok(t)
+    };
+
+    // Round 0's belief: draws from the prior.
+    let mut prior_rng = seed::rng(seed, 999);
+    let prior_samples = (0..cfg.design_samples).map(|_| cfg.birl.prior.sample(ns, &mut prior_rng)).collect();
+    let mut belief = Belief::new(prior_samples).map_err(LoopError::Config)?;
+    let mut data: Vec<Trajectory> = Vec::new();
+    let mut records: Vec<RoundRecord> = Vec::new();
+    let mut last_mean: Option<Vec<f64>> = None;
+
+    let infer = |data: &[Trajectory],
+                 resolve: &mut dyn FnMut(&EnvId) -> Result<Arc<Transitions>, String>,
+                 round: usize,
+                 init: Option<&[f64]>|
+     -> Result<edirl_birl::mcmc::BirlResult, LoopError> {
+        let lik = Likelihood::new(gamma, ns, na, data, resolve).map_err(LoopError::Inference)?;
+        run_birl(&lik, &cfg.birl, init, seed::derive(seed, 2_000 + round as u64), progress)
+            .map_err(|e| LoopError::Inference(e.to_string()))
+    };
+
+    for round in 1..=cfg.rounds {
+        if let Some(rec) = resume.get(round - 1) {
+            if rec.round != round {
+                return Err(LoopError::Config(format!("resume: record {} is for round {}", round - 1, rec.round)));
+            }
+            resolve(&rec.env).map_err(|e| LoopError::Config(format!("resume: round {round}: {e}")))?;
+            data.extend(rec.demonstrations.iter().cloned());
+            records.push(rec.clone());
+            last_mean = Some(rec.posterior.mean.clone());
+            if round == resume.len() {
+                // Rebuild the belief the next round designs with (same seed, same samples).
+                let init = if cfg.warm_start && round > 1 { Some(resume[round - 2].posterior.mean.clone()) } else { None };
+                let res = infer(&data, &mut resolve, round, init.as_deref())?;
+                belief = res.belief;
+            }
+            continue;
+        }
+        let t0 = Instant::now();
+        let design_belief = belief.subsample(cfg.design_samples);
+        let mut rng = seed::rng(seed, 1_000 + round as u64);
+        let (env, chosen_regret) = match (chooser, set) {
+            (Chooser::Fixed, _) => (set.base_id(), None),
+            (Chooser::Dr, _) => (set.random_id(&mut rng), None),
+            (Chooser::Ed, EnvironmentSet::Structured(s)) => {
+                let res = extended_value_iteration(s, &design_belief, gamma, initial, cfg.evi);
+                (res.id, Some(res.regret))
+            }
+            (Chooser::Ed, EnvironmentSet::Candidates(c)) => {
+                let idx = match cfg.candidate_subset {
+                    Some(k) => c.sample_subset(&mut rng, k),
+                    None => (0..c.len()).collect(),
+                };
+                let cands: Vec<(EnvId, &Transitions)> =
+                    idx.iter().map(|&i| (c.candidates()[i].id.clone(), &*c.candidates()[i].transitions)).collect();
+                let (scored, best) = score_candidates(&cands, &design_belief, gamma, initial, cfg.evi.regret, &());
+                (scored[best].id.clone(), Some(scored[best].regret))
+            }
+        };
+        let t = resolve(&env).map_err(LoopError::Config)?;
+        let chosen_regret = match chosen_regret {
+            Some(r) => r,
+            None => bayesian_regret(&t, &design_belief, gamma, initial, RegretOptions::default()).regret,
+        };
+        let design_seconds = t0.elapsed().as_secs_f64();
+
+        let n = if round == 1 { cfg.first_round_trajectories.unwrap_or(cfg.trajectories_per_round) } else { cfg.trajectories_per_round };
+        let demos = expert.demonstrate(round, &env, &t, n).map_err(LoopError::Expert)?;
+        for (i, d) in demos.iter().enumerate() {
+            if d.env != env {
+                return Err(LoopError::Expert(format!(
+                    "round {round}: demonstration {i} is tagged `{}` but was requested in `{env}`",
+                    d.env
+                )));
+            }
+            d.validate(ns, na).map_err(|e| LoopError::Expert(format!("round {round}: demonstration {i}: {e}")))?;
+        }
+        data.extend(demos.iter().cloned());
+
+        let t1 = Instant::now();
+        let init = if cfg.warm_start { last_mean.clone() } else { None };
+        let res = infer(&data, &mut resolve, round, init.as_deref())?;
+        let inference_seconds = t1.elapsed().as_secs_f64();
+        last_mean = Some(res.summary.mean.clone());
+        let rec = RoundRecord {
+            round,
+            env,
+            chosen_regret,
+            demonstrations: demos,
+            posterior: res.summary,
+            design_seconds,
+            inference_seconds,
+        };
+        belief = res.belief;
+        on_round(&rec, &belief).map_err(LoopError::Config)?;
+        records.push(rec);
+    }
+    Ok(LoopResult { rounds: records, belief })
+}

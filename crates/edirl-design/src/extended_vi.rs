@@ -1,0 +1,255 @@
+//! Extended value iteration for structured environment sets (paper appendix, "Extended Value Iteration for
+//! Structured Environments").
+//!
+//! Keeps one value function per belief sample and one for the belief's mean, all for the environment being
+//! built. Each sweep visits every state `s` and installs the choice `T_s ∈ 𝒯_s` that maximises
+//! `E_r[max_a T_{s,a}.V_r] - max_b T_{s,b}.V_r̄` (the reward terms cancel), then updates the values at `s`
+//! (Gauss-Seidel). The greedy choices need not settle: the authors' version often stops at its sweep cap while
+//! still switching. Here the loop stops on convergence (no choice changed and no value moved more than `tol`),
+//! on a cycle (a choice vector seen at the end of an earlier sweep comes back after others), or at the cap, and
+//! then returns the environment with the highest *exact* Bayesian regret among those it visited at sweep ends,
+//! the base environment included. So the result never has lower exact regret than the base.
+//!
+//! Layout: values are stored state-major with the samples contiguous (`vals[s' * w + i]`, `w = n + 1`, the
+//! mean last), so a backup `T_{s,a}.V` for all samples at once is a sum of `axpy`s over contiguous lanes, which
+//! the compiler vectorises. Cost per sweep: `sum_s |𝒯_s| * A * nnz(row) * (n + 1)` multiply-adds.
+
+use crate::regret::{bayesian_regret, RegretOptions};
+use edirl_birl::Belief;
+use edirl_envset::{EnvId, StructuredSet};
+use edirl_mdp::{value_iteration, ViOptions};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// Settings of extended value iteration.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EviOptions {
+    /// Converged when a sweep changes no choice and no value by more than this.
+    pub tol: f64,
+    pub max_sweeps: usize,
+    /// How many distinct visited environments (the most recent ones) are re-scored exactly, besides the base.
+    pub max_evaluated: usize,
+    #[serde(default)]
+    pub regret: RegretOptions,
+}
+
+impl Default for EviOptions {
+    fn default() -> Self {
+        EviOptions { tol: 1e-6, max_sweeps: 200, max_evaluated: 16, regret: RegretOptions::default() }
+    }
+}
+
+/// How extended value iteration ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EviStop {
+    Converged,
+    Cycled,
+    SweepCap,
+}
+
+/// The outcome of extended value iteration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EviResult {
+    /// The chosen environment's choice vector and id.
+    pub choice: Vec<usize>,
+    pub id: EnvId,
+    /// Its exact `min_pi BR`.
+    pub regret: f64,
+    pub sweeps: usize,
+    pub stop: EviStop,
+    /// Every environment scored exactly, with its regret (base first).
+    pub evaluated: Vec<(EnvId, f64)>,
+}
+
+/// The state of the sweeps: values for all samples and the mean, and the current choice vector.
+pub struct EviState<'a> {
+    set: &'a StructuredSet,
+    /// `rewards[i * S + s]`, the mean last.
+    rewards: Vec<f64>,
+    /// `vals[s * w + i]`.
+    vals: Vec<f64>,
+    w: usize,
+    gamma: f64,
+    pub choice: Vec<usize>,
+    acc: Vec<f64>,
+    best_q: Vec<f64>,
+    cand_q: Vec<f64>,
+}
+
+impl<'a> EviState<'a> {
+    /// Pre-train every value function on the base environment.
+    pub fn new(set: &'a StructuredSet, belief: &Belief, gamma: f64, vi_tol: f64) -> Self {
+        let ns = set.n_states();
+        let n = belief.len();
+        let w = n + 1;
+        let mean = belief.mean();
+        let mut rewards = Vec::with_capacity(w * ns);
+        for r in &belief.samples {
+            rewards.extend_from_slice(r);
+        }
+        rewards.extend_from_slice(&mean);
+        let base = set.compose(&set.base()).expect("the base choice is valid");
+        let vi = ViOptions { tol: vi_tol, max_sweeps: 1_000_000 };
+        let mut v_mean = vec![0.0; ns];
+        value_iteration(&base, &mean, gamma, vi, &mut v_mean);
+        let mut vals = vec![0.0; ns * w];
+        let mut v = vec![0.0; ns];
+        for i in 0..w {
+            v.copy_from_slice(&v_mean);
+            value_iteration(&base, &rewards[i * ns..(i + 1) * ns], gamma, vi, &mut v);
+            for s in 0..ns {
+                vals[s * w + i] = v[s];
+            }
+        }
+        EviState {
+            set,
+            rewards,
+            vals,
+            w,
+            gamma,
+            choice: set.base(),
+            acc: vec![0.0; w],
+            best_q: vec![0.0; w],
+            cand_q: vec![0.0; w],
+        }
+    }
+
+    /// `max_a T^k_{s,a}.V_i` for every `i` into `out`.
+    fn backup(&mut self, s: usize, k: usize, into_best: bool) {
+        let w = self.w;
+        let out = if into_best { &mut self.best_q } else { &mut self.cand_q };
+        out.iter_mut().for_each(|x| *x = f64::NEG_INFINITY);
+        for row in &self.set.choice(s, k).rows {
+            self.acc.iter_mut().for_each(|x| *x = 0.0);
+            for &(j, p) in row {
+                axpy(&mut self.acc, p, &self.vals[j * w..(j + 1) * w]);
+            }
+            for (o, &a) in out.iter_mut().zip(&self.acc) {
+                *o = o.max(a);
+            }
+        }
+    }
+
+    /// The design objective of a backup: `gamma * (mean_i q_i - q_mean)`.
+    fn objective(&self, q: &[f64]) -> f64 {
+        let n = self.w - 1;
+        let mean_samples = q[..n].iter().sum::<f64>() / n as f64;
+        self.gamma * (mean_samples - q[n])
+    }
+
+    /// One sweep over the states. Returns (largest value change, whether any choice changed).
+    pub fn sweep(&mut self) -> (f64, bool) {
+        let ns = self.set.n_states();
+        let n_choices = self.set.n_choices();
+        let w = self.w;
+        let mut max_change = 0.0f64;
+        let mut changed = false;
+        for s in 0..ns {
+            // The current choice first: another must beat it strictly to be installed (damps flip-flopping on
+            // ties).
+            let cur = self.choice[s];
+            self.backup(s, cur, true);
+            let mut best = self.objective(&self.best_q);
+            let mut best_k = cur;
+            let tie = 1e-12 * (1.0 + best.abs());
+            for k in 0..n_choices[s] {
+                if k == cur {
+                    continue;
+                }
+                self.backup(s, k, false);
+                let score = self.objective(&self.cand_q);
+                if score > best + tie {
+                    best = score;
+                    best_k = k;
+                    std::mem::swap(&mut self.best_q, &mut self.cand_q);
+                }
+            }
+            if best_k != cur {
+                self.choice[s] = best_k;
+                changed = true;
+            }
+            let nsr = ns;
+            for i in 0..w {
+                let nv = self.rewards[i * nsr + s] + self.gamma * self.best_q[i];
+                let old = &mut self.vals[s * w + i];
+                max_change = max_change.max((nv - *old).abs());
+                *old = nv;
+            }
+        }
+        (max_change, changed)
+    }
+}
+
+/// `y += a * x`, written so that it vectorises.
+#[inline]
+fn axpy(y: &mut [f64], a: f64, x: &[f64]) {
+    for (yi, &xi) in y.iter_mut().zip(x) {
+        *yi += a * xi;
+    }
+}
+
+/// Run extended value iteration and return the best environment it visited, by exact Bayesian regret.
+pub fn extended_value_iteration(
+    set: &StructuredSet,
+    belief: &Belief,
+    gamma: f64,
+    initial: &[f64],
+    opts: EviOptions,
+) -> EviResult {
+    let mut st = EviState::new(set, belief, gamma, opts.regret.vi_tol);
+    // Choice vectors at the end of sweeps where some choice changed.
+    let mut history: Vec<Vec<usize>> = Vec::new();
+    let mut stop = EviStop::SweepCap;
+    let mut sweeps = 0;
+    while sweeps < opts.max_sweeps {
+        let (change, changed) = st.sweep();
+        sweeps += 1;
+        if changed {
+            if history.iter().any(|h| h == &st.choice) {
+                history.push(st.choice.clone());
+                stop = EviStop::Cycled;
+                break;
+            }
+            history.push(st.choice.clone());
+        } else if change < opts.tol {
+            stop = EviStop::Converged;
+            break;
+        }
+    }
+    // Exact re-scoring: the base, then the most recent distinct visited environments.
+    let mut cands: Vec<Vec<usize>> = vec![set.base()];
+    for h in history.iter().rev() {
+        if cands.len() > opts.max_evaluated {
+            break;
+        }
+        if !cands.contains(h) {
+            cands.push(h.clone());
+        }
+    }
+    if !cands.contains(&st.choice) {
+        cands.push(st.choice.clone());
+    }
+    let scores: Vec<f64> = cands
+        .par_iter()
+        .map(|c| {
+            let t = set.compose(c).expect("visited choices are valid");
+            bayesian_regret(&t, belief, gamma, initial, opts.regret).regret
+        })
+        .collect();
+    let mut best = 0;
+    for (i, &sc) in scores.iter().enumerate() {
+        if sc > scores[best] {
+            best = i;
+        }
+    }
+    EviResult {
+        choice: cands[best].clone(),
+        id: set.id_of(&cands[best]),
+        regret: scores[best],
+        sweeps,
+        stop,
+        evaluated: cands.iter().zip(&scores).map(|(c, &s)| (set.id_of(c), s)).collect(),
+    }
+}

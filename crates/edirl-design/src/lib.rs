@@ -1,0 +1,19 @@
+//! Environment design by maximin Bayesian regret (paper Section 4) and the ED-BIRL loop (Algorithm 1).
+//!
+//! * [`regret`]: `BR_P(T, pi)` and `min_pi BR_P(T, pi)` for an empirical belief.
+//! * [`extended_vi`]: extended value iteration over state-individual transition choices (appendix algorithm),
+//!   with convergence and cycle detection and exact re-scoring of the environments it visited.
+//! * [`scoring`]: scoring every candidate (or a sampled subset) of an arbitrary set, in parallel.
+//! * [`exhaustive`]: brute force over tiny structured sets (a yardstick for extended VI).
+//! * [`edbirl`]: the learner-expert loop with pluggable environment choosers and experts.
+
+pub mod edbirl;
+pub mod exhaustive;
+pub mod extended_vi;
+pub mod regret;
+pub mod scoring;
+
+pub use edbirl::{run_loop, Chooser, Expert, LoopConfig, RoundRecord, SimulatedExpert};
+pub use extended_vi::{extended_value_iteration, EviOptions, EviResult};
+pub use regret::{bayesian_regret, bayesian_regret_of_policy, RegretOptions};
+pub use scoring::{score_candidates, Scored};

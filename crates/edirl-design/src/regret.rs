@@ -1,0 +1,113 @@
+//! Bayesian regret of a policy and its minimum over policies (paper Section 4.1).
+//!
+//! `BR_P(T, pi) = E_{r ~ P}[V*_{r,T} - V^pi_{r,T}]` under the initial distribution. For a fixed policy the value
+//! is linear in the reward, so `E_r[V^pi_{r,T}] = V^pi_{r̄,T}` with `r̄` the belief's mean, and the minimising
+//! policy is the one optimal for `r̄` (proof of Lemma 1): `min_pi BR_P(T, pi) = E_r[V*_{r,T}] - V*_{r̄,T}`.
+//! This needs one value-iteration solve per sample plus one for the mean; each sample is warm-started from the
+//! mean's values, which lie close to every sample's.
+
+use edirl_birl::Belief;
+use edirl_mdp::{policy_evaluation, value_at_init, value_iteration, EvalMethod, Policy, Transitions, ViOptions};
+use serde::{Deserialize, Serialize};
+
+/// Accuracy of the solves inside regret computations.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RegretOptions {
+    /// Value-iteration tolerance; each value is then within `tol * gamma / (1 - gamma)` of exact, and so is the
+    /// regret (twice that at most).
+    pub vi_tol: f64,
+}
+
+impl Default for RegretOptions {
+    fn default() -> Self {
+        RegretOptions { vi_tol: 1e-7 }
+    }
+}
+
+/// The parts of `min_pi BR_P(T, pi)`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Regret {
+    /// `E_r[V*_{r,T}]` at the initial distribution.
+    pub mean_optimal_value: f64,
+    /// `V*_{r̄,T}`: the value of the policy optimal for the posterior mean, under the mean (and so in
+    /// expectation under the belief).
+    pub mean_reward_value: f64,
+    /// Their difference, `min_pi BR_P(T, pi)`.
+    pub regret: f64,
+}
+
+/// `min_pi BR_P(T, pi)` for the empirical belief `belief` (see the module docs).
+pub fn bayesian_regret(t: &Transitions, belief: &Belief, gamma: f64, initial: &[f64], opts: RegretOptions) -> Regret {
+    let vi = ViOptions { tol: opts.vi_tol, max_sweeps: 1_000_000 };
+    let mean = belief.mean();
+    let mut v_mean = vec![0.0; t.n_states()];
+    value_iteration(t, &mean, gamma, vi, &mut v_mean);
+    let mean_reward_value = value_at_init(&v_mean, initial);
+    let mut v = vec![0.0; t.n_states()];
+    let mut total = 0.0;
+    for r in &belief.samples {
+        v.copy_from_slice(&v_mean);
+        value_iteration(t, r, gamma, vi, &mut v);
+        total += value_at_init(&v, initial);
+    }
+    let mean_optimal_value = total / belief.len() as f64;
+    Regret { mean_optimal_value, mean_reward_value, regret: mean_optimal_value - mean_reward_value }
+}
+
+/// `BR_P(T, pi)` for a given policy (exact policy evaluation for each sample).
+pub fn bayesian_regret_of_policy(
+    t: &Transitions,
+    belief: &Belief,
+    gamma: f64,
+    initial: &[f64],
+    policy: &Policy,
+    opts: RegretOptions,
+) -> Result<f64, edirl_mdp::MdpError> {
+    let vi = ViOptions { tol: opts.vi_tol, max_sweeps: 1_000_000 };
+    let mut total = 0.0;
+    let mut v = vec![0.0; t.n_states()];
+    for r in &belief.samples {
+        v.iter_mut().for_each(|x| *x = 0.0);
+        value_iteration(t, r, gamma, vi, &mut v);
+        let vp = policy_evaluation(t, r, gamma, policy, EvalMethod::Exact)?;
+        total += value_at_init(&v, initial) - value_at_init(&vp, initial);
+    }
+    Ok(total / belief.len() as f64)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use edirl_mdp::{point_mass, solve};
+
+    /// Hub with two absorbing goals: action 0 -> state 1, action 1 -> state 2.
+    fn hub() -> Transitions {
+        Transitions::deterministic(3, 2, &[1, 2, 1, 1, 2, 2]).unwrap()
+    }
+
+    #[test]
+    fn hand_computed_two_sample_regret() {
+        // Samples r1 = (0, 1, 0), r2 = (0, 0, 1); mean (0, .5, .5). gamma = 0.5.
+        // V*_{r1}(0) = 0.5 * 1 / (1 - 0.5) = 1, same for r2; V*_{mean}(0) = 0.5 * 0.5 / 0.5 = 0.5. BR = 0.5.
+        let b = Belief::new(vec![vec![0.0, 1.0, 0.0], vec![0.0, 0.0, 1.0]]).unwrap();
+        let r = bayesian_regret(&hub(), &b, 0.5, &point_mass(3, 0), RegretOptions { vi_tol: 1e-12 });
+        assert!((r.mean_optimal_value - 1.0).abs() < 1e-9);
+        assert!((r.mean_reward_value - 0.5).abs() < 1e-9);
+        assert!((r.regret - 0.5).abs() < 1e-9);
+        // The minimising policy is optimal for the mean; any optimal-for-mean policy gives the same BR.
+        let pi = solve(&hub(), &b.mean(), 0.5, ViOptions::default()).policy;
+        let br = bayesian_regret_of_policy(&hub(), &b, 0.5, &point_mass(3, 0), &Policy::Deterministic(pi), RegretOptions { vi_tol: 1e-12 })
+            .unwrap();
+        assert!((br - 0.5).abs() < 1e-9);
+    }
+
+    #[test]
+    fn point_mass_belief_has_zero_regret() {
+        let b = Belief::point(vec![0.3, 0.9, 0.1]);
+        let r = bayesian_regret(&hub(), &b, 0.9, &point_mass(3, 0), RegretOptions { vi_tol: 1e-12 });
+        assert!(r.regret.abs() < 1e-9);
+        // With the default tolerance the error stays within the stated bound 2 * tol * gamma / (1 - gamma).
+        let r = bayesian_regret(&hub(), &b, 0.9, &point_mass(3, 0), RegretOptions::default());
+        assert!(r.regret.abs() <= 2.0 * 1e-7 * 9.0);
+    }
+}
