@@ -9,6 +9,8 @@
 //! Everything random takes an explicit RNG (the project uses `ChaCha8Rng` seeded explicitly), so results are
 //! reproducible from a seed.
 
+#![warn(missing_docs)]
+
 pub mod maze;
 pub mod random_mdp;
 

@@ -36,9 +36,16 @@ pub struct ViStats {
 
 /// Value iteration for `V*`, in place and warm-started from the values in `v`.
 ///
-/// Gauss-Seidel order: a state's new value is used by the states after it in the same sweep, which is a
-/// `gamma`-contraction in the sup norm like the textbook (Jacobi) update but converges in fewer sweeps.
-/// Cost per sweep: O(nnz(T)).
+/// Two standard accelerations, neither of which changes the fixed point:
+/// * Gauss-Seidel updates, in alternating order (forward, then backward): a new value is used at once by the
+///   states after it, so values propagate along paths in both directions within two sweeps.
+/// * Self-loop elimination: with `p = T(s|s,a)` and `c_a = sum_{s' != s} T(s'|s,a) V(s')`, the update is
+///   `V(s) = max_a (r(s) + gamma c_a) / (1 - gamma p)`, the exact solution in `V(s)` of its own Bellman equation
+///   given the other states (at the fixed point, `V*(s) = max_a` of these terms). Absorbing states such as goals
+///   are then exact after one visit instead of converging at rate `gamma`.
+///
+/// Each update is a `gamma`-contraction in the sup norm (its weights on other states sum to
+/// `gamma (1 - p) / (1 - gamma p) <= gamma`), so the stopping rule's bound holds. Cost per sweep: O(nnz(T)).
 pub fn value_iteration(t: &Transitions, reward: &[f64], gamma: f64, opts: ViOptions, v: &mut [f64]) -> ViStats {
     let ns = t.n_states();
     let na = t.n_actions();
@@ -46,10 +53,11 @@ pub fn value_iteration(t: &Transitions, reward: &[f64], gamma: f64, opts: ViOpti
     assert_eq!(v.len(), ns, "value length");
     let mut stats = ViStats { sweeps: 0, last_change: f64::INFINITY, converged: false };
     while stats.sweeps < opts.max_sweeps {
+        let backward = stats.sweeps % 2 == 1;
         let change = match t {
-            Transitions::Dense { probs, .. } => sweep_dense(probs, ns, na, reward, gamma, v),
+            Transitions::Dense { probs, .. } => sweep_dense(probs, ns, na, reward, gamma, v, backward),
             Transitions::Sparse { row_ptr, cols, probs, .. } => {
-                sweep_sparse(row_ptr, cols, probs, ns, na, reward, gamma, v)
+                sweep_sparse(row_ptr, cols, probs, ns, na, reward, gamma, v, backward)
             }
         };
         stats.sweeps += 1;
@@ -72,20 +80,26 @@ pub fn value_iteration_counted(t: &Transitions, reward: &[f64], gamma: f64, opts
     (v, st)
 }
 
+/// The state order of a sweep.
 #[inline]
-fn sweep_dense(probs: &[f64], ns: usize, na: usize, reward: &[f64], gamma: f64, v: &mut [f64]) -> f64 {
+fn order(ns: usize, backward: bool) -> impl Iterator<Item = usize> {
+    (0..ns).map(move |i| if backward { ns - 1 - i } else { i })
+}
+
+#[inline]
+fn sweep_dense(probs: &[f64], ns: usize, na: usize, reward: &[f64], gamma: f64, v: &mut [f64], backward: bool) -> f64 {
     let mut change = 0.0f64;
-    for s in 0..ns {
+    for s in order(ns, backward) {
         let base = s * na * ns;
         let mut best = f64::NEG_INFINITY;
         for a in 0..na {
             let row = &probs[base + a * ns..base + (a + 1) * ns];
-            let q = crate::transitions::dense_dot(row, v);
-            best = best.max(q);
+            let p_self = row[s];
+            let c = crate::transitions::dense_dot(row, v) - p_self * v[s];
+            best = best.max((reward[s] + gamma * c) / (1.0 - gamma * p_self));
         }
-        let nv = reward[s] + gamma * best;
-        change = change.max((nv - v[s]).abs());
-        v[s] = nv;
+        change = change.max((best - v[s]).abs());
+        v[s] = best;
     }
     change
 }
@@ -101,21 +115,27 @@ fn sweep_sparse(
     reward: &[f64],
     gamma: f64,
     v: &mut [f64],
+    backward: bool,
 ) -> f64 {
     let mut change = 0.0f64;
-    for s in 0..ns {
+    for s in order(ns, backward) {
         let mut best = f64::NEG_INFINITY;
         for r in s * na..(s + 1) * na {
             let (lo, hi) = (row_ptr[r] as usize, row_ptr[r + 1] as usize);
-            let mut q = 0.0;
+            let mut c = 0.0;
+            let mut p_self = 0.0;
             for k in lo..hi {
-                q += probs[k] * v[cols[k] as usize];
+                let j = cols[k] as usize;
+                if j == s {
+                    p_self += probs[k];
+                } else {
+                    c += probs[k] * v[j];
+                }
             }
-            best = best.max(q);
+            best = best.max((reward[s] + gamma * c) / (1.0 - gamma * p_self));
         }
-        let nv = reward[s] + gamma * best;
-        change = change.max((nv - v[s]).abs());
-        v[s] = nv;
+        change = change.max((best - v[s]).abs());
+        v[s] = best;
     }
     change
 }
@@ -324,6 +344,32 @@ mod tests {
     }
 
     #[test]
+    fn self_loops_and_alternating_order_keep_the_fixed_point() {
+        // Random dense and sparse MDPs: the result satisfies the Bellman equation (plain Jacobi backup).
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        for trial in 0..20 {
+            let (ns, na) = (2 + trial % 7, 1 + trial % 3);
+            let rows: Vec<Vec<(usize, f64)>> = (0..ns * na)
+                .map(|_| {
+                    let w: Vec<f64> = (0..ns).map(|_| rng.random::<f64>().powi(4)).collect();
+                    let z: f64 = w.iter().sum();
+                    w.iter().enumerate().map(|(j, x)| (j, x / z)).collect()
+                })
+                .collect();
+            let r: Vec<f64> = (0..ns).map(|_| rng.random::<f64>()).collect();
+            for t in [Transitions::sparse(ns, na, rows.clone()).unwrap(), Transitions::from_rows(ns, na, rows.clone()).unwrap()] {
+                let sol = solve(&t, &r, 0.95, ViOptions::with_tol(1e-12));
+                let q = q_values(&t, &r, 0.95, &sol.values);
+                for s in 0..ns {
+                    let m = q[s * na..(s + 1) * na].iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+                    assert!((m - sol.values[s]).abs() < 1e-9, "Bellman residual {}", (m - sol.values[s]).abs());
+                }
+            }
+        }
+    }
+
+    #[test]
     fn ties_go_to_lowest_action() {
         assert_eq!(greedy_policy(&[1.0, 1.0, 0.0, 2.0, 2.0 + 1e-13, 1.0], 3), vec![0, 0]);
     }
@@ -352,7 +398,8 @@ mod tests {
 
     #[test]
     fn max_sweeps_reports_non_convergence() {
-        let t = two_state();
+        // A 2-cycle without self-loops converges at rate gamma^2 per sweep.
+        let t = Transitions::deterministic(2, 1, &[1, 0]).unwrap();
         let mut v = vec![0.0; 2];
         let st = value_iteration(&t, &[0.0, 1.0], 0.99, ViOptions { tol: 1e-12, max_sweeps: 3 }, &mut v);
         assert!(!st.converged);

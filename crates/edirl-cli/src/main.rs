@@ -1,0 +1,100 @@
+//! `edirl`: environment design for inverse reinforcement learning, from the command line.
+//!
+//! Every command takes `--seed` (same seed, same output, whatever the thread count), `--json` for
+//! machine-readable output on stdout, and `--quiet` to hide progress bars. Errors print one line naming the
+//! file and the field and exit with code 2.
+
+mod bench;
+mod commands;
+mod progress;
+mod run;
+
+use clap::{Args, Parser, Subcommand};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(name = "edirl", version, about = "Environment design for inverse reinforcement learning (ED-BIRL)")]
+struct Cli {
+    #[command(flatten)]
+    global: Global,
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+/// Options every command understands.
+#[derive(Args, Clone, Copy)]
+pub struct Global {
+    /// Seed of every random stream.
+    #[arg(long, global = true, default_value_t = 0)]
+    pub seed: u64,
+    /// Print machine-readable JSON on stdout.
+    #[arg(long, global = true)]
+    pub json: bool,
+    /// No progress bars or chatter.
+    #[arg(long, short, global = true)]
+    pub quiet: bool,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Solve an MDP file: optimal values, Q-values and a greedy policy.
+    Solve(commands::SolveArgs),
+    /// Simulate a Boltzmann-rational expert and write its trajectories (JSON Lines).
+    Demo(commands::DemoArgs),
+    /// Multi-environment Bayesian IRL: demonstrations -> posterior summary (and samples).
+    Birl(commands::BirlArgs),
+    /// Maximin environment design: belief + environment set -> chosen environment and its regret.
+    Design(commands::DesignArgs),
+    /// A whole ED-BIRL / domain-randomisation / fixed-environment run from a config file (or the built-in
+    /// maze default).
+    Run(run::RunArgs),
+    /// Time the kernels and print a Markdown table (see docs/benchmarks.md).
+    Bench(bench::BenchArgs),
+}
+
+fn main() -> ExitCode {
+    // A bug must not dump a backtrace on a user: one line, then exit 101.
+    std::panic::set_hook(Box::new(|info| {
+        let msg = info
+            .payload()
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| info.payload().downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "unknown".into());
+        let at = info.location().map(|l| format!(" at {}:{}", l.file(), l.line())).unwrap_or_default();
+        eprintln!("edirl: internal error{at}: {msg} (please report this)");
+    }));
+    let cli = Cli::parse();
+    let g = cli.global;
+    let res = match cli.cmd {
+        Cmd::Solve(a) => commands::solve(a, g),
+        Cmd::Demo(a) => commands::demo(a, g),
+        Cmd::Birl(a) => commands::birl(a, g),
+        Cmd::Design(a) => commands::design(a, g),
+        Cmd::Run(a) => run::run(a, g),
+        Cmd::Bench(a) => bench::bench(a, g),
+    };
+    match res {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("edirl: {}", format!("{e:#}").replace('\n', " "));
+            ExitCode::from(2)
+        }
+    }
+}
+
+/// Print a value as pretty JSON on stdout.
+pub fn print_json<T: serde::Serialize>(v: &T) -> anyhow::Result<()> {
+    println!("{}", serde_json::to_string_pretty(v)?);
+    Ok(())
+}
+
+/// Resolve `p` relative to `base`'s folder unless it is absolute.
+pub fn relative_to(base: &std::path::Path, p: &std::path::Path) -> PathBuf {
+    if p.is_absolute() {
+        p.to_path_buf()
+    } else {
+        base.parent().map(|d| d.join(p)).unwrap_or_else(|| p.to_path_buf())
+    }
+}
