@@ -21,6 +21,7 @@ impl BoltzmannExpert {
     }
 
     /// `n` demonstrations of `horizon` steps from the initial distribution, in environment `env`.
+    #[allow(clippy::too_many_arguments)]
     pub fn demonstrate<R: Rng + ?Sized>(
         &self,
         env: &EnvId,

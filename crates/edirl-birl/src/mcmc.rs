@@ -301,13 +301,13 @@ fn run_chain(
         } else {
             out.proposed += 1;
             out.accepted += accepted as usize;
-            if (t - cfg.burn_in + 1) % cfg.thin == 0 {
+            if (t - cfg.burn_in + 1).is_multiple_of(cfg.thin) {
                 out.samples.push(cur.r.clone());
                 out.betas.push(cur.beta);
                 out.log_posterior.push(cur.ll + cur.lp);
             }
         }
-        if (t + 1) % PROGRESS_EVERY == 0 {
+        if (t + 1).is_multiple_of(PROGRESS_EVERY) {
             progress.inc(PROGRESS_EVERY as u64);
         }
     }

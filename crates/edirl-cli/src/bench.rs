@@ -127,9 +127,13 @@ pub fn bench(a: BenchArgs, g: Global) -> Result<()> {
     let mut rng = seed::rng(2, 0);
     let demos = expert.demonstrate(&EnvId("base".into()), &t40, &r40, gamma, &point_mass(40, 0), 3, &mut rng);
     let lik = Likelihood::new(gamma, 40, 4, &demos, |_| Ok(t40a.clone())).map_err(anyhow::Error::msg)?;
-    let secs = time(|| {
-        black_box(lik.log_likelihood(&r40, 20.0, ViOptions::with_tol(1e-7)));
-    }, target, batches);
+    let secs = time(
+        || {
+            black_box(lik.log_likelihood(&r40, 20.0, ViOptions::with_tol(1e-7)));
+        },
+        target,
+        batches,
+    );
     rows.push(Row {
         kernel: "likelihood, 3 trajectories x 10 steps, 40-state random MDP (VI from scratch, tol 1e-7)".into(),
         ours: secs,
@@ -141,9 +145,13 @@ pub fn bench(a: BenchArgs, g: Global) -> Result<()> {
     let cfg = BirlConfig { beta: 20.0, burn_in: 0, steps: 1000, chains: 1, adapt: false, ..Default::default() };
     let reps = if a.quick { 1 } else { 5 };
     let secs = single.install(|| {
-        time(|| {
-            black_box(run_birl(&lik, &cfg, None, 3, &()).expect("valid config"));
-        }, target, reps)
+        time(
+            || {
+                black_box(run_birl(&lik, &cfg, None, 3, &()).expect("valid config"));
+            },
+            target,
+            reps,
+        )
     });
     rows.push(Row {
         kernel: "BIRL, 1,000 MCMC steps, 40-state random MDP, one environment, 3 trajectories".into(),
@@ -163,9 +171,13 @@ pub fn bench(a: BenchArgs, g: Global) -> Result<()> {
     );
     let mlik = Likelihood::new(gamma, 81, 5, &mdemos, |_| Ok(tma.clone())).map_err(anyhow::Error::msg)?;
     let secs = single.install(|| {
-        time(|| {
-            black_box(run_birl(&mlik, &cfg, None, 3, &()).expect("valid config"));
-        }, target, reps)
+        time(
+            || {
+                black_box(run_birl(&mlik, &cfg, None, 3, &()).expect("valid config"));
+            },
+            target,
+            reps,
+        )
     });
     rows.push(Row {
         kernel: "BIRL, 1,000 MCMC steps, 9x9 maze, one environment, 3 trajectories x 18 steps".into(),
@@ -180,9 +192,13 @@ pub fn bench(a: BenchArgs, g: Global) -> Result<()> {
     let belief = Belief::new((0..100).map(|_| (0..40).map(|_| rand::Rng::random::<f64>(&mut rng)).collect()).collect())
         .map_err(anyhow::Error::msg)?;
     let mut st = EviState::new(&set, &belief, gamma, 1e-7);
-    let secs = time(|| {
-        black_box(st.sweep());
-    }, target, batches);
+    let secs = time(
+        || {
+            black_box(st.sweep());
+        },
+        target,
+        batches,
+    );
     rows.push(Row {
         kernel: "extended value iteration, one sweep, 40 states x 21 choices x 4 actions (dense), 100 samples".into(),
         ours: secs,
@@ -195,7 +211,9 @@ pub fn bench(a: BenchArgs, g: Global) -> Result<()> {
     let mazes = maze.candidate_mazes(52, &[0.1, 0.2, 0.3], &mut rng);
     let cset = to_candidate_set(&mazes, 0.0).map_err(|e| anyhow::anyhow!("{e}"))?;
     let mbelief = Belief::new(
-        (0..50).map(|_| (0..81).map(|_| (rand::Rng::random::<f64>(&mut rng) * 10.0).round() / 10.0).collect()).collect(),
+        (0..50)
+            .map(|_| (0..81).map(|_| (rand::Rng::random::<f64>(&mut rng) * 10.0).round() / 10.0).collect())
+            .collect(),
     )
     .map_err(anyhow::Error::msg)?;
     let cands: Vec<(EnvId, &Transitions)> = cset.candidates().iter().map(|c| (c.id.clone(), &*c.transitions)).collect();
@@ -203,12 +221,19 @@ pub fn bench(a: BenchArgs, g: Global) -> Result<()> {
     for threads in [1usize, 2] {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
         let secs = pool.install(|| {
-            time(|| {
-                black_box(score_candidates(&cands, &mbelief, gamma, &init, RegretOptions::default(), &()));
-            }, target, batches)
+            time(
+                || {
+                    black_box(score_candidates(&cands, &mbelief, gamma, &init, RegretOptions::default(), &()));
+                },
+                target,
+                batches,
+            )
         });
         rows.push(Row {
-            kernel: format!("scoring {} candidate mazes x 50 samples (exact regret, tol 1e-7), {threads} thread(s)", cands.len()),
+            kernel: format!(
+                "scoring {} candidate mazes x 50 samples (exact regret, tol 1e-7), {threads} thread(s)",
+                cands.len()
+            ),
             ours: secs,
             reference: Some(151.0),
             note: String::new(),

@@ -8,7 +8,9 @@ use edirl_birl::likelihood::Likelihood;
 use edirl_birl::mcmc::run_birl;
 use edirl_birl::prior::{MoveKind, Proposal};
 use edirl_birl::trajectory::validate_trajectories;
-use edirl_birl::{seed, read_trajectories, write_trajectories, Belief, BetaInference, BirlConfig, BoltzmannExpert, Prior};
+use edirl_birl::{
+    read_trajectories, seed, write_trajectories, Belief, BetaInference, BirlConfig, BoltzmannExpert, Prior,
+};
 use edirl_design::exhaustive::exhaustive_search;
 use edirl_design::{bayesian_regret, extended_value_iteration, score_candidates, EviOptions, RegretOptions};
 use edirl_envset::{load_env_set, EnvId, EnvironmentSet};
@@ -372,7 +374,13 @@ pub fn design(a: DesignArgs, g: Global) -> Result<()> {
     let set_path = a.env_set.display().to_string();
     match (a.method, set) {
         (DesignMethod::Auto | DesignMethod::Evi, EnvironmentSet::Structured(s)) => {
-            let r = extended_value_iteration(s, &belief, m.gamma, &m.initial, EviOptions { regret: opts, ..Default::default() });
+            let r = extended_value_iteration(
+                s,
+                &belief,
+                m.gamma,
+                &m.initial,
+                EviOptions { regret: opts, ..Default::default() },
+            );
             out.env = r.id.clone();
             out.regret = r.regret;
             out.method = "extended_vi";

@@ -218,8 +218,14 @@ pub fn true_loss(t: &Transitions, truth: &[f64], mean: &[f64], gamma: f64, initi
     let vi = ViOptions::with_tol(1e-10);
     let best = solve(t, truth, gamma, vi);
     let pi = solve(t, mean, gamma, vi).policy;
-    let v = edirl_mdp::policy_evaluation(t, truth, gamma, &edirl_mdp::Policy::Deterministic(pi), edirl_mdp::EvalMethod::Exact)
-        .expect("valid policy");
+    let v = edirl_mdp::policy_evaluation(
+        t,
+        truth,
+        gamma,
+        &edirl_mdp::Policy::Deterministic(pi),
+        edirl_mdp::EvalMethod::Exact,
+    )
+    .expect("valid policy");
     value_at_init(&best.values, initial) - value_at_init(&v, initial)
 }
 
@@ -341,7 +347,8 @@ pub fn run(a: RunArgs, g: Global) -> Result<()> {
         write_json_atomic(&dir.join("belief.json"), &res.belief)?;
         // Reread to include resumed rounds with their losses.
         let all = edirl_mdp::io::read_text(&rounds_path)?;
-        let lines: Vec<RoundLine> = all.lines().filter(|l| !l.trim().is_empty()).map(|l| serde_json::from_str(l)).collect::<Result<_, _>>()?;
+        let lines: Vec<RoundLine> =
+            all.lines().filter(|l| !l.trim().is_empty()).map(serde_json::from_str).collect::<Result<_, _>>()?;
         summaries.push(MethodSummary {
             method: method.name(),
             seconds: started.elapsed().as_secs_f64(),
@@ -367,7 +374,13 @@ pub fn run(a: RunArgs, g: Global) -> Result<()> {
     if !g.quiet {
         for s in &summaries {
             let last = s.rounds.last().expect("at least one round");
-            println!("{:>5}: {} rounds in {:.1}s, final loss in the base environment {:.4}", s.method, s.rounds.len(), s.seconds, last.loss_base);
+            println!(
+                "{:>5}: {} rounds in {:.1}s, final loss in the base environment {:.4}",
+                s.method,
+                s.rounds.len(),
+                s.seconds,
+                last.loss_base
+            );
         }
         println!("results: {}", summary_path.display());
     }

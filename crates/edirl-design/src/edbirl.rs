@@ -157,7 +157,11 @@ pub fn run_loop(
         return Err(LoopError::Config("design_samples: need at least one sample".into()));
     }
     if resume.len() > cfg.rounds {
-        return Err(LoopError::Config(format!("resume: {} rounds recorded but only {} configured", resume.len(), cfg.rounds)));
+        return Err(LoopError::Config(format!(
+            "resume: {} rounds recorded but only {} configured",
+            resume.len(),
+            cfg.rounds
+        )));
     }
     let ns = set.n_states();
     let na = set.n_actions();
@@ -200,7 +204,8 @@ pub fn run_loop(
             last_mean = Some(rec.posterior.mean.clone());
             if round == resume.len() {
                 // Rebuild the belief the next round designs with (same seed, same samples).
-                let init = if cfg.warm_start && round > 1 { Some(resume[round - 2].posterior.mean.clone()) } else { None };
+                let init =
+                    if cfg.warm_start && round > 1 { Some(resume[round - 2].posterior.mean.clone()) } else { None };
                 let res = infer(&data, &mut resolve, round, init.as_deref())?;
                 belief = res.belief;
             }
@@ -234,7 +239,11 @@ pub fn run_loop(
         };
         let design_seconds = t0.elapsed().as_secs_f64();
 
-        let n = if round == 1 { cfg.first_round_trajectories.unwrap_or(cfg.trajectories_per_round) } else { cfg.trajectories_per_round };
+        let n = if round == 1 {
+            cfg.first_round_trajectories.unwrap_or(cfg.trajectories_per_round)
+        } else {
+            cfg.trajectories_per_round
+        };
         let demos = expert.demonstrate(round, &env, &t, n).map_err(LoopError::Expert)?;
         for (i, d) in demos.iter().enumerate() {
             if d.env != env {

@@ -117,6 +117,7 @@ impl<'a> EviState<'a> {
     }
 
     /// `max_a T^k_{s,a}.V_i` for every `i` into `out`.
+    #[inline(always)]
     fn backup(&mut self, s: usize, k: usize, into_best: bool) {
         let w = self.w;
         let out = if into_best { &mut self.best_q } else { &mut self.cand_q };
@@ -140,12 +141,34 @@ impl<'a> EviState<'a> {
     }
 
     /// One sweep over the states. Returns (largest value change, whether any choice changed).
+    ///
+    /// Dispatched at run time to an AVX2 build of the same code where the CPU has it (identical results: no
+    /// fused multiply-adds are formed, only wider vectors).
     pub fn sweep(&mut self) -> (f64, bool) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU supports AVX2 (checked just above).
+                return unsafe { self.sweep_avx2() };
+            }
+        }
+        self.sweep_impl()
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn sweep_avx2(&mut self) -> (f64, bool) {
+        self.sweep_impl()
+    }
+
+    #[inline(always)]
+    fn sweep_impl(&mut self) -> (f64, bool) {
         let ns = self.set.n_states();
         let n_choices = self.set.n_choices();
         let w = self.w;
         let mut max_change = 0.0f64;
         let mut changed = false;
+        #[allow(clippy::needless_range_loop)]
         for s in 0..ns {
             // The current choice first: another must beat it strictly to be installed (damps flip-flopping on
             // ties).
@@ -183,7 +206,7 @@ impl<'a> EviState<'a> {
 }
 
 /// `y += a * x`, written so that it vectorises.
-#[inline]
+#[inline(always)]
 fn axpy(y: &mut [f64], a: f64, x: &[f64]) {
     for (yi, &xi) in y.iter_mut().zip(x) {
         *yi += a * xi;

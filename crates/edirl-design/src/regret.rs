@@ -96,8 +96,15 @@ mod tests {
         assert!((r.regret - 0.5).abs() < 1e-9);
         // The minimising policy is optimal for the mean; any optimal-for-mean policy gives the same BR.
         let pi = solve(&hub(), &b.mean(), 0.5, ViOptions::default()).policy;
-        let br = bayesian_regret_of_policy(&hub(), &b, 0.5, &point_mass(3, 0), &Policy::Deterministic(pi), RegretOptions { vi_tol: 1e-12 })
-            .unwrap();
+        let br = bayesian_regret_of_policy(
+            &hub(),
+            &b,
+            0.5,
+            &point_mass(3, 0),
+            &Policy::Deterministic(pi),
+            RegretOptions { vi_tol: 1e-12 },
+        )
+        .unwrap();
         assert!((br - 0.5).abs() < 1e-9);
     }
 

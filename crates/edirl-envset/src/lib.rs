@@ -423,7 +423,7 @@ pub struct ChoiceFile {
 pub struct CandidateFile {
     pub id: String,
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub transitions: Option<Vec<Vec<Vec<(usize, f64)>>>>,
+    pub transitions: Option<edirl_mdp::io::NestedRows>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub dense_transitions: Option<Vec<Vec<Vec<f64>>>>,
 }

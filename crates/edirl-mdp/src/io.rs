@@ -81,6 +81,9 @@ pub fn write_json_atomic<T: Serialize>(path: &Path, value: &T) -> Result<(), Fil
     write_atomic(path, s.as_bytes())
 }
 
+/// Sparse rows in file form: `[s][a]` -> list of `(next_state, probability)`.
+pub type NestedRows = Vec<Vec<Vec<(usize, f64)>>>;
+
 /// The on-disk form of an MDP. Exactly one of `transitions` (sparse) and `dense_transitions` is given, and at
 /// most one of `initial` and `start`.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -98,7 +101,7 @@ pub struct MdpFile {
     pub start: Option<usize>,
     /// `transitions[s][a]` is a list of `[next_state, probability]` pairs.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub transitions: Option<Vec<Vec<Vec<(usize, f64)>>>>,
+    pub transitions: Option<NestedRows>,
     /// `dense_transitions[s][a][next_state]` is a probability.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub dense_transitions: Option<Vec<Vec<Vec<f64>>>>,
@@ -171,7 +174,7 @@ pub fn transitions_from_dense_nested(
 }
 
 /// Nested `[s][a] -> [(s', p)]` lists of a transition function (the sparse file form).
-pub fn transitions_to_nested(t: &Transitions) -> Vec<Vec<Vec<(usize, f64)>>> {
+pub fn transitions_to_nested(t: &Transitions) -> NestedRows {
     (0..t.n_states()).map(|s| (0..t.n_actions()).map(|a| t.row(s, a).entries()).collect()).collect()
 }
 

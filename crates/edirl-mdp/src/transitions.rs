@@ -2,7 +2,7 @@
 //!
 //! Rows are indexed by `s * n_actions + a`. Sparse storage is compressed sparse rows (CSR): the successors of
 //! a row and their probabilities are contiguous, so a Bellman backup touches only the non-zero entries.
-//! Dense storage keeps all `S` probabilities of a row; its dot product is unrolled into four independent
+//! Dense storage keeps all `S` probabilities of a row; its dot product is unrolled into eight independent
 //! accumulators so that the compiler can vectorise it (floating-point sums are not reassociated otherwise).
 
 use crate::error::{check_finite, MdpError};
@@ -49,27 +49,26 @@ impl Row<'_> {
     }
 }
 
-/// Dot product with four independent accumulators (vectorisable).
-#[inline]
+/// Dot product with eight independent accumulators (vectorisable: two 4-lane vectors under AVX2).
+#[inline(always)]
 pub fn dense_dot(p: &[f64], v: &[f64]) -> f64 {
     debug_assert_eq!(p.len(), v.len());
     let n = p.len().min(v.len());
     let (p, v) = (&p[..n], &v[..n]);
-    let mut acc = [0.0f64; 4];
-    let pc = p.chunks_exact(4);
-    let vc = v.chunks_exact(4);
+    let mut acc = [0.0f64; 8];
+    let pc = p.chunks_exact(8);
+    let vc = v.chunks_exact(8);
     let (pr, vr) = (pc.remainder(), vc.remainder());
     for (a, b) in pc.zip(vc) {
-        acc[0] += a[0] * b[0];
-        acc[1] += a[1] * b[1];
-        acc[2] += a[2] * b[2];
-        acc[3] += a[3] * b[3];
+        for k in 0..8 {
+            acc[k] += a[k] * b[k];
+        }
     }
     let mut tail = 0.0;
     for (a, b) in pr.iter().zip(vr) {
         tail += a * b;
     }
-    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
+    ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7])) + tail
 }
 
 #[inline]
