@@ -257,7 +257,8 @@ pub fn run(a: RunArgs, g: Global) -> Result<()> {
 
     // The output folder remembers its config and seed; --resume refuses to mix runs.
     std::fs::create_dir_all(&a.out).with_context(|| format!("{}: cannot create folder", a.out.display()))?;
-    let stamp = serde_json::json!({ "config": cfg, "seed": g.seed });
+    // Methods are left out: each writes its own sub-folder, so one may be resumed or added alone.
+    let stamp = serde_json::json!({ "problem": cfg.problem, "expert": cfg.expert, "loop": cfg.loop_, "seed": g.seed });
     let stamp_path = a.out.join("config.json");
     if a.resume && stamp_path.exists() {
         let old: serde_json::Value = read_json(&stamp_path)?;
