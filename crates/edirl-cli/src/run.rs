@@ -110,10 +110,12 @@ pub struct RunConfig {
 
 impl Default for RunConfig {
     fn default() -> Self {
-        let mut loop_ = LoopConfig { design_samples: 200, ..Default::default() };
-        loop_.birl.burn_in = 5000;
-        loop_.birl.steps = 5000;
-        loop_.birl.thin = 5;
+        let mut loop_ = LoopConfig { design_samples: 750, ..Default::default() };
+        // 2 chains x 100,000 steps per round (the paper: one chain of 100,000), 2,000 kept samples, and the
+        // paper's 750 posterior samples for design.
+        loop_.birl.burn_in = 50_000;
+        loop_.birl.steps = 50_000;
+        loop_.birl.thin = 50;
         RunConfig {
             problem: Problem::Maze {
                 layout: "original".into(),
