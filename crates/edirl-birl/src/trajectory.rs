@@ -57,20 +57,30 @@ pub fn parse_trajectories(path: &Path, text: &str) -> Result<Vec<Trajectory>, Fi
 
 /// Read a JSON Lines trajectory file.
 pub fn read_trajectories(path: &Path) -> Result<Vec<Trajectory>, FileError> {
-    parse_trajectories(path, &edirl_mdp::io::read_text(path)?)
+    Ok(read_trajectories_numbered(path)?.0)
 }
 
-/// Validate trajectories against `(n_states, n_actions)` and a set of known environment ids.
+/// Read a JSON Lines trajectory file, with the file line number of every trajectory (blank lines skipped).
+pub fn read_trajectories_numbered(path: &Path) -> Result<(Vec<Trajectory>, Vec<usize>), FileError> {
+    let text = edirl_mdp::io::read_text(path)?;
+    let lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()).map(|(i, _)| i + 1).collect();
+    Ok((parse_trajectories(path, &text)?, lines))
+}
+
+/// Validate trajectories against `(n_states, n_actions)` and a set of known environment ids. `lines[i]` is the
+/// file line of trajectory `i` (for messages); without it, trajectories are numbered from 1.
 pub fn validate_trajectories(
     path: &Path,
     trajs: &[Trajectory],
+    lines: Option<&[usize]>,
     n_states: usize,
     n_actions: usize,
     known_env: impl Fn(&EnvId) -> Result<(), String>,
 ) -> Result<(), FileError> {
     for (i, t) in trajs.iter().enumerate() {
-        known_env(&t.env).map_err(|e| FileError::new(path, format!("line {}: env: {e}", i + 1)))?;
-        t.validate(n_states, n_actions).map_err(|e| FileError::new(path, format!("line {}: {e}", i + 1)))?;
+        let line = lines.and_then(|l| l.get(i).copied()).unwrap_or(i + 1);
+        known_env(&t.env).map_err(|e| FileError::new(path, format!("line {line}: env: {e}")))?;
+        t.validate(n_states, n_actions).map_err(|e| FileError::new(path, format!("line {line}: {e}")))?;
     }
     Ok(())
 }
@@ -106,9 +116,9 @@ mod tests {
         assert!(e.to_string().starts_with("d.jsonl: line 2:"), "{e}");
         assert!(t.validate(1, 2).unwrap_err().contains("steps[1]: state 1 is out of range"));
         assert!(t.validate(2, 1).unwrap_err().contains("steps[0]: action 1 is out of range"));
-        let err = validate_trajectories(p, &[t], 2, 2, |id| Err(format!("unknown environment id `{id}`")))
+        let err = validate_trajectories(p, &[t], Some(&[3]), 2, 2, |id| Err(format!("unknown environment id `{id}`")))
             .unwrap_err()
             .to_string();
-        assert_eq!(err, "d.jsonl: line 1: env: unknown environment id `base`");
+        assert_eq!(err, "d.jsonl: line 3: env: unknown environment id `base`");
     }
 }

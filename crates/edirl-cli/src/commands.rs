@@ -8,9 +8,7 @@ use edirl_birl::likelihood::Likelihood;
 use edirl_birl::mcmc::run_birl;
 use edirl_birl::prior::{MoveKind, Proposal};
 use edirl_birl::trajectory::validate_trajectories;
-use edirl_birl::{
-    read_trajectories, seed, write_trajectories, Belief, BetaInference, BirlConfig, BoltzmannExpert, Prior,
-};
+use edirl_birl::{seed, write_trajectories, Belief, BetaInference, BirlConfig, BoltzmannExpert, Prior};
 use edirl_design::exhaustive::exhaustive_search;
 use edirl_design::{bayesian_regret, extended_value_iteration, score_candidates, EviOptions, RegretOptions};
 use edirl_envset::{load_env_set, EnvId, EnvironmentSet};
@@ -228,9 +226,9 @@ pub fn parse_range(s: &str, flag: &str) -> Result<(f64, f64)> {
 
 pub fn birl(a: BirlArgs, g: Global) -> Result<()> {
     let envs = Envs::load(&a.mdp, a.env_set.as_deref(), false)?;
-    let trajs = read_trajectories(&a.demos)?;
+    let (trajs, lines) = edirl_birl::trajectory::read_trajectories_numbered(&a.demos)?;
     let (ns, na) = (envs.mdp.n_states(), envs.mdp.n_actions());
-    validate_trajectories(&a.demos, &trajs, ns, na, |id| envs.resolve(id).map(|_| ()))?;
+    validate_trajectories(&a.demos, &trajs, Some(&lines), ns, na, |id| envs.resolve(id).map(|_| ()))?;
     if trajs.is_empty() && !g.quiet {
         eprintln!("note: {} holds no trajectories; sampling the prior", a.demos.display());
     }

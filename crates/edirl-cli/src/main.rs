@@ -62,6 +62,11 @@ fn main() -> ExitCode {
             .map(|s| s.to_string())
             .or_else(|| info.payload().downcast_ref::<String>().cloned())
             .unwrap_or_else(|| "unknown".into());
+        // `edirl ... | head` closes the pipe early; that is not an error (Rust ignores SIGPIPE, so println!
+        // panics instead of the process ending quietly).
+        if msg.contains("Broken pipe") {
+            std::process::exit(0);
+        }
         let at = info.location().map(|l| format!(" at {}:{}", l.file(), l.line())).unwrap_or_default();
         eprintln!("edirl: internal error{at}: {msg} (please report this)");
     }));

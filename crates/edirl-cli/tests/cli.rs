@@ -223,9 +223,11 @@ fn bad_inputs_give_one_line_errors() {
     // Trajectories: state and action out of range, unknown environment, malformed line.
     let t = d.write("t1.jsonl", "{\"env\": \"a-only\", \"steps\": [[9, 0]]}\n");
     fails(&["birl", &mdp, "--env-set", &set, "--demos", &t], &["t1.jsonl", "line 1", "state 9 is out of range"]);
-    let t =
-        d.write("t2.jsonl", "{\"env\": \"a-only\", \"steps\": [[0, 0]]}\n{\"env\": \"a-only\", \"steps\": [[0, 7]]}\n");
-    fails(&["birl", &mdp, "--env-set", &set, "--demos", &t], &["t2.jsonl", "line 2", "action 7 is out of range"]);
+    let t = d.write(
+        "t2.jsonl",
+        "{\"env\": \"a-only\", \"steps\": [[0, 0]]}\n\n{\"env\": \"a-only\", \"steps\": [[0, 7]]}\n",
+    );
+    fails(&["birl", &mdp, "--env-set", &set, "--demos", &t], &["t2.jsonl", "line 3", "action 7 is out of range"]);
     let t = d.write("t3.jsonl", "{\"env\": \"zzz\", \"steps\": [[0, 0]]}\n");
     fails(&["birl", &mdp, "--env-set", &set, "--demos", &t], &["t3.jsonl", "line 1", "env", "zzz"]);
     let t = d.write("t4.jsonl", "{\"env\": \"a-only\", \"steps\": [[0, 0]\n");

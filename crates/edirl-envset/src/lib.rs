@@ -220,6 +220,11 @@ impl StructuredSet {
             }
             choice[s] = c;
         }
+        // One environment, one id: reject spellings such as `s0=0` or unsorted or repeated states.
+        let canonical = self.id_of(&choice);
+        if canonical != *id {
+            return Err(unknown(format!("not in canonical form; write `{canonical}`")));
+        }
         Ok(choice)
     }
 
@@ -562,7 +567,7 @@ mod tests {
     #[test]
     fn bad_ids_are_errors() {
         let s = tiny();
-        for bad in ["s9=1", "s0=5", "x", "s0=a", ""] {
+        for bad in ["s9=1", "s0=5", "x", "s0=a", "", "s0=0", "s1=1,s0=1", "s0=1,s0=1"] {
             assert!(s.parse_id(&EnvId(bad.into())).is_err(), "{bad}");
         }
     }

@@ -46,7 +46,7 @@ pub fn parse_json<T: DeserializeOwned>(path: &Path, text: &str) -> Result<T, Fil
     serde_path_to_error::deserialize(de).map_err(|e| {
         let field = e.path().to_string();
         let inner = e.into_inner();
-        if field.is_empty() || field == "." {
+        if field.is_empty() || field == "." || field == "?" {
             FileError::new(path, format!("invalid JSON: {inner}"))
         } else {
             FileError::new(path, format!("{field}: {inner}"))
