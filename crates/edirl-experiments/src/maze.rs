@@ -1,0 +1,1 @@
+//! The maze experiment (being written).

@@ -1,0 +1,1 @@
+//! The random-MDP experiment (being written).
