@@ -55,7 +55,17 @@ pub fn value_iteration(t: &Transitions, reward: &[f64], gamma: f64, opts: ViOpti
     while stats.sweeps < opts.max_sweeps {
         let backward = stats.sweeps % 2 == 1;
         let change = match t {
-            Transitions::Dense { probs, .. } => sweep_dense(probs, ns, na, reward, gamma, v, backward),
+            Transitions::Dense { probs, by_next, .. } => match na {
+                1 => sweep_dense_t::<1>(by_next, ns, reward, gamma, v, backward),
+                2 => sweep_dense_t::<2>(by_next, ns, reward, gamma, v, backward),
+                3 => sweep_dense_t::<3>(by_next, ns, reward, gamma, v, backward),
+                4 => sweep_dense_t::<4>(by_next, ns, reward, gamma, v, backward),
+                5 => sweep_dense_t::<5>(by_next, ns, reward, gamma, v, backward),
+                6 => sweep_dense_t::<6>(by_next, ns, reward, gamma, v, backward),
+                7 => sweep_dense_t::<7>(by_next, ns, reward, gamma, v, backward),
+                8 => sweep_dense_t::<8>(by_next, ns, reward, gamma, v, backward),
+                _ => sweep_dense(probs, ns, na, reward, gamma, v, backward),
+            },
             Transitions::Sparse { row_ptr, cols, probs, .. } => {
                 sweep_sparse(row_ptr, cols, probs, ns, na, reward, gamma, v, backward)
             }
@@ -98,6 +108,80 @@ fn sweep_dense(probs: &[f64], ns: usize, na: usize, reward: &[f64], gamma: f64, 
         }
     }
     sweep_dense_impl(probs, ns, na, reward, gamma, v, backward)
+}
+
+/// Dense sweep for a compile-time number of actions `A`, over the successor-major copy: for each state, one
+/// pass over its successors accumulates all `A` backups at once (`A` lanes, no horizontal sums). Same
+/// AVX2 dispatch as [`sweep_dense`].
+fn sweep_dense_t<const A: usize>(
+    by_next: &[f64],
+    ns: usize,
+    reward: &[f64],
+    gamma: f64,
+    v: &mut [f64],
+    backward: bool,
+) -> f64 {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked just above).
+            return unsafe { sweep_dense_t_avx2::<A>(by_next, ns, reward, gamma, v, backward) };
+        }
+    }
+    sweep_dense_t_impl::<A>(by_next, ns, reward, gamma, v, backward)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn sweep_dense_t_avx2<const A: usize>(
+    by_next: &[f64],
+    ns: usize,
+    reward: &[f64],
+    gamma: f64,
+    v: &mut [f64],
+    backward: bool,
+) -> f64 {
+    sweep_dense_t_impl::<A>(by_next, ns, reward, gamma, v, backward)
+}
+
+#[inline(always)]
+fn sweep_dense_t_impl<const A: usize>(
+    by_next: &[f64],
+    ns: usize,
+    reward: &[f64],
+    gamma: f64,
+    v: &mut [f64],
+    backward: bool,
+) -> f64 {
+    let mut change = 0.0f64;
+    for s in order(ns, backward) {
+        let block = &by_next[s * ns * A..(s + 1) * ns * A];
+        // Two interleaved accumulator sets halve the dependency chain of the additions (four measured no faster).
+        let mut q0 = [0.0f64; A];
+        let mut q1 = [0.0f64; A];
+        let mut pairs = block.chunks_exact(2 * A);
+        let mut j = 0;
+        for pj in pairs.by_ref() {
+            let (v0, v1) = (v[j], v[j + 1]);
+            for a in 0..A {
+                q0[a] += pj[a] * v0;
+                q1[a] += pj[A + a] * v1;
+            }
+            j += 2;
+        }
+        for (a, &p) in pairs.remainder().iter().enumerate() {
+            q0[a] += p * v[j];
+        }
+        let self_p = &block[s * A..(s + 1) * A];
+        let mut best = f64::NEG_INFINITY;
+        for a in 0..A {
+            let c = (q0[a] + q1[a]) - self_p[a] * v[s];
+            best = best.max((reward[s] + gamma * c) / (1.0 - gamma * self_p[a]));
+        }
+        change = change.max((best - v[s]).abs());
+        v[s] = best;
+    }
+    change
 }
 
 #[cfg(target_arch = "x86_64")]

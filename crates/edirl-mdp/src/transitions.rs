@@ -17,8 +17,11 @@ pub const DENSE_THRESHOLD: f64 = 0.25;
 /// A transition function over `n_states` states and `n_actions` actions.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Transitions {
-    /// All `S * A * S` probabilities, row-major (`[(s * A + a) * S + s']`).
-    Dense { n_states: usize, n_actions: usize, probs: Vec<f64> },
+    /// All `S * A * S` probabilities, row-major (`[(s * A + a) * S + s']`), and the same numbers ordered by
+    /// successor (`by_next[(s * S + s') * A + a]`), so that value iteration forms all `A` backups of a state in
+    /// one pass over its successors with one vector multiply-add each (no horizontal sums). Build with
+    /// [`Transitions::dense`] or [`Transitions::from_rows`], which keep the two in step.
+    Dense { n_states: usize, n_actions: usize, probs: Vec<f64>, by_next: Vec<f64> },
     /// Compressed sparse rows: row `r = s * A + a` owns `cols[row_ptr[r]..row_ptr[r + 1]]`.
     Sparse { n_states: usize, n_actions: usize, row_ptr: Vec<u32>, cols: Vec<u32>, probs: Vec<f64> },
 }
@@ -80,6 +83,19 @@ fn sparse_dot(c: &[u32], p: &[f64], v: &[f64]) -> f64 {
     acc
 }
 
+/// The successor-major copy of row-major dense probabilities.
+fn by_next(ns: usize, na: usize, probs: &[f64]) -> Vec<f64> {
+    let mut out = vec![0.0; probs.len()];
+    for s in 0..ns {
+        for a in 0..na {
+            for j in 0..ns {
+                out[(s * ns + j) * na + a] = probs[(s * na + a) * ns + j];
+            }
+        }
+    }
+    out
+}
+
 fn row_field(n_actions: usize, r: usize) -> String {
     format!("transitions[{}][{}]", r / n_actions, r % n_actions)
 }
@@ -120,7 +136,8 @@ impl Transitions {
                 found: probs.len().to_string(),
             });
         }
-        let t = Transitions::Dense { n_states, n_actions, probs };
+        let by_next = by_next(n_states, n_actions, &probs);
+        let t = Transitions::Dense { n_states, n_actions, probs, by_next };
         t.validate(PROB_TOLERANCE)?;
         Ok(t)
     }
@@ -164,7 +181,8 @@ impl Transitions {
                     probs[r * n_states + j] += p;
                 }
             }
-            Ok(Transitions::Dense { n_states, n_actions, probs })
+            let by_next = by_next(n_states, n_actions, &probs);
+            Ok(Transitions::Dense { n_states, n_actions, probs, by_next })
         } else {
             Self::sparse(n_states, n_actions, rows)
         }
@@ -223,7 +241,7 @@ impl Transitions {
     #[inline]
     pub fn row(&self, s: usize, a: usize) -> Row<'_> {
         match self {
-            Transitions::Dense { n_states, n_actions, probs } => {
+            Transitions::Dense { n_states, n_actions, probs, .. } => {
                 let r = s * n_actions + a;
                 Row::Dense(&probs[r * n_states..(r + 1) * n_states])
             }

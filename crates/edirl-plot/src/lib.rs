@@ -1,1 +1,2 @@
 //! Figures (being written).
+pub use plotters;
