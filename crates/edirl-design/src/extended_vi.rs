@@ -10,7 +10,7 @@
 //! then returns the environment with the highest *exact* Bayesian regret among those it visited at sweep ends,
 //! the base environment included. So the result never has lower exact regret than the base.
 //!
-//! Layout: values are stored state-major with the samples contiguous (`vals[s' * w + i]`, `w = n + 1`, the
+//! Layout: values are stored state-major with the samples contiguous (`vals[s' * stride + i]`, `n + 1` lanes, the
 //! mean last), so a backup `T_{s,a}.V` for all samples at once is a sum of `axpy`s over contiguous lanes, which
 //! the compiler vectorises. Cost per sweep: `sum_s |𝒯_s| * A * nnz(row) * (n + 1)` multiply-adds.
 
@@ -68,14 +68,20 @@ pub struct EviState<'a> {
     set: &'a StructuredSet,
     /// `rewards[i * S + s]`, the mean last.
     rewards: Vec<f64>,
-    /// `vals[s * w + i]`.
+    /// `vals[s * stride + i]`; lanes `w..stride` are padding (kept at zero) so that rows are whole blocks of
+    /// [`LANES`].
     vals: Vec<f64>,
+    /// Samples plus the mean.
     w: usize,
+    stride: usize,
     gamma: f64,
     pub choice: Vec<usize>,
     acc: Vec<f64>,
     best_q: Vec<f64>,
     cand_q: Vec<f64>,
+    /// For dense choice sets: every choice as a row-major `A x S` matrix (`dense[s][k]`), so that a backup for
+    /// all samples is one small register-blocked matrix product `(A x S) . (S x w)` ([`dense_backup`]).
+    dense: Option<Vec<Vec<Vec<f64>>>>,
 }
 
 impl<'a> EviState<'a> {
@@ -94,15 +100,41 @@ impl<'a> EviState<'a> {
         let vi = ViOptions { tol: vi_tol, max_sweeps: 1_000_000 };
         let mut v_mean = vec![0.0; ns];
         value_iteration(&base, &mean, gamma, vi, &mut v_mean);
-        let mut vals = vec![0.0; ns * w];
+        let stride = w.div_ceil(LANES) * LANES;
+        let mut vals = vec![0.0; ns * stride];
         let mut v = vec![0.0; ns];
         for i in 0..w {
             v.copy_from_slice(&v_mean);
             value_iteration(&base, &rewards[i * ns..(i + 1) * ns], gamma, vi, &mut v);
             for s in 0..ns {
-                vals[s * w + i] = v[s];
+                vals[s * stride + i] = v[s];
             }
         }
+        let na = set.n_actions();
+        let n_choices = set.n_choices();
+        let nnz: usize = (0..ns)
+            .map(|s| {
+                (0..n_choices[s]).map(|k| set.choice(s, k).rows.iter().map(Vec::len).sum::<usize>()).sum::<usize>()
+            })
+            .sum();
+        let total: usize = n_choices.iter().sum::<usize>() * na * ns;
+        let dense = (nnz as f64 > 0.25 * total as f64).then(|| {
+            (0..ns)
+                .map(|s| {
+                    (0..n_choices[s])
+                        .map(|k| {
+                            let mut m = vec![0.0; na * ns];
+                            for (a, row) in set.choice(s, k).rows.iter().enumerate() {
+                                for &(j, p) in row {
+                                    m[a * ns + j] += p;
+                                }
+                            }
+                            m
+                        })
+                        .collect()
+                })
+                .collect()
+        });
         EviState {
             set,
             rewards,
@@ -110,18 +142,25 @@ impl<'a> EviState<'a> {
             w,
             gamma,
             choice: set.base(),
-            acc: vec![0.0; w],
-            best_q: vec![0.0; w],
-            cand_q: vec![0.0; w],
+            stride,
+            acc: vec![0.0; stride],
+            best_q: vec![0.0; stride],
+            cand_q: vec![0.0; stride],
+            dense,
         }
     }
 
     /// `max_a T^k_{s,a}.V_i` for every `i` into `out`.
     #[inline(always)]
     fn backup(&mut self, s: usize, k: usize, into_best: bool) {
-        let w = self.w;
+        let w = self.stride;
         let out = if into_best { &mut self.best_q } else { &mut self.cand_q };
         out.iter_mut().for_each(|x| *x = f64::NEG_INFINITY);
+        if let Some(dense) = &self.dense {
+            let (na, ns) = (self.set.n_actions(), self.set.n_states());
+            dense_backup(&dense[s][k], na, ns, &self.vals, w, out);
+            return;
+        }
         for row in &self.set.choice(s, k).rows {
             self.acc.iter_mut().for_each(|x| *x = 0.0);
             for &(j, p) in row {
@@ -193,16 +232,109 @@ impl<'a> EviState<'a> {
                 self.choice[s] = best_k;
                 changed = true;
             }
-            let nsr = ns;
+            let stride = self.stride;
             for i in 0..w {
-                let nv = self.rewards[i * nsr + s] + self.gamma * self.best_q[i];
-                let old = &mut self.vals[s * w + i];
+                let nv = self.rewards[i * ns + s] + self.gamma * self.best_q[i];
+                let old = &mut self.vals[s * stride + i];
                 max_change = max_change.max((nv - *old).abs());
                 *old = nv;
             }
         }
         (max_change, changed)
     }
+}
+
+/// Lanes per register block of [`dense_backup`].
+const LANES: usize = 8;
+
+/// `out[i] = max_a sum_j m[a][j] vals[j][i]` for a row-major `A x S` matrix `m` and `S x w` values.
+///
+/// Register-blocked: for each block of [`LANES`] samples, the `A x LANES` accumulators stay in registers while
+/// the successors stream past, and each (action, successor) pair costs one broadcast multiply-add per block.
+/// This was measured faster than matrixmultiply's dgemm here, whose packing dominates at `A = 4`. Multiply-adds
+/// are fused (`mul_add`): with FMA hardware (checked at run time) that is one instruction, elsewhere a slower
+/// but identical software fma, so results do not depend on the CPU.
+fn dense_backup(m: &[f64], na: usize, ns: usize, vals: &[f64], w: usize, out: &mut [f64]) {
+    macro_rules! dispatch {
+        ($($a:literal)*) => {
+            match na {
+                $($a => {
+                    #[cfg(target_arch = "x86_64")]
+                    {
+                        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+                            // SAFETY: the CPU supports AVX2 and FMA (checked just above).
+                            unsafe { dense_backup_fma::<$a>(m, ns, vals, w, out) };
+                            return;
+                        }
+                    }
+                    dense_backup_impl::<$a>(m, ns, vals, w, out)
+                })*
+                _ => dense_backup_any(m, na, ns, vals, w, out),
+            }
+        };
+    }
+    dispatch!(1 2 3 4 5 6 7 8)
+}
+
+/// AVX2/FMA kernel: blocks of 8 samples in two 256-bit registers per action. Each lane computes exactly the
+/// same sequence of fused multiply-adds as [`dense_backup_impl`], so both give identical results.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn dense_backup_fma<const A: usize>(m: &[f64], ns: usize, vals: &[f64], w: usize, out: &mut [f64]) {
+    use std::arch::x86_64::*;
+    assert!(m.len() >= A * ns && vals.len() >= ns * w && out.len() >= w);
+    let mut c = 0;
+    while c + LANES <= w {
+        let mut acc0 = [_mm256_setzero_pd(); A];
+        let mut acc1 = [_mm256_setzero_pd(); A];
+        for j in 0..ns {
+            // SAFETY: j * w + c + 8 <= ns * w (c + 8 <= w), and a * ns + j < A * ns, checked by the assert.
+            let p = vals.as_ptr().add(j * w + c);
+            let v0 = _mm256_loadu_pd(p);
+            let v1 = _mm256_loadu_pd(p.add(4));
+            for a in 0..A {
+                let b = _mm256_set1_pd(*m.get_unchecked(a * ns + j));
+                acc0[a] = _mm256_fmadd_pd(b, v0, acc0[a]);
+                acc1[a] = _mm256_fmadd_pd(b, v1, acc1[a]);
+            }
+        }
+        let (mut mx0, mut mx1) = (acc0[0], acc1[0]);
+        for a in 1..A {
+            mx0 = _mm256_max_pd(mx0, acc0[a]);
+            mx1 = _mm256_max_pd(mx1, acc1[a]);
+        }
+        _mm256_storeu_pd(out.as_mut_ptr().add(c), mx0);
+        _mm256_storeu_pd(out.as_mut_ptr().add(c + 4), mx1);
+        c += LANES;
+    }
+    dense_backup_lanes(m, A, ns, vals, w, c, out);
+}
+
+/// Portable kernel with the same arithmetic as [`dense_backup_fma`].
+#[inline(always)]
+fn dense_backup_impl<const A: usize>(m: &[f64], ns: usize, vals: &[f64], w: usize, out: &mut [f64]) {
+    dense_backup_lanes(m, A, ns, vals, w, 0, out);
+}
+
+/// Lanes `from..w`, one at a time.
+#[inline(always)]
+fn dense_backup_lanes(m: &[f64], na: usize, ns: usize, vals: &[f64], w: usize, from: usize, out: &mut [f64]) {
+    for i in from..w {
+        let mut best = f64::NEG_INFINITY;
+        for a in 0..na {
+            let mut q = 0.0f64;
+            for j in 0..ns {
+                q = m[a * ns + j].mul_add(vals[j * w + i], q);
+            }
+            best = best.max(q);
+        }
+        out[i] = best;
+    }
+}
+
+/// The same product for any number of actions (no register blocking).
+fn dense_backup_any(m: &[f64], na: usize, ns: usize, vals: &[f64], w: usize, out: &mut [f64]) {
+    dense_backup_lanes(m, na, ns, vals, w, 0, out);
 }
 
 /// `y += a * x`, written so that it vectorises.
