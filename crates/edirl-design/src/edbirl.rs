@@ -127,21 +127,122 @@ pub enum LoopError {
     Inference(String),
 }
 
+/// The environment a chooser picked, with its `min_pi BR` under the design belief when the chooser computed it.
+#[derive(Debug, Clone)]
+pub struct Choice {
+    pub env: EnvId,
+    pub transitions: Arc<Transitions>,
+    pub regret: Option<f64>,
+}
+
+/// Picks the next demonstration environment (Algorithm 1, line 5). Implementations: [`SetChooser`] for
+/// [`EnvironmentSet`]s; the maze experiment has its own (obstacle mazes built on demand).
+pub trait EnvironmentChooser {
+    /// Choose given the design belief `P̂`; `rng` is this round's stream.
+    fn choose(
+        &mut self,
+        round: usize,
+        belief: &Belief,
+        gamma: f64,
+        initial: &[f64],
+        rng: &mut rand_chacha::ChaCha8Rng,
+    ) -> Result<Choice, String>;
+
+    /// The transition function of an id this chooser proposed (used for inference and when resuming).
+    fn resolve(&self, id: &EnvId) -> Result<Arc<Transitions>, String>;
+}
+
+/// ED / DR / fixed over an [`EnvironmentSet`].
+pub struct SetChooser<'a> {
+    pub set: &'a EnvironmentSet,
+    pub method: Chooser,
+    pub evi: EviOptions,
+    pub candidate_subset: Option<usize>,
+}
+
+impl EnvironmentChooser for SetChooser<'_> {
+    fn choose(
+        &mut self,
+        _round: usize,
+        belief: &Belief,
+        gamma: f64,
+        initial: &[f64],
+        rng: &mut rand_chacha::ChaCha8Rng,
+    ) -> Result<Choice, String> {
+        let set = self.set;
+        let (env, regret) = match (self.method, set) {
+            (Chooser::Fixed, _) => (set.base_id(), None),
+            (Chooser::Dr, _) => (set.random_id(rng), None),
+            (Chooser::Ed, EnvironmentSet::Structured(s)) => {
+                let res = extended_value_iteration(s, belief, gamma, initial, self.evi);
+                (res.id, Some(res.regret))
+            }
+            (Chooser::Ed, EnvironmentSet::Candidates(c)) => {
+                let idx = match self.candidate_subset {
+                    Some(k) => c.sample_subset(rng, k),
+                    None => (0..c.len()).collect(),
+                };
+                let cands: Vec<(EnvId, &Transitions)> =
+                    idx.iter().map(|&i| (c.candidates()[i].id.clone(), &*c.candidates()[i].transitions)).collect();
+                let (scored, best) = score_candidates(&cands, belief, gamma, initial, self.evi.regret, &());
+                (scored[best].id.clone(), Some(scored[best].regret))
+            }
+        };
+        let transitions = self.resolve(&env)?;
+        Ok(Choice { env, transitions, regret })
+    }
+
+    fn resolve(&self, id: &EnvId) -> Result<Arc<Transitions>, String> {
+        self.set.resolve(id).map_err(|e| e.to_string())
+    }
+}
+
 /// The output of a loop: the records and the final belief.
 pub struct LoopResult {
     pub rounds: Vec<RoundRecord>,
     pub belief: Belief,
 }
 
-/// Run the loop. `resume` holds rounds already completed (e.g. read back from disk): their environments and
-/// demonstrations are reused and the run continues with the next round. `on_round` is called after every
-/// round with the record and the new belief (to write results as they come).
+/// Run the loop over an [`EnvironmentSet`] with one of the built-in choosers; see [`run_loop_with`].
 #[allow(clippy::too_many_arguments)]
 pub fn run_loop(
     set: &EnvironmentSet,
     gamma: f64,
     initial: &[f64],
     chooser: Chooser,
+    cfg: &LoopConfig,
+    expert: &mut dyn Expert,
+    seed: u64,
+    resume: &[RoundRecord],
+    progress: &dyn Progress,
+    on_round: &mut dyn FnMut(&RoundRecord, &Belief) -> Result<(), String>,
+) -> Result<LoopResult, LoopError> {
+    let mut ch = SetChooser { set, method: chooser, evi: cfg.evi, candidate_subset: cfg.candidate_subset };
+    run_loop_with(
+        &mut ch,
+        set.n_states(),
+        set.n_actions(),
+        gamma,
+        initial,
+        cfg,
+        expert,
+        seed,
+        resume,
+        progress,
+        on_round,
+    )
+}
+
+/// Run the loop with any [`EnvironmentChooser`]. `resume` holds rounds already completed (e.g. read back from
+/// disk): their environments and demonstrations are reused and the run continues with the next round.
+/// `on_round` is called after every round with the record and the new belief (to write results as they come).
+#[allow(clippy::too_many_arguments)]
+pub fn run_loop_with(
+    chooser: &mut dyn EnvironmentChooser,
+    ns: usize,
+    na: usize,
+    gamma: f64,
+    initial: &[f64],
     cfg: &LoopConfig,
     expert: &mut dyn Expert,
     seed: u64,
@@ -163,17 +264,19 @@ pub fn run_loop(
             cfg.rounds
         )));
     }
-    let ns = set.n_states();
-    let na = set.n_actions();
     let mut cache: HashMap<EnvId, Arc<Transitions>> = HashMap::new();
-    let mut resolve = |id: &EnvId| -> Result<Arc<Transitions>, String> {
+    fn resolve_cached(
+        cache: &mut HashMap<EnvId, Arc<Transitions>>,
+        id: &EnvId,
+        chooser: &dyn EnvironmentChooser,
+    ) -> Result<Arc<Transitions>, String> {
         if let Some(t) = cache.get(id) {
             return Ok(t.clone());
         }
-        let t = set.resolve(id).map_err(|e| e.to_string())?;
+        let t = chooser.resolve(id)?;
         cache.insert(id.clone(), t.clone());
         Ok(t)
-    };
+    }
 
     // Round 0's belief: draws from the prior.
     let mut prior_rng = seed::rng(seed, 999);
@@ -198,7 +301,8 @@ pub fn run_loop(
             if rec.round != round {
                 return Err(LoopError::Config(format!("resume: record {} is for round {}", round - 1, rec.round)));
             }
-            resolve(&rec.env).map_err(|e| LoopError::Config(format!("resume: round {round}: {e}")))?;
+            resolve_cached(&mut cache, &rec.env, &*chooser)
+                .map_err(|e| LoopError::Config(format!("resume: round {round}: {e}")))?;
             data.extend(rec.demonstrations.iter().cloned());
             records.push(rec.clone());
             last_mean = Some(rec.posterior.mean.clone());
@@ -206,7 +310,8 @@ pub fn run_loop(
                 // Rebuild the belief the next round designs with (same seed, same samples).
                 let init =
                     if cfg.warm_start && round > 1 { Some(resume[round - 2].posterior.mean.clone()) } else { None };
-                let res = infer(&data, &mut resolve, round, init.as_deref())?;
+                let res =
+                    infer(&data, &mut |id: &EnvId| resolve_cached(&mut cache, id, &*chooser), round, init.as_deref())?;
                 belief = res.belief;
             }
             continue;
@@ -214,26 +319,13 @@ pub fn run_loop(
         let t0 = Instant::now();
         let design_belief = belief.subsample(cfg.design_samples);
         let mut rng = seed::rng(seed, 1_000 + round as u64);
-        let (env, chosen_regret) = match (chooser, set) {
-            (Chooser::Fixed, _) => (set.base_id(), None),
-            (Chooser::Dr, _) => (set.random_id(&mut rng), None),
-            (Chooser::Ed, EnvironmentSet::Structured(s)) => {
-                let res = extended_value_iteration(s, &design_belief, gamma, initial, cfg.evi);
-                (res.id, Some(res.regret))
-            }
-            (Chooser::Ed, EnvironmentSet::Candidates(c)) => {
-                let idx = match cfg.candidate_subset {
-                    Some(k) => c.sample_subset(&mut rng, k),
-                    None => (0..c.len()).collect(),
-                };
-                let cands: Vec<(EnvId, &Transitions)> =
-                    idx.iter().map(|&i| (c.candidates()[i].id.clone(), &*c.candidates()[i].transitions)).collect();
-                let (scored, best) = score_candidates(&cands, &design_belief, gamma, initial, cfg.evi.regret, &());
-                (scored[best].id.clone(), Some(scored[best].regret))
-            }
-        };
-        let t = resolve(&env).map_err(LoopError::Config)?;
-        let chosen_regret = match chosen_regret {
+        let choice = chooser
+            .choose(round, &design_belief, gamma, initial, &mut rng)
+            .map_err(|e| LoopError::Config(format!("round {round}: design: {e}")))?;
+        let env = choice.env.clone();
+        cache.insert(env.clone(), choice.transitions.clone());
+        let t = choice.transitions;
+        let chosen_regret = match choice.regret {
             Some(r) => r,
             None => bayesian_regret(&t, &design_belief, gamma, initial, RegretOptions::default()).regret,
         };
@@ -258,7 +350,7 @@ pub fn run_loop(
 
         let t1 = Instant::now();
         let init = if cfg.warm_start { last_mean.clone() } else { None };
-        let res = infer(&data, &mut resolve, round, init.as_deref())?;
+        let res = infer(&data, &mut |id: &EnvId| resolve_cached(&mut cache, id, &*chooser), round, init.as_deref())?;
         let inference_seconds = t1.elapsed().as_secs_f64();
         last_mean = Some(res.summary.mean.clone());
         let rec = RoundRecord {

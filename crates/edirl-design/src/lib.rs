@@ -13,7 +13,10 @@ pub mod extended_vi;
 pub mod regret;
 pub mod scoring;
 
-pub use edbirl::{run_loop, Chooser, Expert, LoopConfig, RoundRecord, SimulatedExpert};
+pub use edbirl::{
+    run_loop, run_loop_with, Choice, Chooser, EnvironmentChooser, Expert, LoopConfig, RoundRecord, SetChooser,
+    SimulatedExpert,
+};
 pub use extended_vi::{extended_value_iteration, EviOptions, EviResult};
 pub use regret::{bayesian_regret, bayesian_regret_of_policy, RegretOptions};
 pub use scoring::{score_candidates, Scored};
