@@ -6,6 +6,7 @@
 
 mod bench;
 mod commands;
+mod maze_cmd;
 mod progress;
 mod run;
 
@@ -46,6 +47,8 @@ enum Cmd {
     Birl(commands::BirlArgs),
     /// Maximin environment design: belief + environment set -> chosen environment and its regret.
     Design(commands::DesignArgs),
+    /// The paper's discrete maze experiment: ED-BIRL vs domain randomisation vs the fixed maze, with figures.
+    Maze(maze_cmd::MazeArgs),
     /// A whole ED-BIRL / domain-randomisation / fixed-environment run from a config file (or the built-in
     /// maze default).
     Run(run::RunArgs),
@@ -77,6 +80,7 @@ fn main() -> ExitCode {
         Cmd::Demo(a) => commands::demo(a, g),
         Cmd::Birl(a) => commands::birl(a, g),
         Cmd::Design(a) => commands::design(a, g),
+        Cmd::Maze(a) => maze_cmd::maze(a, g),
         Cmd::Run(a) => run::run(a, g),
         Cmd::Bench(a) => bench::bench(a, g),
     };

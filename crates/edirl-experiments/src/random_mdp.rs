@@ -20,8 +20,9 @@
 //! numbers: the same prior draws, expert streams and MCMC streams per round), which makes their differences less
 //! noisy. Random streams (tags under `seed::derive(seed, instance)`): 0 the MDP, 1 the demo set, 2 the test set at
 //! `rho_test`, 3 the loop, 4 the expert, and `derive(derive(instance_seed, 100), rho.to_bits())` the sweep's test
-//! set at `rho`. Results depend only on the config and the seed, never on the thread count: parallel work is
-//! collected in order and summed in order.
+//! set at `rho`; test environment `j` of a set has its own stream under the set's ([`TestSetSpec`]), so sets are
+//! generated in parallel, environment by environment. Results depend only on the config and the seed, never on
+//! the thread count: parallel work is collected in order and summed in order.
 //!
 //! Paper scale (the defaults, [`RandomMdpConfig::default`]); one instance is timed by the ignored test:
 //!
@@ -31,12 +32,11 @@
 
 use edirl_birl::{seed, BirlConfig, BoltzmannExpert, Progress};
 use edirl_design::{run_loop, Chooser, EviOptions, LoopConfig, RoundRecord, SimulatedExpert};
-use edirl_envs::random_mdp::RandomMdp;
+use edirl_envs::random_mdp::{perturb_row, RandomMdp};
 use edirl_envset::EnvironmentSet;
 use edirl_mdp::io::{write_atomic, write_json_atomic, FileError};
 use edirl_mdp::{
-    greedy_policy, point_mass, policy_evaluation, q_values, value_iteration, EvalMethod, Policy, Transitions,
-    ViOptions,
+    greedy_policy, point_mass, policy_evaluation, q_values, value_iteration, EvalMethod, Policy, Transitions, ViOptions,
 };
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -306,13 +306,78 @@ pub fn instance_mdp(cfg: &RandomMdpConfig, instance: usize, seed: u64) -> Random
     RandomMdp::generate(cfg.n_states, cfg.n_actions, &mut seed::rng(root, 0))
 }
 
-/// The test set at `rho_test` of instance `instance` (the base first, then `n_test` perturbed functions).
-pub fn instance_test_set(cfg: &RandomMdpConfig, mdp: &RandomMdp, instance: usize, seed: u64) -> Vec<Transitions> {
+/// A test set given by its generator: the base transition function (index 0) and `n_test` perturbed ones
+/// ([`RandomMdp::test_set`]'s distribution: every row perturbed independently at `rho` by [`perturb_row`]).
+/// Environment `j >= 1` is drawn from its own stream `seed::rng(stream, j)`, so environments can be generated,
+/// evaluated and dropped one at a time, in parallel, with a result that does not depend on the thread count.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TestSetSpec {
+    pub n_test: usize,
+    pub rho: f64,
+    pub stream: u64,
+}
+
+impl TestSetSpec {
+    /// `n_test + 1`, the base included.
+    pub fn len(&self) -> usize {
+        self.n_test + 1
+    }
+
+    /// Never empty (the base is always a member).
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+
+    /// Environment `j` (0 is the base). Panics if `j > n_test`.
+    pub fn environment(&self, mdp: &RandomMdp, j: usize) -> Transitions {
+        assert!(j <= self.n_test, "test environment {j} of {}", self.len());
+        if j == 0 {
+            return mdp.transitions.clone();
+        }
+        let (ns, na) = (mdp.n_states(), mdp.n_actions());
+        let mut rng = seed::rng(self.stream, j as u64);
+        let mut probs = Vec::with_capacity(ns * na * ns);
+        for s in 0..ns {
+            for a in 0..na {
+                probs.extend(perturb_row(&mdp.row(s, a), self.rho, &mut rng));
+            }
+        }
+        Transitions::dense(ns, na, probs).expect("perturbed rows are distributions")
+    }
+
+    /// All environments, in order (generated in parallel).
+    pub fn generate(&self, mdp: &RandomMdp) -> Vec<Transitions> {
+        (0..self.len()).into_par_iter().map(|j| self.environment(mdp, j)).collect()
+    }
+
+    /// The test-set loss of each estimate (as [`test_set_losses`]), generating each environment on the fly.
+    pub fn losses(&self, mdp: &RandomMdp, estimates: &[&[f64]]) -> Vec<f64> {
+        let per_env: Vec<Vec<f64>> = (0..self.len())
+            .into_par_iter()
+            .map(|j| env_losses(&self.environment(mdp, j), &mdp.reward, estimates, mdp.gamma))
+            .collect();
+        average_rows(&per_env, estimates.len())
+    }
+}
+
+/// The test set at `rho_test` of instance `instance` (what [`run_instance`] evaluates every round on).
+pub fn instance_test_spec(cfg: &RandomMdpConfig, instance: usize, seed: u64) -> TestSetSpec {
     let root = seed::derive(seed, instance as u64);
-    mdp.test_set(cfg.n_test, cfg.rho_test, &mut seed::rng(root, 2))
+    TestSetSpec { n_test: cfg.n_test, rho: cfg.rho_test, stream: seed::derive(root, 2) }
 }
 
 /// The sweep's test set at `rho` for instance `instance` (independent of the position of `rho` in the sweep).
+pub fn instance_sweep_spec(cfg: &RandomMdpConfig, instance: usize, seed: u64, rho: f64) -> TestSetSpec {
+    let root = seed::derive(seed, instance as u64);
+    TestSetSpec { n_test: cfg.n_test, rho, stream: seed::derive(seed::derive(root, 100), rho.to_bits()) }
+}
+
+/// [`instance_test_spec`], generated.
+pub fn instance_test_set(cfg: &RandomMdpConfig, mdp: &RandomMdp, instance: usize, seed: u64) -> Vec<Transitions> {
+    instance_test_spec(cfg, instance, seed).generate(mdp)
+}
+
+/// [`instance_sweep_spec`], generated.
 pub fn instance_sweep_set(
     cfg: &RandomMdpConfig,
     mdp: &RandomMdp,
@@ -320,9 +385,7 @@ pub fn instance_sweep_set(
     seed: u64,
     rho: f64,
 ) -> Vec<Transitions> {
-    let root = seed::derive(seed, instance as u64);
-    let stream = seed::derive(root, 100);
-    mdp.test_set(cfg.n_test, rho, &mut seed::rng(stream, rho.to_bits()))
+    instance_sweep_spec(cfg, instance, seed, rho).generate(mdp)
 }
 
 /// Value-iteration settings of the evaluation: tight, so that greedy policies are exact up to near-ties.
@@ -394,20 +457,25 @@ pub fn environment_loss(t: &Transitions, true_reward: &[f64], estimate: &[f64], 
 /// environments. `V*_{true,T}` is computed once per environment for all estimates. Sums run in environment
 /// order, so the result does not depend on the thread count.
 pub fn test_set_losses(test: &[Transitions], true_reward: &[f64], estimates: &[&[f64]], gamma: f64) -> Vec<f64> {
-    let per_env: Vec<Vec<f64>> = test
-        .par_iter()
-        .map(|t| {
-            let opt = mean(&optimal_values(t, true_reward, gamma));
-            estimates.iter().map(|r| opt - estimate_utility(t, true_reward, r, gamma)).collect()
-        })
-        .collect();
-    let mut sums = vec![0.0; estimates.len()];
-    for row in &per_env {
+    let per_env: Vec<Vec<f64>> = test.par_iter().map(|t| env_losses(t, true_reward, estimates, gamma)).collect();
+    average_rows(&per_env, estimates.len())
+}
+
+/// [`environment_loss`] of every estimate on `t`, with `V*_{true,T}` computed once.
+fn env_losses(t: &Transitions, true_reward: &[f64], estimates: &[&[f64]], gamma: f64) -> Vec<f64> {
+    let opt = mean(&optimal_values(t, true_reward, gamma));
+    estimates.iter().map(|r| opt - estimate_utility(t, true_reward, r, gamma)).collect()
+}
+
+/// Column means of `rows` (each of length `width`), summed in row order.
+fn average_rows(rows: &[Vec<f64>], width: usize) -> Vec<f64> {
+    let mut sums = vec![0.0; width];
+    for row in rows {
         for (s, x) in sums.iter_mut().zip(row) {
             *s += x;
         }
     }
-    sums.into_iter().map(|s| s / test.len() as f64).collect()
+    sums.into_iter().map(|s| s / rows.len() as f64).collect()
 }
 
 /// Run every configured method on instance `instance` and evaluate it (see the module docs).
@@ -452,7 +520,11 @@ pub fn run_instance(
                 progress,
                 &mut |_, _| Ok(()),
             )
-            .map_err(|e| RandomMdpError::Loop { instance, method: method.name().into(), message: e.to_string() })?;
+            .map_err(|e| RandomMdpError::Loop {
+                instance,
+                method: method.name().into(),
+                message: e.to_string(),
+            })?;
             Ok((res.rounds, t0.elapsed().as_secs_f64()))
         })
         .collect();
@@ -463,19 +535,14 @@ pub fn run_instance(
     // Figure 4a: every method's posterior mean after every round, on the test set at rho_test.
     let estimates: Vec<&[f64]> =
         runs.iter().flat_map(|(recs, _)| recs.iter().map(|r| r.posterior.mean.as_slice())).collect();
-    let by_round = {
-        let test = instance_test_set(cfg, &mdp, instance, seed);
-        test_set_losses(&test, truth, &estimates, gamma)
-    };
+    let by_round = instance_test_spec(cfg, instance, seed).losses(&mdp, &estimates);
     let base_by_round = test_set_losses(std::slice::from_ref(&mdp.transitions), truth, &estimates, gamma);
-    // Figure 4b: the final posterior means, one fresh test set per rho (dropped before the next one is drawn).
+    // Figure 4b: the final posterior means, one fresh test set per rho. Test environments are generated where
+    // they are evaluated and dropped at once, so memory stays small even for 11 x 501 environments.
     let finals: Vec<&[f64]> =
         runs.iter().map(|(recs, _)| recs.last().expect("at least one round").posterior.mean.as_slice()).collect();
-    let by_rho: Vec<Vec<f64>> = cfg
-        .rho_sweep
-        .iter()
-        .map(|&rho| test_set_losses(&instance_sweep_set(cfg, &mdp, instance, seed, rho), truth, &finals, gamma))
-        .collect();
+    let by_rho: Vec<Vec<f64>> =
+        cfg.rho_sweep.iter().map(|&rho| instance_sweep_spec(cfg, instance, seed, rho).losses(&mdp, &finals)).collect();
     let eval_seconds = t0.elapsed().as_secs_f64();
 
     let r = cfg.rounds;
@@ -501,8 +568,9 @@ pub fn aggregate(cfg: &RandomMdpConfig, instances: &[InstanceResult]) -> Vec<Met
         .enumerate()
         .map(|(m, &method)| {
             let runs: Vec<&MethodRun> = instances.iter().map(|i| &i.methods[m]).collect();
-            let by_round =
-                (0..cfg.rounds).map(|k| Stat::of(&runs.iter().map(|r| r.loss_by_round[k]).collect::<Vec<_>>())).collect();
+            let by_round = (0..cfg.rounds)
+                .map(|k| Stat::of(&runs.iter().map(|r| r.loss_by_round[k]).collect::<Vec<_>>()))
+                .collect();
             let by_rho = (0..cfg.rho_sweep.len())
                 .map(|j| Stat::of(&runs.iter().map(|r| r.loss_by_rho[j]).collect::<Vec<_>>()))
                 .collect();
@@ -578,7 +646,10 @@ mod tests {
     fn defaults_are_the_papers_and_valid() {
         let c = RandomMdpConfig::default();
         c.validate().unwrap();
-        assert_eq!((c.n_states, c.n_actions, c.choices_per_state, c.n_test, c.rounds, c.instances), (50, 4, 15, 500, 10, 5));
+        assert_eq!(
+            (c.n_states, c.n_actions, c.choices_per_state, c.n_test, c.rounds, c.instances),
+            (50, 4, 15, 500, 10, 5)
+        );
         assert_eq!(c.rho_sweep.len(), 11);
         assert_eq!((c.rho_sweep[0], c.rho_sweep[3], c.rho_sweep[10]), (0.0, 0.3, 1.0));
         assert_eq!(c.birl.chains * (c.birl.burn_in + c.birl.steps), 5_000);

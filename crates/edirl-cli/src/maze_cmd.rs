@@ -1,0 +1,348 @@
+//! `edirl maze`: the paper's discrete maze experiment (Figures 1, 2, 6) with figures and repeated seeds.
+
+use crate::progress::Bar;
+use crate::Global;
+use anyhow::{anyhow, bail, Result};
+use clap::{Args, ValueEnum};
+use edirl_birl::trajectory::Trajectory;
+use edirl_design::{Chooser, RoundRecord};
+use edirl_envs::maze::{load_maze, MazeLayout};
+use edirl_experiments::maze::{
+    aggregate, parse_maze_id, run_method, test_mazes, Aggregate, DesignMode, MazeConfig, MazeRound, MethodRun,
+};
+use edirl_mdp::io::{read_json, write_atomic, write_json_atomic};
+use edirl_plot::{heatmap_png, maze_png, rounds_figure_png, HeatScale, RoundPanel};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum MethodSel {
+    Ed,
+    Dr,
+    Fixed,
+    All,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum DesignSel {
+    Evi,
+    Candidates,
+    Both,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum FigureSel {
+    /// Figures for the first seed only.
+    First,
+    All,
+    None,
+}
+
+#[derive(Args)]
+pub struct MazeArgs {
+    /// `original`, `lava-bars`, or a maze file (text grid or JSON, see docs/formats.md).
+    #[arg(long, default_value = "original")]
+    pub layout: String,
+    /// Settings file (JSON, the fields of `MazeConfig`); command-line flags override it.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    #[arg(long, value_enum, default_value_t = MethodSel::All)]
+    pub method: MethodSel,
+    #[arg(long)]
+    pub rounds: Option<usize>,
+    /// Expert trajectories per round.
+    #[arg(long)]
+    pub trajectories: Option<usize>,
+    #[arg(long)]
+    pub expert_beta: Option<f64>,
+    #[arg(long)]
+    pub horizon: Option<usize>,
+    #[arg(long)]
+    pub birl_beta: Option<f64>,
+    /// MCMC steps per round over all chains (paper: 100,000).
+    #[arg(long)]
+    pub mcmc_steps: Option<usize>,
+    #[arg(long)]
+    pub chains: Option<usize>,
+    /// Posterior samples for design (paper: 750).
+    #[arg(long)]
+    pub design_samples: Option<usize>,
+    /// Lava reward: the paper's text says -1, the authors' code uses -10.
+    #[arg(long, allow_hyphen_values = true)]
+    pub lava: Option<f64>,
+    #[arg(long)]
+    pub slip: Option<f64>,
+    #[arg(long, value_enum)]
+    pub design: Option<DesignSel>,
+    /// Random candidate mazes scored per ED round.
+    #[arg(long)]
+    pub candidates: Option<usize>,
+    /// Held-out random solvable mazes for the loss.
+    #[arg(long)]
+    pub test_mazes: Option<usize>,
+    /// Repeat with seeds SEED, SEED+1, ... and report means and standard errors.
+    #[arg(long, default_value_t = 1)]
+    pub seeds: u64,
+    #[arg(long, value_enum, default_value_t = FigureSel::First)]
+    pub figures: FigureSel,
+    /// Output folder.
+    #[arg(short, long, default_value = "edirl-maze")]
+    pub out: PathBuf,
+    /// Continue rounds already recorded in the output folder.
+    #[arg(long)]
+    pub resume: bool,
+}
+
+fn layout(name: &str) -> Result<MazeLayout> {
+    Ok(match name {
+        "original" => MazeLayout::original(),
+        "lava-bars" | "lava_bars" => MazeLayout::lava_bars(),
+        path => load_maze(Path::new(path))?,
+    })
+}
+
+fn settings(a: &MazeArgs) -> Result<MazeConfig> {
+    let mut c: MazeConfig = match &a.config {
+        Some(p) => read_json(p)?,
+        None => MazeConfig::default(),
+    };
+    macro_rules! set {
+        ($($f:ident => $g:ident),*) => { $(if let Some(v) = a.$f { c.$g = v; })* };
+    }
+    set!(rounds => rounds, trajectories => trajectories_per_round, expert_beta => expert_beta, horizon => horizon,
+         birl_beta => birl_beta, mcmc_steps => mcmc_steps, chains => chains, design_samples => design_samples,
+         lava => lava_reward, slip => slip, candidates => candidates, test_mazes => test_mazes);
+    if let Some(d) = a.design {
+        c.design = match d {
+            DesignSel::Evi => DesignMode::Evi,
+            DesignSel::Candidates => DesignMode::Candidates,
+            DesignSel::Both => DesignMode::Both,
+        };
+    }
+    c.methods = match a.method {
+        MethodSel::Ed => vec![Chooser::Ed],
+        MethodSel::Dr => vec![Chooser::Dr],
+        MethodSel::Fixed => vec![Chooser::Fixed],
+        MethodSel::All => {
+            if a.config.is_some() {
+                c.methods
+            } else {
+                vec![Chooser::Ed, Chooser::Dr, Chooser::Fixed]
+            }
+        }
+    };
+    let origin = a.config.as_ref().map(|p| p.display().to_string()).unwrap_or_else(|| "maze settings".into());
+    c.validate().map_err(|e| anyhow!("{origin}: {e}"))?;
+    Ok(c)
+}
+
+/// The states visited by a trajectory, end included.
+fn states(t: &Trajectory) -> Vec<usize> {
+    t.steps.iter().map(|s| s.0).chain(t.end).collect()
+}
+
+fn method_title(m: Chooser) -> &'static str {
+    match m {
+        Chooser::Ed => "ED-BIRL",
+        Chooser::Dr => "Domain randomisation",
+        Chooser::Fixed => "Fixed environment",
+    }
+}
+
+/// Per-round figures; returns the paths written.
+fn round_figures(dir: &Path, base: &MazeLayout, r: &MazeRound) -> Result<Vec<PathBuf>> {
+    let maze = parse_maze_id(base, &r.env).map_err(|e| anyhow!(e))?;
+    let trajs: Vec<Vec<usize>> = r.demonstrations.iter().map(states).collect();
+    let p_maze = dir.join(format!("round-{}-maze.png", r.round));
+    let p_mean = dir.join(format!("round-{}-mean.png", r.round));
+    let p_sd = dir.join(format!("round-{}-sd.png", r.round));
+    maze_png(&p_maze, &maze, &trajs, Some(&format!("round {}: {}", r.round, r.env)))?;
+    heatmap_png(
+        &p_mean,
+        base,
+        &r.posterior.mean,
+        Some(&format!("round {}: posterior mean (scaled)", r.round)),
+        HeatScale::MinMaxRounded,
+    )?;
+    let hi = r.posterior.sd.iter().cloned().fold(0.0, f64::max).max(1e-9);
+    heatmap_png(
+        &p_sd,
+        base,
+        &r.posterior.sd,
+        Some(&format!("round {}: posterior sd", r.round)),
+        HeatScale::Raw { lo: 0.0, hi },
+    )?;
+    Ok(vec![p_maze, p_mean, p_sd])
+}
+
+#[derive(Serialize)]
+struct Summary<'a> {
+    layout: &'a str,
+    settings: &'a MazeConfig,
+    seeds: Vec<u64>,
+    runs: Vec<Vec<MethodRun>>,
+    aggregate: Vec<Aggregate>,
+}
+
+pub fn maze(a: MazeArgs, g: Global) -> Result<()> {
+    let cfg = settings(&a)?;
+    let base = layout(&a.layout)?;
+    if !base.reachable_goal() {
+        bail!("{}: no goal is reachable from the start", a.layout);
+    }
+    if a.seeds == 0 {
+        bail!("--seeds: need at least one seed");
+    }
+    std::fs::create_dir_all(&a.out).map_err(|e| anyhow!("{}: cannot create folder: {e}", a.out.display()))?;
+    let stamp = serde_json::json!({"layout": base.to_text(), "settings": cfg, "seed": g.seed});
+    let stamp_path = a.out.join("settings.json");
+    if a.resume && stamp_path.exists() {
+        let old: serde_json::Value = read_json(&stamp_path)?;
+        if old["layout"] != stamp["layout"]
+            || old["seed"] != stamp["seed"]
+            || old["settings"]["rounds"] != stamp["settings"]["rounds"]
+        {
+            bail!(
+                "{}: the folder holds a run with another layout, seed or settings; use another --out",
+                stamp_path.display()
+            );
+        }
+    }
+    write_json_atomic(&stamp_path, &stamp)?;
+
+    let lcfg = cfg.loop_config();
+    let per_round = (lcfg.birl.chains * (lcfg.birl.burn_in + lcfg.birl.steps)) as u64;
+    let total = per_round * cfg.rounds as u64 * cfg.methods.len() as u64 * a.seeds;
+    let bar = Bar::new(total, "MCMC steps", g.quiet || g.json);
+    let started = std::time::Instant::now();
+    let mut runs = Vec::new();
+    let mut figures = Vec::new();
+    let seeds: Vec<u64> = (0..a.seeds).map(|k| g.seed + k).collect();
+    for (k, &seed) in seeds.iter().enumerate() {
+        let tests = test_mazes(&base, &cfg, seed);
+        let seed_dir = if a.seeds == 1 { a.out.clone() } else { a.out.join(format!("seed-{seed}")) };
+        let draw = match a.figures {
+            FigureSel::All => true,
+            FigureSel::First => k == 0,
+            FigureSel::None => false,
+        };
+        let mut per_seed = Vec::new();
+        for &method in &cfg.methods {
+            let dir = seed_dir.join(method.name());
+            let rounds_path = dir.join("rounds.jsonl");
+            let mut resume: Vec<RoundRecord> = Vec::new();
+            if a.resume && rounds_path.exists() {
+                let text = edirl_mdp::io::read_text(&rounds_path)?;
+                for (i, l) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+                    let r: MazeRound = edirl_mdp::io::parse_json(&rounds_path, l)
+                        .map_err(|e| anyhow!("{}: line {}: {}", rounds_path.display(), i + 1, e.message))?;
+                    resume.push(RoundRecord {
+                        round: r.round,
+                        env: r.env,
+                        chosen_regret: r.regret,
+                        demonstrations: r.demonstrations,
+                        posterior: r.posterior,
+                        design_seconds: r.design_seconds,
+                        inference_seconds: r.inference_seconds,
+                    });
+                }
+                bar.0.inc(per_round * resume.len() as u64);
+            }
+            let mut lines: Vec<String> = Vec::new();
+            let mut on_round = |r: &MazeRound| -> std::result::Result<(), String> {
+                lines.push(serde_json::to_string(r).map_err(|e| e.to_string())?);
+                write_atomic(&rounds_path, (lines.join("\n") + "\n").as_bytes()).map_err(|e| e.to_string())?;
+                if draw {
+                    let f = round_figures(&dir, &base, r).map_err(|e| format!("{e:#}"))?;
+                    figures.extend(f);
+                }
+                if !g.quiet && !g.json {
+                    bar.0.suspend(|| {
+                        eprintln!(
+                            "seed {seed} {:>5} round {}: goals {}/{} lava {}/{} loss {:.4} regret {:.4} R-hat {:.2} ESS {:.0} acc {:.2}",
+                            method.name(),
+                            r.round,
+                            r.goals_recovered,
+                            base.cells_of(edirl_envs::maze::Cell::Goal).len(),
+                            r.lava_identified,
+                            base.cells_of(edirl_envs::maze::Cell::Lava).len(),
+                            r.test_loss,
+                            r.regret,
+                            r.posterior.rhat_max,
+                            r.posterior.ess_min,
+                            r.posterior.acceptance
+                        )
+                    });
+                }
+                Ok(())
+            };
+            let run =
+                run_method(&base, &cfg, method, seed, &tests, &resume, &bar, &mut on_round).map_err(|e| anyhow!(e))?;
+            if draw {
+                let panels: Vec<RoundPanel> = run
+                    .rounds
+                    .iter()
+                    .map(|r| RoundPanel {
+                        label: format!("round {}", r.round),
+                        maze: parse_maze_id(&base, &r.env).expect("recorded ids parse"),
+                        trajectories: r.demonstrations.iter().map(states).collect(),
+                        mean: r.posterior.mean.clone(),
+                        sd: Some(r.posterior.sd.clone()),
+                    })
+                    .collect();
+                let p = seed_dir.join(format!("{}.png", method.name()));
+                rounds_figure_png(
+                    &p,
+                    &format!("{} on the {} maze (seed {seed})", method_title(method), a.layout),
+                    &panels,
+                )?;
+                figures.push(p);
+            }
+            per_seed.push(run);
+        }
+        runs.push(per_seed);
+    }
+    bar.finish();
+    let agg = aggregate(&runs);
+    let summary = Summary { layout: &a.layout, settings: &cfg, seeds, runs, aggregate: agg };
+    let summary_path = a.out.join("summary.json");
+    write_json_atomic(&summary_path, &summary)?;
+    if g.json {
+        return crate::print_json(&summary.aggregate);
+    }
+    if !g.quiet {
+        println!("{:>6} {:>5} {:>14} {:>14} {:>16} {:>14}", "method", "round", "goals", "lava", "test loss", "regret");
+        for r in &summary.aggregate {
+            println!(
+                "{:>6} {:>5} {:>7.2} ± {:<4.2} {:>7.2} ± {:<4.2} {:>8.4} ± {:<6.4} {:>7.3} ± {:<4.3}",
+                r.method.name(),
+                r.round,
+                r.goals_recovered.0,
+                r.goals_recovered.1,
+                r.lava_identified.0,
+                r.lava_identified.1,
+                r.test_loss.0,
+                r.test_loss.1,
+                r.regret.0,
+                r.regret.1
+            );
+        }
+        println!(
+            "({} seed(s); mean ± standard error; {:.1} s)",
+            summary.aggregate.first().map_or(0, |r| r.seeds),
+            started.elapsed().as_secs_f64()
+        );
+        if !figures.is_empty() {
+            println!("figures:");
+            for f in figures
+                .iter()
+                .filter(|p| p.extension().is_some_and(|e| e == "png") && !p.to_string_lossy().contains("round-"))
+            {
+                println!("  {}", f.display());
+            }
+            println!("  (and per-round mazes and heatmaps in {}/<method>/)", a.out.display());
+        }
+        println!("results: {}", summary_path.display());
+    }
+    Ok(())
+}
