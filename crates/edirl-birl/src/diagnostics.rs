@@ -34,18 +34,12 @@ pub fn ess(chains: &[&[f64]]) -> f64 {
     }
     let nf = n as f64;
     let var_plus = (nf - 1.0) / nf * w + b / nf;
-    let means: Vec<f64> = halves.iter().map(|c| mean(c)).collect();
+    // Autocovariances of every half-chain at all lags, by FFT (O(n log n); the direct sum is O(n^2) for slowly
+    // mixing chains, whose autocorrelations stay positive for many lags).
+    let acovs: Vec<Vec<f64>> = halves.iter().map(|c| autocovariance(c)).collect();
     // rho_t = 1 - (W - mean_j acov_j(t)) / var_plus.
     let rho = |t: usize| -> f64 {
-        let acov: f64 = halves
-            .iter()
-            .zip(&means)
-            .map(|(c, &mu)| {
-                let s: f64 = (0..n - t).map(|i| (c[i] - mu) * (c[i + t] - mu)).sum();
-                s / nf
-            })
-            .sum::<f64>()
-            / m as f64;
+        let acov: f64 = acovs.iter().map(|a| a[t]).sum::<f64>() / m as f64;
         1.0 - (w - acov) / var_plus
     };
     // Geyer: sum pairs (rho_{2k} + rho_{2k+1}) while positive, monotone.
@@ -65,6 +59,23 @@ pub fn ess(chains: &[&[f64]]) -> f64 {
     // tau = -1 + 2 * sum of pairs (the t = 0 pair contributes rho_0 = 1).
     let tau = (2.0 * sum - 1.0).max(1.0 / total.log10().max(1.0));
     total / tau
+}
+
+/// `acov[t] = (1/n) sum_{i < n - t} (x_i - mean)(x_{i+t} - mean)` for every lag, by zero-padded FFT.
+fn autocovariance(x: &[f64]) -> Vec<f64> {
+    use rustfft::num_complex::Complex;
+    let n = x.len();
+    let mu = mean(x);
+    let len = (2 * n).next_power_of_two();
+    let mut planner = rustfft::FftPlanner::<f64>::new();
+    let mut buf: Vec<Complex<f64>> = x.iter().map(|&v| Complex::new(v - mu, 0.0)).collect();
+    buf.resize(len, Complex::new(0.0, 0.0));
+    planner.plan_fft_forward(len).process(&mut buf);
+    for z in buf.iter_mut() {
+        *z = Complex::new(z.norm_sqr(), 0.0);
+    }
+    planner.plan_fft_inverse(len).process(&mut buf);
+    buf[..n].iter().map(|z| z.re / len as f64 / n as f64).collect()
 }
 
 fn split<'a>(chains: &[&'a [f64]]) -> Vec<&'a [f64]> {
@@ -138,6 +149,18 @@ mod tests {
             .collect();
         let e = ess(&[&c]);
         assert!(e > 0.03 * 20000.0 && e < 0.08 * 20000.0, "ess {e}");
+    }
+
+    #[test]
+    fn fft_autocovariance_matches_the_direct_sum() {
+        let mut rng = crate::seed::rng(10, 0);
+        let x: Vec<f64> = (0..37).map(|_| rng.random::<f64>()).collect();
+        let mu = mean(&x);
+        let fast = autocovariance(&x);
+        for t in 0..x.len() {
+            let direct: f64 = (0..x.len() - t).map(|i| (x[i] - mu) * (x[i + t] - mu)).sum::<f64>() / x.len() as f64;
+            assert!((fast[t] - direct).abs() < 1e-12, "lag {t}: {} vs {direct}", fast[t]);
+        }
     }
 
     #[test]

@@ -12,7 +12,7 @@ use crate::posterior::{Belief, PosteriorSummary};
 use crate::prior::{reflect, Prior, Proposal};
 use crate::progress::Progress;
 use crate::seed;
-use edirl_mdp::{value_iteration, ViOptions};
+use edirl_mdp::{value_iteration, PolicySolver, ViOptions};
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
 use rayon::prelude::*;
@@ -181,10 +181,35 @@ struct State {
 }
 
 fn evaluate(lik: &Likelihood, vi: ViOptions, r: &[f64], beta: f64, st: &mut State, sweeps: &mut u64) -> f64 {
+    let mut none = vec![None; lik.envs.len()];
+    evaluate_with(lik, vi, r, beta, st, &mut none, sweeps)
+}
+
+/// The log-likelihood of `r`, solving each environment with its policy solver if it has one (one evaluation
+/// counted as one sweep) and by warm-started value iteration otherwise.
+fn evaluate_with(
+    lik: &Likelihood,
+    vi: ViOptions,
+    r: &[f64],
+    beta: f64,
+    st: &mut State,
+    solvers: &mut [Option<PolicySolver>],
+    sweeps: &mut u64,
+) -> f64 {
     let mut ll = 0.0;
     for e in 0..lik.envs.len() {
-        let stats = value_iteration(&lik.envs[e].transitions, r, lik.gamma, vi, &mut st.v[e]);
-        *sweeps += stats.sweeps as u64;
+        let t = &lik.envs[e].transitions;
+        match &mut solvers[e] {
+            Some(ps) => *sweeps += ps.solve(t, r, lik.gamma, &mut st.v[e], 100) as u64,
+            None => {
+                // Start from the lower bound min(r) / (1 - gamma): values then only rise, and on mazes (sparse,
+                // absorbing goals) Gauss-Seidel from below settles in a few sweeps, where a warm start from the
+                // previous values must first walk stale high values down at rate gamma (measured ~3x more sweeps).
+                let lo = r.iter().cloned().fold(f64::INFINITY, f64::min) / (1.0 - lik.gamma);
+                st.v[e].iter_mut().for_each(|x| *x = lo);
+                *sweeps += value_iteration(t, r, lik.gamma, vi, &mut st.v[e]).sweeps as u64
+            }
+        }
         lik.continuation_values(e, &st.v[e], &mut st.qv[e]);
         ll += lik.env_log_likelihood(e, &st.qv[e], beta);
     }
@@ -215,6 +240,15 @@ fn run_chain(
     cur.ll = evaluate(lik, vi, &r0, cur.beta, &mut cur, &mut sweeps);
     cur.lp = cfg.prior.log_density(&cur.r);
     let mut prop = State { r: cur.r.clone(), beta: cur.beta, v: cur.v.clone(), qv: cur.qv.clone(), ll: 0.0, lp: 0.0 };
+    // Dense environments are solved exactly by policy iteration warm-started from the current state's policy
+    // (`PolicySolver`); sparse ones (mazes) by value iteration from the current values.
+    let mut solvers: Vec<Option<PolicySolver>> =
+        lik.envs.iter().map(|e| (!e.transitions.is_sparse()).then(PolicySolver::default)).collect();
+    if solvers.iter().any(Option::is_some) {
+        let r0 = cur.r.clone();
+        cur.ll = evaluate_with(lik, vi, &r0, cur.beta, &mut cur, &mut solvers, &mut sweeps);
+    }
+    let mut prop_solvers = solvers.clone();
 
     let mut step = cfg.proposal.step;
     // Cap the step at a quarter of the prior scale: a grid move of the whole box width only mirrors a
@@ -271,14 +305,16 @@ fn run_chain(
                     for e in 0..ne {
                         prop.v[e].copy_from_slice(&cur.v[e]);
                     }
+                    prop_solvers.clone_from(&solvers);
                     let r = std::mem::take(&mut prop.r);
-                    prop.ll = evaluate(lik, vi, &r, cur.beta, &mut prop, &mut sweeps);
+                    prop.ll = evaluate_with(lik, vi, &r, cur.beta, &mut prop, &mut prop_solvers, &mut sweeps);
                     prop.r = r;
                     let log_alpha = (prop.ll + prop.lp) - (cur.ll + cur.lp);
                     let ok = !log_alpha.is_nan() && (log_alpha >= 0.0 || u.ln() < log_alpha);
                     if ok {
                         prop.beta = cur.beta;
                         std::mem::swap(&mut cur, &mut prop);
+                        std::mem::swap(&mut solvers, &mut prop_solvers);
                     }
                     ok
                 }

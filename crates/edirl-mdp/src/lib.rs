@@ -21,6 +21,6 @@ pub use error::MdpError;
 pub use mdp::{point_mass, Mdp};
 pub use solve::{
     boltzmann_policy, greedy_policy, log_boltzmann_policy, policy_evaluation, q_values, solve, value_at_init,
-    value_iteration, value_iteration_counted, EvalMethod, Policy, Solution, ViOptions, ViStats,
+    value_iteration, value_iteration_counted, EvalMethod, Policy, PolicySolver, Solution, ViOptions, ViStats,
 };
 pub use transitions::{Row, Transitions, PROB_TOLERANCE};

@@ -240,6 +240,7 @@ fn sweep_sparse(
     let mut change = 0.0f64;
     for s in order(ns, backward) {
         let mut best = f64::NEG_INFINITY;
+        let rs = reward[s];
         for r in s * na..(s + 1) * na {
             let (lo, hi) = (row_ptr[r] as usize, row_ptr[r + 1] as usize);
             let mut c = 0.0;
@@ -252,7 +253,9 @@ fn sweep_sparse(
                     c += probs[k] * v[j];
                 }
             }
-            best = best.max((reward[s] + gamma * c) / (1.0 - gamma * p_self));
+            // Most rows have no self-loop: skip the division there.
+            let q = rs + gamma * c;
+            best = best.max(if p_self == 0.0 { q } else { q / (1.0 - gamma * p_self) });
         }
         change = change.max((best - v[s]).abs());
         v[s] = best;
@@ -409,6 +412,88 @@ pub fn value_at_init(v: &[f64], initial: &[f64]) -> f64 {
     v.iter().zip(initial).map(|(a, b)| a * b).sum()
 }
 
+/// Exact `V*` by policy iteration, warm-started from the previous policy: the solver for MCMC over rewards on
+/// dense transition functions.
+///
+/// Successive rewards in a Markov chain differ little, so the previous optimal policy is usually still optimal:
+/// then one exact evaluation `V = (I - gamma P_pi)^{-1} r` (a solve with the cached LU factors, `O(S^2)`) and one
+/// improvement check (`O(S^2 A)`, the cost of one value-iteration sweep) finish the job, where value iteration
+/// needs tens of sweeps to reach a tight tolerance. When the policy changes, the factors are recomputed
+/// (`O(S^3)`). The result is exact up to rounding. Improvement switches an action only when it beats the
+/// current one by more than [`TIE_TOLERANCE`] (relative), so the iteration cannot cycle on ties.
+/// Cloning is cheap (the factors are shared), so a proposal can start from the current state's solver.
+#[derive(Debug, Clone, Default)]
+pub struct PolicySolver {
+    policy: Vec<usize>,
+    lu: Option<std::sync::Arc<nalgebra::LU<f64, nalgebra::Dyn, nalgebra::Dyn>>>,
+}
+
+impl PolicySolver {
+    /// The current policy (empty before the first solve).
+    pub fn policy(&self) -> &[usize] {
+        &self.policy
+    }
+
+    /// Solve `V*` for `reward` into `v`; returns the number of policy evaluations. `v` on entry is only used to
+    /// pick the first policy when there is none yet. Falls back on value iteration (from the last evaluation) if
+    /// a system is singular or after `max_iters` evaluations.
+    pub fn solve(&mut self, t: &Transitions, reward: &[f64], gamma: f64, v: &mut [f64], max_iters: usize) -> usize {
+        let (ns, na) = (t.n_states(), t.n_actions());
+        if self.policy.len() != ns {
+            self.policy = greedy_policy(&q_values(t, reward, gamma, v), na);
+            self.lu = None;
+        }
+        let mut iters = 0;
+        let mut q = vec![0.0; ns * na];
+        loop {
+            if iters >= max_iters {
+                value_iteration(t, reward, gamma, ViOptions::with_tol(1e-12), v);
+                return iters;
+            }
+            if self.lu.is_none() {
+                let mut m = nalgebra::DMatrix::<f64>::identity(ns, ns);
+                for s in 0..ns {
+                    for (j, p) in t.row(s, self.policy[s]).entries() {
+                        m[(s, j)] -= gamma * p;
+                    }
+                }
+                self.lu = Some(std::sync::Arc::new(m.lu()));
+            }
+            let b = nalgebra::DVector::from_column_slice(reward);
+            match self.lu.as_ref().expect("factorised").solve(&b) {
+                Some(x) => v.copy_from_slice(x.as_slice()),
+                None => {
+                    value_iteration(t, reward, gamma, ViOptions::with_tol(1e-12), v);
+                    return iters;
+                }
+            }
+            iters += 1;
+            for s in 0..ns {
+                for a in 0..na {
+                    q[s * na + a] = reward[s] + gamma * t.expect(s, a, v);
+                }
+            }
+            let mut changed = false;
+            for s in 0..ns {
+                let row = &q[s * na..(s + 1) * na];
+                let cur = row[self.policy[s]];
+                let (best_a, best) =
+                    row.iter()
+                        .enumerate()
+                        .fold((self.policy[s], cur), |acc, (a, &x)| if x > acc.1 { (a, x) } else { acc });
+                if best > cur + TIE_TOLERANCE * (1.0 + cur.abs()) {
+                    self.policy[s] = best_a;
+                    changed = true;
+                }
+            }
+            if !changed {
+                return iters;
+            }
+            self.lu = None;
+        }
+    }
+}
+
 /// Values, Q-values and the greedy policy of one reward on one transition function.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Solution {
@@ -490,6 +575,26 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn policy_solver_matches_value_iteration_and_reuses_its_policy() {
+        let t =
+            Transitions::sparse(2, 2, vec![vec![(0, 0.5), (1, 0.5)], vec![(1, 1.0)], vec![(0, 1.0)], vec![(1, 1.0)]])
+                .unwrap();
+        let mut ps = PolicySolver::default();
+        let mut v = vec![0.0; 2];
+        ps.solve(&t, &[0.0, 1.0], 0.9, &mut v, 100);
+        let want = solve(&t, &[0.0, 1.0], 0.9, ViOptions::with_tol(1e-13)).values;
+        for (a, b) in v.iter().zip(&want) {
+            assert!((a - b).abs() < 1e-10, "{a} vs {b}");
+        }
+        // A small change of reward keeps the policy: one evaluation.
+        assert_eq!(ps.solve(&t, &[0.05, 1.1], 0.9, &mut v, 100), 1);
+        // A large one changes it (stay in 0 once it pays): still exact.
+        ps.solve(&t, &[5.0, 0.0], 0.9, &mut v, 100);
+        let want = solve(&t, &[5.0, 0.0], 0.9, ViOptions::with_tol(1e-13)).values;
+        assert!((v[0] - want[0]).abs() < 1e-9 && (v[1] - want[1]).abs() < 1e-9);
     }
 
     #[test]
