@@ -197,9 +197,9 @@ fn evaluate_with(
     sweeps: &mut u64,
 ) -> f64 {
     let mut ll = 0.0;
-    for e in 0..lik.envs.len() {
+    for (e, solver) in solvers.iter_mut().enumerate().take(lik.envs.len()) {
         let t = &lik.envs[e].transitions;
-        match &mut solvers[e] {
+        match solver {
             Some(ps) => *sweeps += ps.solve(t, r, lik.gamma, &mut st.v[e], 100) as u64,
             None => {
                 // Start from the lower bound min(r) / (1 - gamma): values then only rise, and on mazes (sparse,
