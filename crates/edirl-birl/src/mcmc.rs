@@ -202,9 +202,10 @@ fn evaluate_with(
         match solver {
             Some(ps) => *sweeps += ps.solve(t, r, lik.gamma, &mut st.v[e], 100) as u64,
             None => {
-                // Start from the lower bound min(r) / (1 - gamma): values then only rise, and on mazes (sparse,
-                // absorbing goals) Gauss-Seidel from below settles in a few sweeps, where a warm start from the
-                // previous values must first walk stale high values down at rate gamma (measured ~3x more sweeps).
+                // Deterministic (or large) environments. Start from the lower bound min(r) / (1 - gamma): values
+                // then only rise, and on mazes (absorbing goals) Gauss-Seidel from below settles in a few sweeps,
+                // where a warm start from the previous values must first walk stale high values down at rate
+                // gamma (measured ~2x more sweeps).
                 let lo = r.iter().cloned().fold(f64::INFINITY, f64::min) / (1.0 - lik.gamma);
                 st.v[e].iter_mut().for_each(|x| *x = lo);
                 *sweeps += value_iteration(t, r, lik.gamma, vi, &mut st.v[e]).sweeps as u64
@@ -240,10 +241,10 @@ fn run_chain(
     cur.ll = evaluate(lik, vi, &r0, cur.beta, &mut cur, &mut sweeps);
     cur.lp = cfg.prior.log_density(&cur.r);
     let mut prop = State { r: cur.r.clone(), beta: cur.beta, v: cur.v.clone(), qv: cur.qv.clone(), ll: 0.0, lp: 0.0 };
-    // Dense environments are solved exactly by policy iteration warm-started from the current state's policy
-    // (`PolicySolver`); sparse ones (mazes) by value iteration from the current values.
+    // Stochastic environments are solved exactly by policy iteration warm-started from the current state's
+    // policy (`PolicySolver`); deterministic ones (mazes) by value iteration from a lower bound.
     let mut solvers: Vec<Option<PolicySolver>> =
-        lik.envs.iter().map(|e| (!e.transitions.is_sparse()).then(PolicySolver::default)).collect();
+        lik.envs.iter().map(|e| PolicySolver::suits(&e.transitions).then(PolicySolver::default)).collect();
     if solvers.iter().any(Option::is_some) {
         let r0 = cur.r.clone();
         cur.ll = evaluate_with(lik, vi, &r0, cur.beta, &mut cur, &mut solvers, &mut sweeps);

@@ -76,6 +76,24 @@ impl Belief {
     }
 }
 
+/// Serde for diagnostics that may be NaN or infinite (JSON has no such numbers): written as `null`, read back
+/// as NaN.
+pub mod nullable_f64 {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(x: &f64, s: S) -> Result<S::Ok, S::Error> {
+        if x.is_finite() {
+            s.serialize_f64(*x)
+        } else {
+            s.serialize_none()
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+    }
+}
+
 /// What a BIRL run reports.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PosteriorSummary {
@@ -83,12 +101,16 @@ pub struct PosteriorSummary {
     pub sd: Vec<f64>,
     /// The highest-posterior reward visited by any chain.
     pub map: Vec<f64>,
+    #[serde(with = "nullable_f64")]
     pub map_log_posterior: f64,
     /// Largest split R-hat over the reward coordinates (and beta, if inferred).
+    #[serde(with = "nullable_f64")]
     pub rhat_max: f64,
     /// Smallest effective sample size over the coordinates.
+    #[serde(with = "nullable_f64")]
     pub ess_min: f64,
     /// Mean effective sample size over the coordinates.
+    #[serde(with = "nullable_f64")]
     pub ess_mean: f64,
     /// Acceptance rate after burn-in, over all chains.
     pub acceptance: f64,

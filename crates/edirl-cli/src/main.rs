@@ -8,6 +8,7 @@ mod bench;
 mod commands;
 mod maze_cmd;
 mod progress;
+mod random_mdp_cmd;
 mod run;
 
 use clap::{Args, Parser, Subcommand};
@@ -49,6 +50,8 @@ enum Cmd {
     Design(commands::DesignArgs),
     /// The paper's discrete maze experiment: ED-BIRL vs domain randomisation vs the fixed maze, with figures.
     Maze(maze_cmd::MazeArgs),
+    /// The paper's random-MDP robustness experiment (Figure 4): loss over rounds and against test variation.
+    RandomMdp(random_mdp_cmd::RandomMdpArgs),
     /// A whole ED-BIRL / domain-randomisation / fixed-environment run from a config file (or the built-in
     /// maze default).
     Run(run::RunArgs),
@@ -81,6 +84,7 @@ fn main() -> ExitCode {
         Cmd::Birl(a) => commands::birl(a, g),
         Cmd::Design(a) => commands::design(a, g),
         Cmd::Maze(a) => maze_cmd::maze(a, g),
+        Cmd::RandomMdp(a) => random_mdp_cmd::random_mdp(a, g),
         Cmd::Run(a) => run::run(a, g),
         Cmd::Bench(a) => bench::bench(a, g),
     };

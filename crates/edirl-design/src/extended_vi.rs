@@ -17,7 +17,7 @@
 use crate::regret::{bayesian_regret, RegretOptions};
 use edirl_birl::Belief;
 use edirl_envset::{EnvId, StructuredSet};
-use edirl_mdp::{value_iteration, ViOptions};
+use edirl_mdp::{value_iteration, PolicySolver, ViOptions};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -99,13 +99,30 @@ impl<'a> EviState<'a> {
         let base = set.compose(&set.base()).expect("the base choice is valid");
         let vi = ViOptions { tol: vi_tol, max_sweeps: 1_000_000 };
         let mut v_mean = vec![0.0; ns];
-        value_iteration(&base, &mean, gamma, vi, &mut v_mean);
+        // As in `bayesian_regret`: policy iteration from the mean's policy on stochastic environments.
+        let mut mean_solver = PolicySolver::suits(&base).then(PolicySolver::default);
+        match &mut mean_solver {
+            Some(ps) => {
+                ps.solve(&base, &mean, gamma, &mut v_mean, 100);
+            }
+            None => {
+                value_iteration(&base, &mean, gamma, vi, &mut v_mean);
+            }
+        }
         let stride = w.div_ceil(LANES) * LANES;
         let mut vals = vec![0.0; ns * stride];
         let mut v = vec![0.0; ns];
         for i in 0..w {
             v.copy_from_slice(&v_mean);
-            value_iteration(&base, &rewards[i * ns..(i + 1) * ns], gamma, vi, &mut v);
+            let r = &rewards[i * ns..(i + 1) * ns];
+            match &mean_solver {
+                Some(ps) => {
+                    ps.clone().solve(&base, r, gamma, &mut v, 100);
+                }
+                None => {
+                    value_iteration(&base, r, gamma, vi, &mut v);
+                }
+            }
             for s in 0..ns {
                 vals[s * stride + i] = v[s];
             }

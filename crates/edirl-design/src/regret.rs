@@ -7,7 +7,9 @@
 //! mean's values, which lie close to every sample's.
 
 use edirl_birl::Belief;
-use edirl_mdp::{policy_evaluation, value_at_init, value_iteration, EvalMethod, Policy, Transitions, ViOptions};
+use edirl_mdp::{
+    policy_evaluation, value_at_init, value_iteration, EvalMethod, Policy, PolicySolver, Transitions, ViOptions,
+};
 use serde::{Deserialize, Serialize};
 
 /// Accuracy of the solves inside regret computations.
@@ -41,13 +43,30 @@ pub fn bayesian_regret(t: &Transitions, belief: &Belief, gamma: f64, initial: &[
     let vi = ViOptions { tol: opts.vi_tol, max_sweeps: 1_000_000 };
     let mean = belief.mean();
     let mut v_mean = vec![0.0; t.n_states()];
-    value_iteration(t, &mean, gamma, vi, &mut v_mean);
+    // Stochastic environments: exact policy iteration, each sample starting from the mean's optimal policy
+    // (usually optimal or nearly so for the sample too). Deterministic ones: value iteration.
+    let mut mean_solver = PolicySolver::suits(t).then(PolicySolver::default);
+    match &mut mean_solver {
+        Some(ps) => {
+            ps.solve(t, &mean, gamma, &mut v_mean, 100);
+        }
+        None => {
+            value_iteration(t, &mean, gamma, vi, &mut v_mean);
+        }
+    }
     let mean_reward_value = value_at_init(&v_mean, initial);
     let mut v = vec![0.0; t.n_states()];
     let mut total = 0.0;
     for r in &belief.samples {
         v.copy_from_slice(&v_mean);
-        value_iteration(t, r, gamma, vi, &mut v);
+        match &mean_solver {
+            Some(ps) => {
+                ps.clone().solve(t, r, gamma, &mut v, 100);
+            }
+            None => {
+                value_iteration(t, r, gamma, vi, &mut v);
+            }
+        }
         total += value_at_init(&v, initial);
     }
     let mean_optimal_value = total / belief.len() as f64;

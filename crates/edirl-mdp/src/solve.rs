@@ -428,7 +428,17 @@ pub struct PolicySolver {
     lu: Option<std::sync::Arc<nalgebra::LU<f64, nalgebra::Dyn, nalgebra::Dyn>>>,
 }
 
+/// Largest state count for which [`PolicySolver::suits`] recommends policy iteration (dense LU, `O(S^3)`).
+pub const POLICY_SOLVER_MAX_STATES: usize = 400;
+
 impl PolicySolver {
+    /// Whether policy iteration is the better solver for `t` in a sequence of nearby rewards: stochastic
+    /// transitions and at most [`POLICY_SOLVER_MAX_STATES`] states. Deterministic ones (mazes) converge in a
+    /// few value-iteration sweeps from a lower bound.
+    pub fn suits(t: &Transitions) -> bool {
+        t.n_states() <= POLICY_SOLVER_MAX_STATES && !t.is_deterministic()
+    }
+
     /// The current policy (empty before the first solve).
     pub fn policy(&self) -> &[usize] {
         &self.policy

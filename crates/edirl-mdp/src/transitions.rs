@@ -229,6 +229,16 @@ impl Transitions {
         matches!(self, Transitions::Sparse { .. })
     }
 
+    /// Whether every row has a single successor (as in mazes without slip).
+    pub fn is_deterministic(&self) -> bool {
+        match self {
+            Transitions::Sparse { row_ptr, .. } => row_ptr.windows(2).all(|w| w[1] - w[0] == 1),
+            Transitions::Dense { probs, n_states, .. } => {
+                probs.chunks_exact(*n_states).all(|r| r.iter().filter(|&&p| p != 0.0).count() == 1)
+            }
+        }
+    }
+
     /// Number of stored entries.
     pub fn nnz(&self) -> usize {
         match self {
