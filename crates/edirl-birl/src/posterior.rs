@@ -4,6 +4,7 @@ use serde::{Deserialize, Serialize};
 
 /// An empirical distribution over rewards: equally weighted samples.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Belief {
     pub samples: Vec<Vec<f64>>,
 }

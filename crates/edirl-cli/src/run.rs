@@ -171,12 +171,18 @@ pub fn load_problem(problem: &Problem, config_path: Option<&Path>, seed: u64) ->
                 }
             };
             if !(0.0..=1.0).contains(slip) {
-                bail!("problem.slip: must lie in [0, 1], got {slip}");
+                bail!(
+                    "{}: problem.slip: must lie in [0, 1], got {slip}",
+                    config_path.map_or("config".into(), |p| p.display().to_string())
+                );
             }
             let mut rng = edirl_birl::seed::rng(seed, 77);
             let mazes = maze.candidate_mazes(*candidates, densities, &mut rng);
             if mazes.is_empty() {
-                bail!("problem.candidates: need at least one candidate");
+                bail!(
+                    "{}: problem.candidates: need at least one candidate",
+                    config_path.map_or("config".into(), |p| p.display().to_string())
+                );
             }
             let set = to_candidate_set(&mazes, *slip).map_err(|e| anyhow!("problem: {e}"))?;
             let t = maze.transitions(*slip);
@@ -343,7 +349,7 @@ pub fn run(a: RunArgs, g: Global) -> Result<()> {
             &mut on_round,
         )
         .map_err(|e| match e {
-            LoopError::Config(s) => anyhow!("{cfg_name}: {s}"),
+            LoopError::Config(s) => anyhow!("{cfg_name}: loop.{s}"),
             other => anyhow!("{other}"),
         })?;
         bar.finish();

@@ -33,11 +33,27 @@ fn maze_experiment_tiny_end_to_end() {
     let out = dir.path().join("maze");
     let o = out.display().to_string();
     let stdout = edirl(&[
-        "maze", "--rounds", "2", "--mcmc-steps", "4000", "--design-samples", "40", "--candidates", "10",
-        "--test-mazes", "5", "--seeds", "2", "--out", &o, "--seed", "7",
+        "maze",
+        "--rounds",
+        "2",
+        "--mcmc-steps",
+        "4000",
+        "--design-samples",
+        "40",
+        "--candidates",
+        "10",
+        "--test-mazes",
+        "5",
+        "--seeds",
+        "2",
+        "--out",
+        &o,
+        "--seed",
+        "7",
     ]);
     assert!(stdout.contains("figures:") && stdout.contains("ed.png"), "{stdout}");
-    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     let runs = summary["runs"].as_array().unwrap();
     assert_eq!(runs.len(), 2, "two seeds");
     let base_grid: Vec<serde_json::Value> = runs[0][2]["rounds"][0]["maze"].as_array().unwrap().clone();
@@ -88,8 +104,28 @@ fn maze_experiment_on_a_user_layout_with_resume() {
     std::fs::write(&layout, "#######\n#S...G#\n#.#.#.#\n#..L..#\n#G....#\n#######\n").unwrap();
     let out = dir.path().join("o");
     let (l, o) = (layout.display().to_string(), out.display().to_string());
-    let args = ["maze", "--layout", &l, "--method", "ed", "--rounds", "2", "--mcmc-steps", "2000", "--design-samples", "20",
-        "--candidates", "5", "--test-mazes", "3", "--horizon", "8", "--out", &o, "--quiet"];
+    let args = [
+        "maze",
+        "--layout",
+        &l,
+        "--method",
+        "ed",
+        "--rounds",
+        "2",
+        "--mcmc-steps",
+        "2000",
+        "--design-samples",
+        "20",
+        "--candidates",
+        "5",
+        "--test-mazes",
+        "3",
+        "--horizon",
+        "8",
+        "--out",
+        &o,
+        "--quiet",
+    ];
     edirl(&args);
     let rounds = out.join("ed").join("rounds.jsonl");
     let full = std::fs::read_to_string(&rounds).unwrap();
@@ -119,8 +155,28 @@ fn random_mdp_experiment_tiny_end_to_end() {
     let out = dir.path().join("r");
     let o = out.display().to_string();
     edirl(&[
-        "random-mdp", "--instances", "2", "--states", "8", "--actions", "2", "--rounds", "3", "--choices", "3",
-        "--n-test", "10", "--mcmc-steps", "300", "--burn-in", "200", "--design-samples", "30", "--out", &o, "--quiet",
+        "random-mdp",
+        "--instances",
+        "2",
+        "--states",
+        "8",
+        "--actions",
+        "2",
+        "--rounds",
+        "3",
+        "--choices",
+        "3",
+        "--n-test",
+        "10",
+        "--mcmc-steps",
+        "300",
+        "--burn-in",
+        "200",
+        "--design-samples",
+        "30",
+        "--out",
+        &o,
+        "--quiet",
     ]);
     let by_round = std::fs::read_to_string(out.join("loss_by_round.csv")).unwrap();
     let lines: Vec<&str> = by_round.lines().collect();
@@ -138,12 +194,33 @@ fn random_mdp_experiment_tiny_end_to_end() {
         let (w, h) = decodes(&out.join(p));
         assert!(w >= 400 && h >= 300);
     }
-    let results: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap()).unwrap();
+    let results: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap()).unwrap();
     assert_eq!(results["instances"].as_array().unwrap().len(), 2);
     // Resume reuses the saved instances and reproduces the CSV.
     edirl(&[
-        "random-mdp", "--instances", "2", "--states", "8", "--actions", "2", "--rounds", "3", "--choices", "3",
-        "--n-test", "10", "--mcmc-steps", "300", "--burn-in", "200", "--design-samples", "30", "--out", &o, "--quiet",
+        "random-mdp",
+        "--instances",
+        "2",
+        "--states",
+        "8",
+        "--actions",
+        "2",
+        "--rounds",
+        "3",
+        "--choices",
+        "3",
+        "--n-test",
+        "10",
+        "--mcmc-steps",
+        "300",
+        "--burn-in",
+        "200",
+        "--design-samples",
+        "30",
+        "--out",
+        &o,
+        "--quiet",
         "--resume",
     ]);
     assert_eq!(std::fs::read_to_string(out.join("loss_by_round.csv")).unwrap(), by_round);

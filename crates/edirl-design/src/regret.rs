@@ -14,6 +14,7 @@ use serde::{Deserialize, Serialize};
 
 /// Accuracy of the solves inside regret computations.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct RegretOptions {
     /// Value-iteration tolerance; each value is then within `tol * gamma / (1 - gamma)` of exact, and so is the
     /// regret (twice that at most).

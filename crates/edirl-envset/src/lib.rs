@@ -522,9 +522,61 @@ impl EnvSetFile {
 }
 
 /// Load an environment set from JSON.
+///
+/// Parsed in two steps (the `kind`, then the body with the matching type) because serde's internally tagged
+/// enums buffer their content and so lose the field path of an error; this way errors name the field.
 pub fn load_env_set(path: &Path) -> Result<EnvironmentSet, FileError> {
-    let f: EnvSetFile = edirl_mdp::io::read_json(path)?;
+    let text = edirl_mdp::io::read_text(path)?;
+    let value: serde_json::Value = edirl_mdp::io::parse_json(path, &text)?;
+    let kind = value.get("kind").and_then(|k| k.as_str()).map(str::to_string);
+    let body = |v: serde_json::Value| {
+        let mut v = v;
+        if let Some(o) = v.as_object_mut() {
+            o.remove("kind");
+        }
+        v
+    };
+    let f = match kind.as_deref() {
+        Some("structured") => {
+            let b: StructuredBody = from_value(path, body(value))?;
+            EnvSetFile::Structured { n_states: b.n_states, n_actions: b.n_actions, choices: b.choices }
+        }
+        Some("candidates") => {
+            let b: CandidatesBody = from_value(path, body(value))?;
+            EnvSetFile::Candidates { base: b.base, environments: b.environments }
+        }
+        Some(other) => {
+            return Err(FileError::new(
+                path,
+                format!("kind: unknown kind `{other}`, expected `structured` or `candidates`"),
+            ))
+        }
+        None => return Err(FileError::new(path, "kind: missing (`structured` or `candidates`)")),
+    };
     f.into_set().map_err(|e| FileError::new(path, e))
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct StructuredBody {
+    n_states: usize,
+    n_actions: usize,
+    choices: Vec<Vec<ChoiceFile>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CandidatesBody {
+    #[serde(default)]
+    base: Option<String>,
+    environments: Vec<CandidateFile>,
+}
+
+fn from_value<T: serde::de::DeserializeOwned>(path: &Path, v: serde_json::Value) -> Result<T, FileError> {
+    serde_path_to_error::deserialize(v).map_err(|e| {
+        let field = e.path().to_string();
+        FileError::new(path, format!("{field}: {}", e.into_inner()))
+    })
 }
 
 /// Write an environment set as JSON, atomically.
@@ -605,6 +657,14 @@ mod tests {
         std::fs::write(&p, bad).unwrap();
         let e = load_env_set(&p).unwrap_err().to_string();
         assert!(e.contains("base") && e.contains("`q`"), "{e}");
+        let bad = r#"{"kind": "candidates", "environments": [{"id": "a", "transitions": [[[[0, "x"]]]]}]}"#;
+        std::fs::write(&p, bad).unwrap();
+        let e = load_env_set(&p).unwrap_err().to_string();
+        assert!(e.contains("environments[0].transitions[0][0][0][1]"), "{e}");
+        let bad = r#"{"kind": "structured", "n_states": 1, "n_actions": 1, "choices": [[{"transitions": [[[0, 1.0]]], "lable": "x"}]]}"#;
+        std::fs::write(&p, bad).unwrap();
+        let e = load_env_set(&p).unwrap_err().to_string();
+        assert!(e.contains("choices[0][0]") && e.contains("lable"), "{e}");
         std::fs::write(&p, r#"{"kind": "other"}"#).unwrap();
         assert!(load_env_set(&p).unwrap_err().to_string().contains("set.json"));
     }

@@ -25,13 +25,11 @@ pub enum MdpError {
 impl MdpError {
     /// Prefix the field path, e.g. with the name of an enclosing object.
     pub fn within(self, prefix: &str) -> Self {
-        let p = |f: String| {
-            if f.is_empty() {
-                prefix.to_string()
-            } else {
-                format!("{prefix}.{f}")
-            }
-        };
+        self.map_field(|f| if f.is_empty() { prefix.to_string() } else { format!("{prefix}.{f}") })
+    }
+
+    /// Rewrite the field path.
+    pub fn map_field(self, p: impl Fn(String) -> String) -> Self {
         match self {
             MdpError::Dimension { field, expected, found } => MdpError::Dimension { field: p(field), expected, found },
             MdpError::NotFinite { field, value } => MdpError::NotFinite { field: p(field), value },

@@ -167,9 +167,11 @@ pub fn transitions_from_dense_nested(
             probs.extend_from_slice(row);
         }
     }
-    Transitions::dense(n_states, n_actions, probs).map_err(|e| match e {
-        MdpError::RowSum { field, sum, tol } => MdpError::RowSum { field: format!("dense_{field}"), sum, tol },
-        other => other,
+    Transitions::dense(n_states, n_actions, probs).map_err(|e| {
+        e.map_field(|f| match f.strip_prefix("transitions") {
+            Some(rest) => format!("dense_transitions{rest}"),
+            None => f,
+        })
     })
 }
 
@@ -317,6 +319,8 @@ mod tests {
         assert!(!m.transitions.is_sparse());
         let e = parse_mdp(Path::new("d.json"), &text.replace("[[0.0, 1.0]]", "[[0.1, 1.0]]"), true).unwrap_err();
         assert!(e.to_string().contains("dense_transitions[1][0]"), "{e}");
+        let e = parse_mdp(Path::new("d.json"), &text.replace("[[0.5, 0.5]]", "[[1.5, -0.5]]"), true).unwrap_err();
+        assert!(e.to_string().contains("dense_transitions[0][0][1]") && e.to_string().contains("negative"), "{e}");
     }
 
     #[test]
