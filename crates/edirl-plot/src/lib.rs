@@ -252,6 +252,21 @@ fn draw_err<E: std::fmt::Display>(e: E) -> String {
     e.to_string()
 }
 
+/// Re-encode a PNG in place with the best compression.
+fn recompress(p: &Path) -> Result<(), image::ImageError> {
+    use image::codecs::png::{CompressionType, FilterType, PngEncoder};
+    use image::ImageEncoder;
+    let img = image::open(p)?.to_rgb8();
+    let mut out = Vec::new();
+    PngEncoder::new_with_quality(&mut out, CompressionType::Best, FilterType::Adaptive).write_image(
+        img.as_raw(),
+        img.width(),
+        img.height(),
+        image::ColorType::Rgb8,
+    )?;
+    std::fs::write(p, out).map_err(image::ImageError::IoError)
+}
+
 /// Render `(w, h)` pixels with `draw` into a temporary PNG next to `path`, then rename it to `path`.
 fn write_png(path: &Path, (w, h): (u32, u32), draw: impl FnOnce(&Area) -> Drawn) -> Result<(), PlotError> {
     static COUNTER: AtomicU64 = AtomicU64::new(0);
@@ -272,6 +287,9 @@ fn write_png(path: &Path, (w, h): (u32, u32), draw: impl FnOnce(&Area) -> Drawn)
         let root = BitMapBackend::new(&tmp, (w.max(1), h.max(1))).into_drawing_area();
         root.fill(&WHITE).map_err(draw_err).and_then(|_| draw(&root)).and_then(|_| root.present().map_err(draw_err))
     };
+    // plotters writes with fast, light compression; flat-colour figures shrink several-fold when re-encoded
+    // with the best compression and adaptive filtering (measured ~800 KB -> ~150 KB for a round figure).
+    let result = result.and_then(|_| recompress(&tmp).map_err(|e| format!("re-encoding the PNG: {e}")));
     match result {
         Ok(()) => std::fs::rename(&tmp, path).map_err(|e| {
             let _ = std::fs::remove_file(&tmp);
