@@ -1,0 +1,792 @@
+//! Environment-design sessions on disk, for learning what a *person* wants (issue: a human in the loop).
+//!
+//! A session folder holds everything: the environment set (a maze layout, or copies of an MDP file and an
+//! environment-set file), the prior and the inference and design settings, a seed, the demonstrations observed
+//! so far, and the learner's current proposal. The loop of Framework 1 becomes three steps that can be run,
+//! interrupted and re-run in any order without losing or duplicating anything:
+//!
+//! * [`Session::propose`]: BIRL on every demonstration so far, then maximin-regret design; writes
+//!   `proposal.json` (and pictures for mazes). Re-running it without new demonstrations returns the same
+//!   proposal; every random stream is derived from the seed and the number of demonstrations.
+//! * [`Session::observe`]: validates a trajectory (states, actions, environment id, and that every step is
+//!   possible under that environment's dynamics) and appends it. Each demonstration has an id (given, or a
+//!   hash of its content), so submitting the same one twice records it once.
+//! * [`Session::status`]: rounds so far and the current posterior summary.
+//!
+//! Files: `session.json` (settings), `demos.jsonl`, `history.jsonl` (one line per proposal), `proposal.json`,
+//! `posterior.json`, and for mazes `proposal.png`, `posterior-mean.png`, `posterior-sd.png`. Every write is
+//! atomic (temporary file + rename) and done under an exclusive lock on `.lock`, so the command line and the web
+//! server can share a folder. A corrupted or hand-edited file gives an error naming the file and the field.
+
+use edirl_birl::likelihood::Likelihood;
+use edirl_birl::mcmc::run_birl;
+use edirl_birl::{seed, Belief, BirlConfig, BoltzmannExpert, PosteriorSummary, Progress, Trajectory};
+use edirl_design::{Chooser, EnvironmentChooser, EviOptions, SetChooser};
+use edirl_envs::maze::{Cell, MazeLayout};
+use edirl_envset::{load_env_set, save_env_set, EnvId, EnvironmentSet};
+use edirl_experiments::maze::{parse_maze_id, DesignMode, MazeChooser, MazeConfig};
+use edirl_mdp::io::{load_mdp, parse_json, read_json, read_text, write_atomic, write_json_atomic, FileError, MdpFile};
+use edirl_mdp::{Mdp, Transitions};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+pub const SESSION_FILE: &str = "session.json";
+pub const DEMOS_FILE: &str = "demos.jsonl";
+pub const HISTORY_FILE: &str = "history.jsonl";
+pub const PROPOSAL_FILE: &str = "proposal.json";
+pub const POSTERIOR_FILE: &str = "posterior.json";
+pub const MDP_FILE: &str = "mdp.json";
+pub const ENV_SET_FILE: &str = "env_set.json";
+const LOCK_FILE: &str = ".lock";
+
+/// Why a session step failed.
+#[derive(Debug, thiserror::Error)]
+pub enum SessionError {
+    #[error(transparent)]
+    File(#[from] FileError),
+    #[error("{0}")]
+    Invalid(String),
+}
+
+type Result<T> = std::result::Result<T, SessionError>;
+
+fn invalid(m: impl Into<String>) -> SessionError {
+    SessionError::Invalid(m.into())
+}
+
+/// What the session learns about.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Problem {
+    /// A maze: the layout as a text grid; design adds, removes or moves obstacles.
+    Maze {
+        grid: Vec<String>,
+        #[serde(default = "one")]
+        goal_reward: f64,
+        #[serde(default = "minus_one")]
+        lava_reward: f64,
+        #[serde(default)]
+        slip: f64,
+        #[serde(default = "point_nine")]
+        gamma: f64,
+    },
+    /// Any tabular problem: `mdp.json` (dynamics, discount, initial distribution; a reward, if present, drives
+    /// simulated demonstrations) and `env_set.json`, copied into the session folder.
+    Files,
+}
+
+fn one() -> f64 {
+    1.0
+}
+fn minus_one() -> f64 {
+    -1.0
+}
+fn point_nine() -> f64 {
+    0.9
+}
+
+/// The simulated expert (for comparison with a person's demonstrations).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExpertModel {
+    pub beta: f64,
+    pub horizon: usize,
+}
+
+/// Everything in `session.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SessionConfig {
+    pub problem: Problem,
+    pub birl: BirlConfig,
+    /// Posterior samples used for design.
+    pub design_samples: usize,
+    /// Mazes: how design searches (extended VI, random candidates, both) and how many candidates per round.
+    #[serde(default = "default_design")]
+    pub design: DesignMode,
+    #[serde(default = "default_candidates")]
+    pub candidates: usize,
+    #[serde(default)]
+    pub evi: EviOptions,
+    pub expert: ExpertModel,
+    pub seed: u64,
+}
+
+fn default_design() -> DesignMode {
+    DesignMode::Both
+}
+fn default_candidates() -> usize {
+    200
+}
+
+/// Settings a new session starts from (everything but the problem and the seed), with the maze experiment's
+/// defaults: 2 chains x 50,000 MCMC steps, 750 design samples, expert inverse temperature 30.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SessionSettings {
+    pub birl: BirlConfig,
+    pub design_samples: usize,
+    pub design: DesignMode,
+    pub candidates: usize,
+    pub evi: EviOptions,
+    pub expert: ExpertModel,
+}
+
+impl Default for SessionSettings {
+    fn default() -> Self {
+        let maze = MazeConfig::default();
+        let l = maze.loop_config();
+        SessionSettings {
+            birl: l.birl,
+            design_samples: maze.design_samples,
+            design: maze.design,
+            candidates: maze.candidates,
+            evi: EviOptions::default(),
+            expert: ExpertModel { beta: maze.expert_beta, horizon: maze.horizon },
+        }
+    }
+}
+
+/// Where a demonstration came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Source {
+    Human,
+    Simulated,
+    File,
+}
+
+/// One line of `demos.jsonl`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DemoRecord {
+    pub id: String,
+    /// The proposal round it answered (0 if observed before any proposal).
+    pub round: usize,
+    pub source: Source,
+    pub trajectory: Trajectory,
+}
+
+/// The learner's current proposal (`proposal.json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Proposal {
+    pub round: usize,
+    pub env: EnvId,
+    /// `min_pi BR` of the proposed environment under the belief it was chosen with.
+    pub regret: f64,
+    /// How many demonstrations the belief was built from.
+    pub n_demos: usize,
+    /// Mazes: the proposed maze as a text grid.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub maze: Option<Vec<String>>,
+}
+
+/// One line of `history.jsonl`: a proposal and the posterior it was designed with.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HistoryEntry {
+    pub proposal: Proposal,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub posterior: Option<PosteriorSummary>,
+}
+
+/// What [`Session::observe`] did.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Observed {
+    pub record: DemoRecord,
+    /// The demonstration was already recorded (same id): nothing was added.
+    pub duplicate: bool,
+}
+
+/// What [`Session::status`] reports.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Status {
+    pub rounds: usize,
+    pub n_demos: usize,
+    pub proposal: Option<Proposal>,
+    /// The posterior after every demonstration so far (`None` before the first, or if stale: see `stale`).
+    pub posterior: Option<PosteriorSummary>,
+    /// Demonstrations arrived after the last proposal: run `propose` to update the posterior.
+    pub stale: bool,
+}
+
+/// The environment set behind a session.
+enum World {
+    Maze { base: MazeLayout, reward: Vec<f64>, slip: f64, gamma: f64 },
+    Files { mdp: Mdp, set: EnvironmentSet },
+}
+
+/// An open session folder.
+pub struct Session {
+    pub dir: PathBuf,
+    pub config: SessionConfig,
+    world: World,
+}
+
+fn file(dir: &Path, name: &str) -> PathBuf {
+    dir.join(name)
+}
+
+/// A short content hash (FNV-1a, 64 bits) used as a demonstration id when none is given.
+fn content_id(t: &Trajectory) -> String {
+    let text = serde_json::to_string(t).expect("trajectories serialise");
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in text.bytes() {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    format!("{h:016x}")
+}
+
+impl Session {
+    /// Create a maze session in `dir` (which must not hold a session yet).
+    pub fn create_maze(
+        dir: &Path,
+        maze: &MazeLayout,
+        goal: f64,
+        lava: f64,
+        slip: f64,
+        settings: SessionSettings,
+        seed: u64,
+    ) -> Result<Session> {
+        if !maze.reachable_goal() {
+            return Err(invalid("the maze has no goal reachable from the start"));
+        }
+        let problem = Problem::Maze {
+            grid: maze.to_text().lines().map(str::to_string).collect(),
+            goal_reward: goal,
+            lava_reward: lava,
+            slip,
+            gamma: 0.9,
+        };
+        Self::create(dir, problem, settings, seed, None)
+    }
+
+    /// Create a session over an MDP and an environment set (both copied into `dir`).
+    pub fn create_files(
+        dir: &Path,
+        mdp: &Mdp,
+        set: &EnvironmentSet,
+        settings: SessionSettings,
+        seed: u64,
+    ) -> Result<Session> {
+        if set.n_states() != mdp.n_states() || set.n_actions() != mdp.n_actions() {
+            return Err(invalid(format!(
+                "the environment set has {} states x {} actions but the MDP {} x {}",
+                set.n_states(),
+                set.n_actions(),
+                mdp.n_states(),
+                mdp.n_actions()
+            )));
+        }
+        Self::create(dir, Problem::Files, settings, seed, Some((mdp, set)))
+    }
+
+    fn create(
+        dir: &Path,
+        problem: Problem,
+        s: SessionSettings,
+        seed: u64,
+        files: Option<(&Mdp, &EnvironmentSet)>,
+    ) -> Result<Session> {
+        s.birl.validate().map_err(|e| invalid(format!("settings: birl.{e}")))?;
+        if s.design_samples == 0 {
+            return Err(invalid("settings: design_samples: need at least one"));
+        }
+        let cfg_path = file(dir, SESSION_FILE);
+        if cfg_path.exists() {
+            return Err(FileError::new(&cfg_path, "a session already exists here; use another folder").into());
+        }
+        std::fs::create_dir_all(dir).map_err(|e| FileError::new(dir, format!("cannot create folder: {e}")))?;
+        if let Some((mdp, set)) = files {
+            write_json_atomic(&file(dir, MDP_FILE), &MdpFile::from_mdp(mdp))?;
+            save_env_set(&file(dir, ENV_SET_FILE), set)?;
+        }
+        let config = SessionConfig {
+            problem,
+            birl: s.birl,
+            design_samples: s.design_samples,
+            design: s.design,
+            candidates: s.candidates,
+            evi: s.evi,
+            expert: s.expert,
+            seed,
+        };
+        write_json_atomic(&cfg_path, &config)?;
+        write_atomic(&file(dir, DEMOS_FILE), b"")?;
+        Self::open(dir)
+    }
+
+    /// Open an existing session folder, validating its settings.
+    pub fn open(dir: &Path) -> Result<Session> {
+        let cfg_path = file(dir, SESSION_FILE);
+        if !cfg_path.exists() {
+            return Err(FileError::new(&cfg_path, "no session here (create one with `edirl session new`)").into());
+        }
+        let config: SessionConfig = read_json(&cfg_path)?;
+        config.birl.validate().map_err(|e| FileError::new(&cfg_path, format!("birl.{e}")))?;
+        if config.design_samples == 0 {
+            return Err(FileError::new(&cfg_path, "design_samples: need at least one").into());
+        }
+        let world = match &config.problem {
+            Problem::Maze { grid, goal_reward, lava_reward, slip, gamma } => {
+                let base =
+                    MazeLayout::from_grid(grid).map_err(|e| FileError::new(&cfg_path, format!("problem.grid: {e}")))?;
+                if !(0.0..=1.0).contains(slip) || !(0.0..1.0).contains(gamma) {
+                    return Err(
+                        FileError::new(&cfg_path, "problem: slip must lie in [0, 1] and gamma in [0, 1)").into()
+                    );
+                }
+                World::Maze { reward: base.reward(*goal_reward, *lava_reward), base, slip: *slip, gamma: *gamma }
+            }
+            Problem::Files => {
+                let mdp = load_mdp(&file(dir, MDP_FILE), false)?;
+                let set = load_env_set(&file(dir, ENV_SET_FILE))?;
+                if set.n_states() != mdp.n_states() || set.n_actions() != mdp.n_actions() {
+                    return Err(FileError::new(&file(dir, ENV_SET_FILE), "its shape differs from mdp.json's").into());
+                }
+                World::Files { mdp, set }
+            }
+        };
+        Ok(Session { dir: dir.to_path_buf(), config, world })
+    }
+
+    pub fn n_states(&self) -> usize {
+        match &self.world {
+            World::Maze { base, .. } => base.n_states(),
+            World::Files { mdp, .. } => mdp.n_states(),
+        }
+    }
+
+    pub fn n_actions(&self) -> usize {
+        match &self.world {
+            World::Maze { .. } => edirl_envs::maze::N_ACTIONS,
+            World::Files { mdp, .. } => mdp.n_actions(),
+        }
+    }
+
+    pub fn gamma(&self) -> f64 {
+        match &self.world {
+            World::Maze { gamma, .. } => *gamma,
+            World::Files { mdp, .. } => mdp.gamma,
+        }
+    }
+
+    pub fn initial(&self) -> Vec<f64> {
+        match &self.world {
+            World::Maze { base, .. } => edirl_mdp::point_mass(base.n_states(), base.start_state()),
+            World::Files { mdp, .. } => mdp.initial.clone(),
+        }
+    }
+
+    /// The maze layout, for maze sessions.
+    pub fn maze(&self) -> Option<&MazeLayout> {
+        match &self.world {
+            World::Maze { base, .. } => Some(base),
+            World::Files { .. } => None,
+        }
+    }
+
+    /// The maze of an environment id, for maze sessions.
+    pub fn maze_of(&self, id: &EnvId) -> Result<Option<MazeLayout>> {
+        match &self.world {
+            World::Maze { base, .. } => parse_maze_id(base, id).map(Some).map_err(invalid),
+            World::Files { .. } => Ok(None),
+        }
+    }
+
+    /// The reward that drives simulated demonstrations, if the session has one (mazes: goals and lava; files:
+    /// the MDP file's reward if it had a non-zero one).
+    pub fn simulated_reward(&self) -> Option<Vec<f64>> {
+        match &self.world {
+            World::Maze { reward, .. } => Some(reward.clone()),
+            World::Files { mdp, .. } => mdp.reward.iter().any(|&r| r != 0.0).then(|| mdp.reward.clone()),
+        }
+    }
+
+    /// The transition function of an environment id.
+    pub fn resolve(&self, id: &EnvId) -> Result<Arc<Transitions>> {
+        match &self.world {
+            World::Maze { base, slip, .. } => {
+                Ok(Arc::new(parse_maze_id(base, id).map_err(invalid)?.transitions(*slip)))
+            }
+            World::Files { set, .. } => set.resolve(id).map_err(|e| invalid(e.to_string())),
+        }
+    }
+
+    fn lock(&self) -> Result<std::fs::File> {
+        let p = file(&self.dir, LOCK_FILE);
+        let f = std::fs::OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(&p)
+            .map_err(|e| FileError::new(&p, format!("cannot open the lock file: {e}")))?;
+        f.lock().map_err(|e| FileError::new(&p, format!("cannot lock: {e}")))?;
+        Ok(f)
+    }
+
+    /// Every recorded demonstration.
+    pub fn demos(&self) -> Result<Vec<DemoRecord>> {
+        let p = file(&self.dir, DEMOS_FILE);
+        if !p.exists() {
+            return Ok(Vec::new());
+        }
+        let text = read_text(&p)?;
+        let mut out = Vec::new();
+        for (i, line) in text.lines().enumerate() {
+            if line.trim().is_empty() {
+                continue;
+            }
+            let r: DemoRecord =
+                parse_json(&p, line).map_err(|e| FileError::new(&p, format!("line {}: {}", i + 1, e.message)))?;
+            self.check(&r.trajectory).map_err(|e| FileError::new(&p, format!("line {}: {e}", i + 1)))?;
+            out.push(r);
+        }
+        Ok(out)
+    }
+
+    /// The current proposal, if any.
+    pub fn proposal(&self) -> Result<Option<Proposal>> {
+        let p = file(&self.dir, PROPOSAL_FILE);
+        if !p.exists() {
+            return Ok(None);
+        }
+        Ok(Some(read_json(&p)?))
+    }
+
+    /// Every proposal so far, with the posterior it was designed with.
+    pub fn history(&self) -> Result<Vec<HistoryEntry>> {
+        let p = file(&self.dir, HISTORY_FILE);
+        if !p.exists() {
+            return Ok(Vec::new());
+        }
+        let text = read_text(&p)?;
+        let mut out = Vec::new();
+        for (i, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+            let h: HistoryEntry =
+                parse_json(&p, line).map_err(|e| FileError::new(&p, format!("line {}: {}", i + 1, e.message)))?;
+            out.push(h);
+        }
+        Ok(out)
+    }
+
+    /// The posterior after the demonstrations the current proposal was built from.
+    pub fn posterior(&self) -> Result<Option<PosteriorSummary>> {
+        let p = file(&self.dir, POSTERIOR_FILE);
+        if !p.exists() {
+            return Ok(None);
+        }
+        Ok(Some(read_json(&p)?))
+    }
+
+    /// Check a trajectory: states and actions in range, a known environment, and every step possible under that
+    /// environment's dynamics (the next recorded state has positive probability).
+    pub fn check(&self, t: &Trajectory) -> std::result::Result<(), String> {
+        t.validate(self.n_states(), self.n_actions())?;
+        let tr = self.resolve(&t.env).map_err(|e| format!("env: {e}"))?;
+        let next_states: Vec<usize> = t.steps.iter().skip(1).map(|s| s.0).chain(t.end).collect();
+        for (i, (&(s, a), &n)) in t.steps.iter().zip(&next_states).enumerate() {
+            if !tr.row(s, a).entries().iter().any(|&(j, p)| j == n && p > 0.0) {
+                return Err(format!(
+                    "steps[{i}]: action {a} in state {s} cannot lead to state {n} in environment `{}`",
+                    t.env
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Record a demonstration (see the module docs). `id` makes re-submission idempotent; by default the
+    /// content hash.
+    pub fn observe(&self, t: Trajectory, id: Option<String>, source: Source) -> Result<Observed> {
+        self.check(&t).map_err(invalid)?;
+        if t.steps.is_empty() {
+            return Err(invalid("steps: a demonstration needs at least one step"));
+        }
+        let id = id.unwrap_or_else(|| content_id(&t));
+        if id.is_empty() || id.len() > 128 || !id.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_') {
+            return Err(invalid("id: 1-128 characters from [A-Za-z0-9_-]"));
+        }
+        let _lock = self.lock()?;
+        let mut demos = self.demos()?;
+        if let Some(r) = demos.iter().find(|r| r.id == id) {
+            return Ok(Observed { record: r.clone(), duplicate: true });
+        }
+        let round = match self.proposal()? {
+            Some(p) if p.env == t.env => p.round,
+            _ => self.history()?.len(),
+        };
+        let record = DemoRecord { id, round, source, trajectory: t };
+        demos.push(record.clone());
+        let mut text = String::new();
+        for d in &demos {
+            text.push_str(&serde_json::to_string(d).expect("records serialise"));
+            text.push('\n');
+        }
+        write_atomic(&file(&self.dir, DEMOS_FILE), text.as_bytes())?;
+        Ok(Observed { record, duplicate: false })
+    }
+
+    /// A demonstration by the simulated Boltzmann expert in the current proposal (or the base environment).
+    pub fn simulate(&self) -> Result<Trajectory> {
+        let reward =
+            self.simulated_reward().ok_or_else(|| invalid("this session has no reward to simulate an expert with"))?;
+        let env = match self.proposal()? {
+            Some(p) => p.env,
+            None => self.base_id(),
+        };
+        let t = self.resolve(&env)?;
+        let n = self.demos()?.len() as u64;
+        let mut rng = seed::rng(self.config.seed, 50_000 + n);
+        let e = BoltzmannExpert { beta: self.config.expert.beta, horizon: self.config.expert.horizon };
+        Ok(e.demonstrate(&env, &t, &reward, self.gamma(), &self.initial(), 1, &mut rng).remove(0))
+    }
+
+    /// The base environment's id.
+    pub fn base_id(&self) -> EnvId {
+        match &self.world {
+            World::Maze { .. } => EnvId("base".into()),
+            World::Files { set, .. } => set.base_id(),
+        }
+    }
+
+    /// Inference on every demonstration, then design (see the module docs). Idempotent.
+    pub fn propose(&self, progress: &dyn Progress) -> Result<Proposal> {
+        let _lock = self.lock()?;
+        let demos = self.demos()?;
+        if let Some(p) = self.proposal()? {
+            if p.n_demos == demos.len() {
+                return Ok(p);
+            }
+        }
+        let history = self.history()?;
+        let round = history.len() + 1;
+        let n = demos.len();
+        let (ns, na) = (self.n_states(), self.n_actions());
+        let gamma = self.gamma();
+        let initial = self.initial();
+        let (belief, summary) = if demos.is_empty() {
+            let mut rng = seed::rng(self.config.seed, 999);
+            let samples =
+                (0..self.config.design_samples).map(|_| self.config.birl.prior.sample(ns, &mut rng)).collect();
+            (Belief::new(samples).map_err(invalid)?, None)
+        } else {
+            let trajs: Vec<Trajectory> = demos.iter().map(|d| d.trajectory.clone()).collect();
+            let lik = Likelihood::new(gamma, ns, na, &trajs, |id| self.resolve(id).map_err(|e| e.to_string()))
+                .map_err(invalid)?;
+            let res = run_birl(&lik, &self.config.birl, None, seed::derive(self.config.seed, 100 + n as u64), progress)
+                .map_err(|e| invalid(e.to_string()))?;
+            (res.belief, Some(res.summary))
+        };
+        let design = belief.subsample(self.config.design_samples);
+        let mut rng = seed::rng(self.config.seed, 1_000 + n as u64);
+        let choice = match &self.world {
+            World::Maze { base, slip, gamma, .. } => {
+                let cfg = MazeConfig {
+                    slip: *slip,
+                    gamma: *gamma,
+                    design: self.config.design,
+                    candidates: self.config.candidates,
+                    design_samples: self.config.design_samples,
+                    ..Default::default()
+                };
+                MazeChooser::new(base.clone(), Chooser::Ed, cfg).choose(round, &design, *gamma, &initial, &mut rng)
+            }
+            World::Files { set, .. } => {
+                SetChooser { set, method: Chooser::Ed, evi: self.config.evi, candidate_subset: None }
+                    .choose(round, &design, gamma, &initial, &mut rng)
+            }
+        }
+        .map_err(|e| invalid(format!("design: {e}")))?;
+        let maze = self.maze_of(&choice.env)?;
+        let proposal = Proposal {
+            round,
+            env: choice.env,
+            regret: choice.regret.unwrap_or(f64::NAN),
+            n_demos: n,
+            maze: maze.as_ref().map(|m| m.to_text().lines().map(str::to_string).collect()),
+        };
+        // Figures first, then the posterior, history and proposal: an interruption anywhere leaves a state that
+        // the next `propose` recomputes identically.
+        if let (Some(m), Some(base)) = (&maze, self.maze()) {
+            edirl_plot::maze_png(
+                &file(&self.dir, "proposal.png"),
+                m,
+                &[],
+                Some(&format!("round {round}: proposed maze")),
+            )
+            .map_err(|e| invalid(e.to_string()))?;
+            if let Some(s) = &summary {
+                write_posterior_figures(&self.dir, base, s).map_err(|e| invalid(e.to_string()))?;
+            }
+        }
+        match &summary {
+            Some(s) => write_json_atomic(&file(&self.dir, POSTERIOR_FILE), s)?,
+            None => {
+                let _ = std::fs::remove_file(file(&self.dir, POSTERIOR_FILE));
+            }
+        }
+        let mut hist_text = String::new();
+        for h in history
+            .iter()
+            .chain(std::iter::once(&HistoryEntry { proposal: proposal.clone(), posterior: summary.clone() }))
+        {
+            hist_text.push_str(&serde_json::to_string(h).expect("history serialises"));
+            hist_text.push('\n');
+        }
+        write_atomic(&file(&self.dir, HISTORY_FILE), hist_text.as_bytes())?;
+        write_json_atomic(&file(&self.dir, PROPOSAL_FILE), &proposal)?;
+        Ok(proposal)
+    }
+
+    /// Rounds so far and the current posterior summary.
+    pub fn status(&self) -> Result<Status> {
+        let demos = self.demos()?;
+        let proposal = self.proposal()?;
+        let posterior = self.posterior()?;
+        let stale = proposal.as_ref().map_or(!demos.is_empty(), |p| p.n_demos != demos.len());
+        Ok(Status { rounds: self.history()?.len(), n_demos: demos.len(), proposal, posterior, stale })
+    }
+
+    /// The scaled posterior mean as drawn in the heatmaps (mazes; NaN on walls).
+    pub fn scaled(&self, mean: &[f64]) -> Option<Vec<f64>> {
+        self.maze().map(|m| {
+            let mask: Vec<bool> = m.cells.iter().map(|c| *c != Cell::Wall).collect();
+            edirl_plot::scale_min_max_rounded(mean, &mask)
+        })
+    }
+}
+
+/// `posterior-mean.png` (scaled as in the paper) and `posterior-sd.png`.
+pub fn write_posterior_figures(
+    dir: &Path,
+    base: &MazeLayout,
+    s: &PosteriorSummary,
+) -> std::result::Result<(), edirl_plot::PlotError> {
+    edirl_plot::heatmap_png(
+        &file(dir, "posterior-mean.png"),
+        base,
+        &s.mean,
+        Some("posterior mean (scaled)"),
+        edirl_plot::HeatScale::MinMaxRounded,
+    )?;
+    let hi = s.sd.iter().cloned().fold(0.0, f64::max).max(1e-9);
+    edirl_plot::heatmap_png(
+        &file(dir, "posterior-sd.png"),
+        base,
+        &s.sd,
+        Some("posterior sd"),
+        edirl_plot::HeatScale::Raw { lo: 0.0, hi },
+    )
+}
+
+/// Read the settings of a new session: defaults, overridden by a JSON file if given.
+pub fn read_settings(path: Option<&Path>) -> Result<SessionSettings> {
+    Ok(match path {
+        Some(p) => read_json(p)?,
+        None => SessionSettings::default(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn small() -> SessionSettings {
+        let mut s = SessionSettings::default();
+        s.birl.burn_in = 300;
+        s.birl.steps = 300;
+        s.birl.thin = 1;
+        s.design_samples = 30;
+        s.candidates = 5;
+        s
+    }
+
+    #[test]
+    fn maze_session_round_trip() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path().join("s");
+        let s = Session::create_maze(&d, &MazeLayout::original(), 1.0, -1.0, 0.0, small(), 3).unwrap();
+        assert!(Session::create_maze(&d, &MazeLayout::original(), 1.0, -1.0, 0.0, small(), 3).is_err(), "exists");
+        let p1 = s.propose(&()).unwrap();
+        assert_eq!(p1.round, 1);
+        assert_eq!(s.propose(&()).unwrap(), p1, "idempotent without new demonstrations");
+        let t = s.simulate().unwrap();
+        assert_eq!(t.env, p1.env);
+        let o = s.observe(t.clone(), None, Source::Simulated).unwrap();
+        assert!(!o.duplicate);
+        assert_eq!(o.record.round, 1);
+        assert!(s.observe(t.clone(), None, Source::Simulated).unwrap().duplicate, "same content, same id");
+        assert_eq!(s.demos().unwrap().len(), 1);
+        assert!(s.status().unwrap().stale);
+        let p2 = s.propose(&()).unwrap();
+        assert_eq!(p2.round, 2);
+        assert_eq!(p2.n_demos, 1);
+        assert!(d.join("posterior-mean.png").exists() && d.join("proposal.png").exists());
+        let st = s.status().unwrap();
+        assert_eq!((st.rounds, st.n_demos, st.stale), (2, 1, false));
+        // Reopening gives the same state.
+        let again = Session::open(&d).unwrap();
+        assert_eq!(again.proposal().unwrap(), Some(p2));
+    }
+
+    #[test]
+    fn impossible_and_malformed_demonstrations_are_rejected() {
+        let dir = tempfile::tempdir().unwrap();
+        let s = Session::create_maze(dir.path(), &MazeLayout::original(), 1.0, -1.0, 0.0, small(), 3).unwrap();
+        let start = MazeLayout::original().start_state();
+        // Moving east from the start leads to start + 1, not start + 2.
+        let jump = Trajectory { env: EnvId("base".into()), steps: vec![(start, 2)], end: Some(start + 2) };
+        let e = s.observe(jump, None, Source::Human).unwrap_err().to_string();
+        assert!(e.contains("cannot lead to state"), "{e}");
+        let unknown = Trajectory { env: EnvId("nowhere".into()), steps: vec![(start, 0)], end: Some(start) };
+        assert!(s.observe(unknown, None, Source::Human).unwrap_err().to_string().contains("env"));
+        let bad_id = Trajectory { env: EnvId("base".into()), steps: vec![(start, 0)], end: Some(start) };
+        assert!(s.observe(bad_id, Some("../x".into()), Source::Human).is_err());
+        // A hand-edited demos file names the file and line.
+        std::fs::write(dir.path().join(DEMOS_FILE), "{\"id\": 1}\n").unwrap();
+        let e = s.demos().unwrap_err().to_string();
+        assert!(e.contains("demos.jsonl: line 1"), "{e}");
+        std::fs::write(dir.path().join(SESSION_FILE), "{}").unwrap();
+        let e = Session::open(dir.path()).err().unwrap().to_string();
+        assert!(e.contains("session.json"), "{e}");
+    }
+
+    #[test]
+    fn files_session() {
+        let dir = tempfile::tempdir().unwrap();
+        // Hub with two goals; the set offers "a-only" and "b-only".
+        let rows = |to1: usize, to2: usize| -> Vec<Vec<(usize, f64)>> {
+            let mut r = vec![vec![(0, 1.0)], vec![(to1, 1.0)], vec![(to2, 1.0)]];
+            for s in 1..4 {
+                r.extend([vec![(s, 1.0)], vec![(s, 1.0)], vec![(s, 1.0)]]);
+            }
+            r
+        };
+        let a = Transitions::sparse(4, 3, rows(1, 3)).unwrap();
+        let b = Transitions::sparse(4, 3, rows(3, 2)).unwrap();
+        let mdp = Mdp::new(a.clone(), vec![0.0, 1.0, 1.0, 0.0], 0.9, edirl_mdp::point_mass(4, 0)).unwrap();
+        let set = EnvironmentSet::Candidates(
+            edirl_envset::CandidateSet::new(
+                vec![
+                    edirl_envset::Candidate { id: EnvId("a-only".into()), transitions: Arc::new(a) },
+                    edirl_envset::Candidate { id: EnvId("b-only".into()), transitions: Arc::new(b) },
+                ],
+                0,
+            )
+            .unwrap(),
+        );
+        let mut st = small();
+        st.expert.horizon = 3;
+        let s = Session::create_files(&dir.path().join("f"), &mdp, &set, st, 1).unwrap();
+        s.propose(&()).unwrap();
+        let t = s.simulate().unwrap();
+        s.observe(t, None, Source::Simulated).unwrap();
+        let p = s.propose(&()).unwrap();
+        assert_eq!(p.round, 2);
+        assert!(p.maze.is_none());
+    }
+}
