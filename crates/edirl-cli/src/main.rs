@@ -10,6 +10,7 @@ mod maze_cmd;
 mod progress;
 mod random_mdp_cmd;
 mod run;
+mod session_cmd;
 
 use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
@@ -52,6 +53,10 @@ enum Cmd {
     Maze(maze_cmd::MazeArgs),
     /// The paper's random-MDP robustness experiment (Figure 4): loss over rounds and against test variation.
     RandomMdp(random_mdp_cmd::RandomMdpArgs),
+    /// Environment design with a person in the loop: session folders on disk.
+    Session(session_cmd::SessionArgs),
+    /// A local web page where a person demonstrates in the maze the learner proposes.
+    Serve(session_cmd::ServeArgs),
     /// A whole ED-BIRL / domain-randomisation / fixed-environment run from a config file (or the built-in
     /// maze default).
     Run(run::RunArgs),
@@ -85,6 +90,8 @@ fn main() -> ExitCode {
         Cmd::Design(a) => commands::design(a, g),
         Cmd::Maze(a) => maze_cmd::maze(a, g),
         Cmd::RandomMdp(a) => random_mdp_cmd::random_mdp(a, g),
+        Cmd::Session(a) => session_cmd::session(a, g),
+        Cmd::Serve(a) => session_cmd::serve(a, g),
         Cmd::Run(a) => run::run(a, g),
         Cmd::Bench(a) => bench::bench(a, g),
     };

@@ -287,3 +287,37 @@ fn structured_set_design_with_extended_vi_and_exhaustive_agree_on_a_tiny_set() {
     assert_eq!(ex["env"], evi["env"]);
     assert!((evi["regret"].as_f64().unwrap() - ex["regret"].as_f64().unwrap()).abs() < 1e-9);
 }
+
+#[test]
+fn session_commands_end_to_end() {
+    let d = Dir::new();
+    let dir = d.s("sess");
+    let settings = d.write(
+        "settings.json",
+        r#"{"birl": {"beta": 20, "burn_in": 300, "steps": 300, "chains": 2}, "design_samples": 30, "candidates": 5}"#,
+    );
+    ok(&["session", "new", &dir, "--maze", "original", "--config", &settings, "--seed", "2"]);
+    fails(&["session", "new", &dir, "--maze", "original"], &["session.json", "already exists"]);
+    let p: serde_json::Value = serde_json::from_str(&ok(&["session", "propose", &dir, "--json"])).unwrap();
+    assert_eq!(p["round"], 1);
+    // Re-running propose without new demonstrations returns the same proposal.
+    let again: serde_json::Value = serde_json::from_str(&ok(&["session", "propose", &dir, "--json"])).unwrap();
+    assert_eq!(p, again);
+    ok(&["session", "observe", &dir, "--simulate"]);
+    // A trajectory file with an impossible move is refused with the file named.
+    let env = p["env"].as_str().unwrap();
+    let bad = d.write("bad.jsonl", &format!("{{\"env\": \"{env}\", \"steps\": [[10, 2]], \"end\": 12}}\n"));
+    fails(&["session", "observe", &dir, "--trajectory", &bad], &["bad.jsonl", "line 1", "cannot lead to state"]);
+    let st: serde_json::Value = serde_json::from_str(&ok(&["session", "status", &dir, "--json"])).unwrap();
+    assert_eq!(st["n_demos"], 1);
+    assert_eq!(st["stale"], true);
+    let p2: serde_json::Value = serde_json::from_str(&ok(&["session", "propose", &dir, "--json"])).unwrap();
+    assert_eq!(p2["round"], 2);
+    let text = ok(&["session", "status", &dir]);
+    assert!(text.contains("2 rounds, 1 demonstrations"), "{text}");
+    assert!(d.p("sess/posterior-mean.png").exists());
+    // A hand-edited session file is named.
+    std::fs::write(d.p("sess/proposal.json"), "{\"round\": \"x\"}").unwrap();
+    fails(&["session", "status", &dir], &["proposal.json", "round"]);
+    fails(&["serve", &d.s("nowhere")], &["session.json", "no session here"]);
+}
