@@ -345,7 +345,7 @@ impl Session {
                 let mdp = load_mdp(&file(dir, MDP_FILE), false)?;
                 let set = load_env_set(&file(dir, ENV_SET_FILE))?;
                 if set.n_states() != mdp.n_states() || set.n_actions() != mdp.n_actions() {
-                    X
+                    return Err(FileError::new(file(dir, ENV_SET_FILE), "its shape differs from mdp.json's").into());
                 }
                 World::Files { mdp, set }
             }
