@@ -127,19 +127,21 @@ pub fn bench(a: BenchArgs, g: Global) -> Result<()> {
     let mut rng = seed::rng(2, 0);
     let demos = expert.demonstrate(&EnvId("base".into()), &t40, &r40, gamma, &point_mass(40, 0), 3, &mut rng);
     let lik = Likelihood::new(gamma, 40, 4, &demos, |_| Ok(t40a.clone())).map_err(anyhow::Error::msg)?;
-    let secs = time(
-        || {
-            black_box(lik.log_likelihood(&r40, 20.0, ViOptions::with_tol(1e-7)));
-        },
-        target,
-        batches,
-    );
-    rows.push(Row {
-        kernel: "likelihood, 3 trajectories x 10 steps, 40-state random MDP (VI from scratch, tol 1e-7)".into(),
-        ours: secs,
-        reference: Some(21.1e-3),
-        note: String::new(),
-    });
+    for (tol, label) in [(1e-3, "tol 1e-3, as the reference"), (1e-7, "tol 1e-7")] {
+        let secs = time(
+            || {
+                black_box(lik.log_likelihood(&r40, 20.0, ViOptions::with_tol(tol)));
+            },
+            target,
+            batches,
+        );
+        rows.push(Row {
+            kernel: format!("likelihood, 3 trajectories x 10 steps, 40-state random MDP (VI from scratch, {label})"),
+            ours: secs,
+            reference: (tol == 1e-3).then_some(21.1e-3),
+            note: String::new(),
+        });
+    }
 
     // 4. 1,000 BIRL steps, one environment, 3 trajectories (warm-started VI inside).
     let cfg = BirlConfig { beta: 20.0, burn_in: 0, steps: 1000, chains: 1, adapt: false, ..Default::default() };

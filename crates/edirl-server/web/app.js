@@ -18,6 +18,7 @@
     w: 1, d: 2, s: 3, a: 4, W: 1, D: 2, S: 3, A: 4, ' ': 0, Spacebar: 0, '.': 0,
   };
   const MAX_STEPS = 1000; // the server's limit
+  const FRAME = 0.22; // thickness of a maze's outer wall ring, in cells
   const PLAY_COLOUR = '#1f6feb';
   const DEMO_COLOURS = ['#1f6feb', '#9b59b6', '#0e9aa7', '#d6336c', '#8c564b', '#6f42c1', '#2b8a3e'];
   const SIM_COLOUR = '#7b2cbf';
@@ -74,7 +75,11 @@
       if (x >= 0) start = y * w + x;
     }
     if (start === null) start = startState || 0;
-    return { grid, w, h, start };
+    // A ring of walls all round is drawn as a thin frame (`cut` cells of it are cut off on every side).
+    let ring = w > 2 && h > 2;
+    for (let x = 0; x < w && ring; x++) ring = grid[0][x] === '#' && grid[h - 1][x] === '#';
+    for (let y = 0; y < h && ring; y++) ring = grid[y][0] === '#' && grid[y][w - 1] === '#';
+    return { grid, w, h, start, cut: ring ? 1 - FRAME : 0 };
   }
 
   const cellAt = (m, s) => (m.grid[Math.floor(s / m.w)] || '')[s % m.w] || '#';
@@ -90,19 +95,26 @@
     return blocks(cellAt(m, n)) ? s : n;
   }
 
+  // The big mazes: as large as fits, but leave room for the controls on a laptop screen.
+  const bigHeight = () => Math.max(250, Math.min(480, (window.innerHeight || 800) - 360));
+
   const walkStates = (p) => p.steps.map((x) => x[0]).concat([p.pos]);
 
   // ---------------------------------------------------------------------------------------------------------
   // Canvas drawing.
 
-  // Size `canvas` for a w x h grid (plus `extra` cells of width) to fit its container, at most `maxCss` px wide.
-  function fit(canvas, w, h, maxCss, extra) {
+  // Size `canvas` for maze `m` (plus `extra` cells of width) to fit its container, at most `maxCss` px wide and
+  // `maxH` px high. Drawing coordinates stay those of the whole grid (the cut-off wall ring is translated away).
+  function fit(canvas, m, maxCss, extra, maxH) {
     extra = extra || 0;
+    const w = m.w - 2 * m.cut;
+    const h = m.h - 2 * m.cut;
     const wrap = canvas.parentElement;
     const avail = Math.max(120, Math.min(maxCss, (wrap && wrap.clientWidth) || maxCss));
-    const cell = Math.max(8, Math.floor(avail / (w + extra)));
+    let cell = Math.max(8, Math.floor(avail / (w + extra)));
+    if (maxH) cell = Math.max(8, Math.min(cell, Math.floor(maxH / h)));
     const cssW = Math.round(cell * (w + extra));
-    const cssH = cell * h;
+    const cssH = Math.round(cell * h);
     const dpr = Math.min(3, window.devicePixelRatio || 1);
     canvas.style.width = cssW + 'px';
     canvas.style.height = cssH + 'px';
@@ -111,6 +123,7 @@
     const ctx = canvas.getContext('2d');
     ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
     ctx.clearRect(0, 0, cssW, cssH);
+    ctx.translate(-m.cut * cell, -m.cut * cell);
     canvas.dataset.cell = String(cell);
     return { ctx, cell };
   }
@@ -210,9 +223,9 @@
   const contrast = (c) => (0.299 * c[0] + 0.587 * c[1] + 0.114 * c[2] > 140 ? '#000000' : '#ffffff');
 
   // The scaled posterior mean over the base maze, with values in the cells and a colour bar.
-  function drawHeatmap(canvas, base, scaled, maxCss) {
+  function drawHeatmap(canvas, base, scaled, maxCss, maxH) {
     const bar = true;
-    const { ctx, cell } = fit(canvas, base.w, base.h, maxCss, bar ? 1.6 : 0);
+    const { ctx, cell } = fit(canvas, base, maxCss, bar ? 1.6 : 0, maxH);
     const fontPx = Math.max(7, Math.round(cell * 0.34));
     ctx.textAlign = 'center';
     ctx.textBaseline = 'middle';
@@ -253,10 +266,10 @@
       }
     }
     if (bar) {
-      const x0 = base.w * cell + cell * 0.2;
+      const x0 = (base.w - base.cut) * cell + cell * 0.2;
       const bw = Math.max(6, cell * 0.3);
-      const y0 = cell * 0.5;
-      const y1 = base.h * cell - cell * 0.5;
+      const y0 = (base.cut + 0.45) * cell;
+      const y1 = (base.h - base.cut - 0.45) * cell;
       for (let y = Math.floor(y0); y < y1; y++) {
         ctx.fillStyle = rgb(heatRgb(1 - (y - y0) / (y1 - y0)));
         ctx.fillRect(x0, y, bw, 1);
@@ -650,14 +663,14 @@
     const here = cellAt(play, play.pos);
     const x = play.pos % play.w;
     const y = Math.floor(play.pos / play.w);
-    $('where').textContent = `at (${x}, ${y})` + (here === 'G' ? ' · on a goal' : here === 'L' ? ' · in lava' : '');
+    $('where').textContent = here === 'G' ? `on a goal (${x}, ${y})` : here === 'L' ? `in lava (${x}, ${y})` : `at (${x}, ${y})`;
     $('where').className = 'where' + (here === 'G' ? ' goal' : here === 'L' ? ' lava' : '');
     c.dataset.env = play.env;
     c.dataset.round = String(play.round);
     c.dataset.pos = String(play.pos);
     c.dataset.steps = String(n);
     $('play-title').textContent = `Round ${play.round}: walk the maze the way you want`;
-    const { ctx, cell } = fit(c, play.w, play.h, 480);
+    const { ctx, cell } = fit(c, play, 480, 0, bigHeight());
     drawCells(ctx, play, cell);
     // This round's recorded demonstrations, faintly, for comparison.
     const round = state && state.history ? state.history.find((r) => r.round === play.round && r.env === play.env) : null;
@@ -689,12 +702,12 @@
     const p = state.proposal;
     const cap = $('estimate-caption');
     const meta = $('estimate-meta');
-    const key = JSON.stringify([post && post.scaled_mean, $('heatmap').parentElement.clientWidth, state.stale]);
+    const key = JSON.stringify([post && post.scaled_mean, $('heatmap').parentElement.clientWidth, window.innerHeight, state.stale, state.n_demos]);
     if (key === heatKey) return;
     heatKey = key;
     const c = $('heatmap');
     if (post && post.scaled_mean) {
-      drawHeatmap(c, base, post.scaled_mean, 480);
+      drawHeatmap(c, base, post.scaled_mean, 480 * 1.18, bigHeight());
       c.dataset.ready = 'true';
       const n = p ? p.n_demos : state.n_demos;
       cap.textContent = `The learner's estimate of your reward after ${plural(n, 'demonstration')} (posterior mean, scaled to [0, 1]).`
@@ -708,7 +721,7 @@
       $('fig-sd').href = `/api/figures/posterior-sd.png?t=${t}`;
     } else {
       // No estimate yet: the base maze, faded.
-      const { ctx, cell } = fit(c, base.w, base.h, 480, 1.6);
+      const { ctx, cell } = fit(c, base, 480 * 1.18, 1.6, bigHeight());
       drawCells(ctx, base, cell);
       ctx.fillStyle = 'rgba(255,255,255,0.6)';
       ctx.fillRect(0, 0, base.w * cell, base.h * cell);
@@ -755,7 +768,7 @@
       const body = el('div', { class: 'round-body' });
       const mazeFig = el('figure', {});
       const mc = el('canvas', { class: 'hist-maze', 'aria-label': `round ${r.round}: maze and demonstrations`, role: 'img' });
-      mazeFig.append(el('div', { class: 'canvas-box' }, mc), el('figcaption', { text: 'maze and demonstrations' }));
+      mazeFig.append(el('div', { class: 'canvas-box' }, mc), el('figcaption', { text: 'the maze, with its demonstrations' }));
       const heatFig = el('figure', {});
       const hc = el('canvas', { class: 'hist-heat', 'aria-label': `estimate after round ${r.round}`, role: 'img' });
       heatFig.append(el('div', { class: 'canvas-box' }, hc), el('figcaption', { text: `estimate after round ${r.round}` }));
@@ -783,7 +796,7 @@
       // Draw after insertion, so the canvases know their container's width.
       if (r.maze) {
         const m = parseGrid(r.maze, state.start_state);
-        const { ctx, cell } = fit(mc, m.w, m.h, 230);
+        const { ctx, cell } = fit(mc, m, 230);
         drawCells(ctx, m, cell);
         r.demonstrations.forEach((d, i) => {
           drawPath(ctx, m, cell, d.states, {
@@ -801,7 +814,7 @@
       } else {
         hc.replaceWith(el('div', {
           class: 'pending-estimate',
-          text: nd ? (state.job && state.job.state === 'running' ? 'computing…' : 'pending') : 'after the first demonstration',
+          text: nd ? (state.job && state.job.state === 'running' ? 'computing…' : 'pending') : 'once someone demonstrates in this maze',
         }));
       }
     }
@@ -877,9 +890,9 @@
       }
       // A tap: one step towards the tapped cell (on the agent: stay).
       const rect = c.getBoundingClientRect();
-      const cell = rect.width / play.w;
-      const tx = Math.floor((e.clientX - rect.left) / cell);
-      const ty = Math.floor((e.clientY - rect.top) / cell);
+      const cell = rect.width / (play.w - 2 * play.cut);
+      const tx = Math.floor((e.clientX - rect.left) / cell + play.cut);
+      const ty = Math.floor((e.clientY - rect.top) / cell + play.cut);
       const ax = play.pos % play.w;
       const ay = Math.floor(play.pos / play.w);
       const ddx = tx - ax;
@@ -941,7 +954,10 @@
       return state;
     },
     get play() {
-      return play && { env: play.env, round: play.round, grid: play.grid, w: play.w, h: play.h, start: play.start, pos: play.pos, steps: play.steps.slice() };
+      return play && {
+        env: play.env, round: play.round, grid: play.grid, w: play.w, h: play.h, start: play.start, pos: play.pos,
+        steps: play.steps.slice(),
+      };
     },
     actions: ACTION_NAMES,
   };

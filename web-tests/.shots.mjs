@@ -1,0 +1,21 @@
+// ad-hoc: phone screenshot and running-state screenshot (not part of the test)
+import { chromium } from 'playwright-core';
+const base = process.argv[2];
+const b = await chromium.launch({ executablePath: '/usr/bin/chromium', args: ['--headless','--no-sandbox','--disable-gpu'] });
+const phone = await b.newContext({ viewport: { width: 390, height: 844 }, deviceScaleFactor: 2, isMobile: true, hasTouch: true });
+const m = await phone.newPage();
+await m.goto(base);
+await m.waitForFunction(() => window.edirl && window.edirl.play);
+await m.tap('#move-east'); await m.tap('#move-south');
+await new Promise(r => setTimeout(r, 1500));
+await m.screenshot({ path: '/tmp/phone.png', fullPage: false });
+await m.screenshot({ path: '/tmp/phone-full.png', fullPage: true });
+const d = await b.newContext({ viewport: { width: 1366, height: 650 } });
+const p = await d.newPage();
+await p.goto(base);
+await p.waitForFunction(() => window.edirl && window.edirl.play);
+await p.keyboard.press('ArrowDown'); await p.keyboard.press('ArrowDown');
+await p.keyboard.press('Enter');
+await new Promise(r => setTimeout(r, 400));
+await p.screenshot({ path: '/tmp/running.png' });
+await b.close();
