@@ -315,14 +315,45 @@ async function main() {
   log(`screenshot: ${SHOT}`);
   await page.keyboard.press('r');
 
-  // The simulated expert, in the same round.
+  // The simulated expert, in the same round, while the person is half-way through a walk: the walk is kept when
+  // the next maze arrives (the page offers to switch).
   check(await page.locator('#simulate').isVisible(), 'the "Ask the simulated expert" button is hidden although can_simulate');
+  await page.keyboard.press('ArrowDown');
+  await page.keyboard.press('ArrowDown');
   await page.click('#simulate');
   await until('the simulated demonstration', async () => (await getJson(`${base}/api/state`)).body.n_demos === 2);
   await page.waitForSelector('#history-round-2 .demos li[data-source="simulated"]', { timeout: WAIT });
   log('simulated expert: recorded in round 2');
-  await page.waitForFunction(() => window.edirl.play && window.edirl.play.round === 3, null, { timeout: WAIT });
-  log('round 3 proposed');
+  const st3 = await until('round 3', async () => {
+    const s = (await getJson(`${base}/api/state`)).body;
+    return s.proposal.round === 3 && s.job.state !== 'running' && s;
+  });
+  check(st3.job.state !== 'failed', `the job failed: ${st3.job.message}`);
+  if (st3.proposal.env !== play2.env) {
+    await page.waitForSelector('#newmaze:not([hidden])', { timeout: WAIT });
+    check(await steps() === 2 && (await page.evaluate(() => window.edirl.play.round)) === 2, 'the walk in progress was dropped when round 3 arrived');
+    await page.click('#newmaze-play');
+    await page.waitForFunction(() => window.edirl.play.round === 3, null, { timeout: WAIT });
+    check(await steps() === 0, 'switching to the new maze did not clear the walk');
+    check(await page.locator('#newmaze').isHidden(), 'the "new maze" notice stays after switching');
+  } else {
+    await page.waitForFunction(() => window.edirl.play.round === 3, null, { timeout: WAIT });
+    check(await steps() === 2, 'the walk in progress was dropped when round 3 (the same maze) arrived');
+  }
+  log(`round 3 proposed (${st3.proposal.env === play2.env ? 'the same maze' : 'a new maze, switched to'})`);
+
+  // A failed job is shown with its message (the state is doctored by the test).
+  await page.route('**/api/state', async (r) => {
+    const res = await r.fetch();
+    const body = await res.json();
+    body.job = { state: 'failed', message: 'test: out of luck', progress: 0 };
+    await r.fulfill({ response: res, json: body });
+  });
+  await page.waitForSelector('#status[data-state="failed"]', { timeout: WAIT });
+  check((await page.locator('#status').innerText()).includes('out of luck'), 'the failed job\'s message is not shown');
+  check(await page.locator('#retry').isVisible(), 'no "Try again" button for a failed job');
+  await page.unroute('**/api/state');
+  log('failed job display: ok');
 
   // A phone: no horizontal scrolling, tapping the buttons moves.
   const phone = await browser.newContext({ viewport: { width: 390, height: 844 }, deviceScaleFactor: 2, isMobile: true, hasTouch: true });

@@ -158,6 +158,7 @@ struct PosteriorView {
 #[derive(Serialize)]
 struct DemoView {
     id: String,
+    env: EnvId,
     source: Source,
     states: Vec<usize>,
     actions: Vec<usize>,
@@ -221,6 +222,7 @@ fn view(st: &AppState) -> Result<StateView, ApiError> {
             .filter(|d| d.round == p.round)
             .map(|d| DemoView {
                 id: d.id.clone(),
+                env: d.trajectory.env.clone(),
                 source: d.source,
                 states: d.trajectory.steps.iter().map(|x| x.0).chain(d.trajectory.end).collect(),
                 actions: d.trajectory.steps.iter().map(|x| x.1).collect(),
@@ -255,10 +257,10 @@ fn view(st: &AppState) -> Result<StateView, ApiError> {
     })
 }
 
-async fn state(State(st): State<Arc<AppState>>) -> Result<Json<StateView>, ApiError> {
+async fn state(State(st): State<Arc<AppState>>) -> Result<Response, ApiError> {
     let st2 = st.clone();
     let v = tokio::task::spawn_blocking(move || view(&st2)).await.map_err(internal)??;
-    Ok(Json(v))
+    Ok(([(header::CACHE_CONTROL, "no-store")], Json(v)).into_response())
 }
 
 /// A demonstration as the page sends it.
@@ -349,7 +351,8 @@ async fn figure(State(st): State<Arc<AppState>>, UrlPath(name): UrlPath<String>)
     }
 }
 
-/// Serve `session` on `bind` until interrupted (Ctrl-C). Starts inference and design at once if needed.
+/// Serve `session` on `bind` until interrupted (Ctrl-C; other signals end the process at once, which is safe
+/// because every session write is atomic). Starts inference and design at once if needed.
 pub async fn serve(session: Session, bind: &str, on_ready: impl FnOnce(std::net::SocketAddr)) -> std::io::Result<()> {
     let st = AppState::new(session);
     if st.session.status().map(|s| s.proposal.is_none() || s.stale).unwrap_or(true) {

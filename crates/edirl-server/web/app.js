@@ -96,7 +96,11 @@
   }
 
   // The big mazes: as large as fits, but leave room for the controls on a laptop screen.
-  const bigHeight = () => Math.max(250, Math.min(480, (window.innerHeight || 800) - 360));
+  const SIDE_BY_SIDE = '(min-width: 821px) and (max-height: 820px)'; // as in style.css
+  function bigHeight() {
+    const side = window.matchMedia && window.matchMedia(SIDE_BY_SIDE).matches;
+    return Math.max(220, Math.min(480, (window.innerHeight || 800) - (side ? 250 : 360)));
+  }
 
   const walkStates = (p) => p.steps.map((x) => x[0]).concat([p.pos]);
 
@@ -126,6 +130,13 @@
     ctx.translate(-m.cut * cell, -m.cut * cell);
     canvas.dataset.cell = String(cell);
     return { ctx, cell };
+  }
+
+  // Restrict drawing to the visible part of the grid (the rest of the canvas may hold a colour bar).
+  function clipGrid(ctx, m, cell) {
+    ctx.beginPath();
+    ctx.rect(m.cut * cell, m.cut * cell, (m.w - 2 * m.cut) * cell, (m.h - 2 * m.cut) * cell);
+    ctx.clip();
   }
 
   function drawCells(ctx, m, cell) {
@@ -227,6 +238,8 @@
     const bar = true;
     const { ctx, cell } = fit(canvas, base, maxCss, bar ? 1.6 : 0, maxH);
     const fontPx = Math.max(7, Math.round(cell * 0.34));
+    ctx.save();
+    clipGrid(ctx, base, cell);
     ctx.textAlign = 'center';
     ctx.textBaseline = 'middle';
     for (let y = 0; y < base.h; y++) {
@@ -265,6 +278,7 @@
         if (base.grid[y][x] !== '#') ctx.strokeRect(x * cell + 0.5, y * cell + 0.5, cell - 1, cell - 1);
       }
     }
+    ctx.restore();
     if (bar) {
       const x0 = (base.w - base.cut) * cell + cell * 0.2;
       const bw = Math.max(6, cell * 0.3);
@@ -482,7 +496,7 @@
       clearError();
       flash = r.duplicate
         ? `That demonstration was already recorded (round ${r.round}).`
-        : `Recorded your ${plural(n, 'step')} demonstration (round ${r.round}).`;
+        : `Recorded your ${n}-step demonstration (round ${r.round}).`;
       if (play === sent) {
         play.steps = [];
         play.pos = play.start;
@@ -633,7 +647,18 @@
     text.textContent = flash ? `${flash} ${msg}` : msg;
     prog.hidden = !showProgress;
     prog.setAttribute('aria-valuenow', String(pct));
-    bar.style.width = (prog.classList.contains('indeterminate') ? 100 : pct) + '%';
+    const width = (prog.classList.contains('indeterminate') ? 100 : pct) + '%';
+    if (!showProgress || prog.dataset.mode !== String(prog.classList.contains('indeterminate'))) {
+      // No sliding animation when the bar (re)appears or changes mode, only while it fills.
+      bar.style.transition = 'none';
+      bar.style.width = width;
+      void bar.offsetWidth;
+      bar.style.transition = '';
+      prog.dataset.mode = String(prog.classList.contains('indeterminate'));
+    } else {
+      bar.style.width = width;
+    }
+    if (!showProgress) prog.dataset.mode = '';
     const nm = $('newmaze');
     if (pending) {
       $('newmaze-text').textContent =
@@ -669,6 +694,7 @@
     c.dataset.round = String(play.round);
     c.dataset.pos = String(play.pos);
     c.dataset.steps = String(n);
+    c.setAttribute('aria-label', `round ${play.round} maze: you are ${$('where').textContent} after ${plural(n, 'step')}`);
     $('play-title').textContent = `Round ${play.round}: walk the maze the way you want`;
     const { ctx, cell } = fit(c, play, 480, 0, bigHeight());
     drawCells(ctx, play, cell);
@@ -722,6 +748,7 @@
     } else {
       // No estimate yet: the base maze, faded.
       const { ctx, cell } = fit(c, base, 480 * 1.18, 1.6, bigHeight());
+      clipGrid(ctx, base, cell);
       drawCells(ctx, base, cell);
       ctx.fillStyle = 'rgba(255,255,255,0.6)';
       ctx.fillRect(0, 0, base.w * cell, base.h * cell);
@@ -928,6 +955,7 @@
       }
     });
     setupTouch();
+    if (window.innerWidth < 600 && $('about')) $('about').open = false;
     let resizeTimer = null;
     window.addEventListener('resize', () => {
       clearTimeout(resizeTimer);

@@ -206,7 +206,8 @@ pub struct Status {
     pub rounds: usize,
     pub n_demos: usize,
     pub proposal: Option<Proposal>,
-    /// The posterior after every demonstration so far (`None` before the first, or if stale: see `stale`).
+    /// The posterior the current proposal was designed with (`None` before the first demonstration). When
+    /// `stale` is true, demonstrations have arrived since and it does not include them yet.
     pub posterior: Option<PosteriorSummary>,
     /// Demonstrations arrived after the last proposal: run `propose` to update the posterior.
     pub stale: bool,
@@ -515,10 +516,11 @@ impl Session {
         if let Some(r) = demos.iter().find(|r| r.id == id) {
             return Ok(Observed { record: r.clone(), duplicate: true });
         }
-        let round = match self.proposal()? {
-            Some(p) if p.env == t.env => p.round,
-            _ => self.history()?.len(),
-        };
+        // The latest proposal made in this environment (a walk may arrive in an older maze after a new
+        // proposal); else the current round.
+        let history = self.history()?;
+        let round =
+            history.iter().rev().find(|h| h.proposal.env == t.env).map(|h| h.proposal.round).unwrap_or(history.len());
         let record = DemoRecord { id, round, source, trajectory: t };
         demos.push(record.clone());
         let mut text = String::new();
@@ -728,6 +730,13 @@ mod tests {
         assert!(d.join("posterior-mean.png").exists() && d.join("proposal.png").exists());
         let st = s.status().unwrap();
         assert_eq!((st.rounds, st.n_demos, st.stale), (2, 1, false));
+        // A walk in the round-1 maze that arrives after round 2 was proposed is filed under round 1.
+        if p2.env != p1.env {
+            let mut late = t.clone();
+            late.steps.truncate(1);
+            late.end = Some(s.resolve(&p1.env).unwrap().row(late.steps[0].0, late.steps[0].1).entries()[0].0);
+            assert_eq!(s.observe(late, None, Source::Human).unwrap().record.round, 1);
+        }
         // Reopening gives the same state.
         let again = Session::open(&d).unwrap();
         assert_eq!(again.proposal().unwrap(), Some(p2));
