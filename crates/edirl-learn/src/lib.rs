@@ -1,0 +1,16 @@
+//! Learning foundations for the continuous-control side of edirl: small CPU MLPs with explicit backward passes
+//! ([`nn`]), an environment trait whose members are parametrised by a serialisable *design* ([`env`]), and PPO for
+//! continuous actions ([`ppo`]).
+//!
+//! Problem and solver are separate: an environment ([`env::Env`]) knows nothing about learning, and
+//! [`ppo::train`] only needs a factory producing environments plus a [`ppo::PpoConfig`].
+
+pub mod env;
+pub mod nn;
+pub mod ppo;
+
+pub use env::{ActionSpace, Env, PointReach, PointReachDesign, Step, VecEnv};
+pub use nn::{Activation, Adam, Mlp, NnError, Tape};
+pub use ppo::{
+    train, write_curve_csv, CurvePoint, GaussianPolicy, PpoConfig, PpoError, RunningMeanStd, TrainOutput, UpdateInfo,
+};

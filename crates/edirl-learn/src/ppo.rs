@@ -1,0 +1,912 @@
+//! Proximal Policy Optimisation (Schulman et al. 2017) for continuous actions, in one readable file after
+//! CleanRL's `ppo_continuous_action.py` with Stable-Baselines3's defaults.
+//!
+//! - Policy: diagonal Gaussian, mean from an MLP, state-independent learned log-std. Sampled actions are stored
+//!   unclipped; the environment receives them clipped to the action box.
+//! - Value: a separate MLP. Both networks and the log-std share one Adam (eps 1e-5) and one global gradient-norm
+//!   clip, as in SB3 and CleanRL.
+//! - Advantages: GAE(λ), bootstrapping from `V(final_obs)` when an episode is truncated (time limit) and from zero
+//!   when it terminates. Standardised per minibatch.
+//! - Loss: `-E[min(r A, clip(r, 1±ε) A)] + vf_coef E[(V - R)²] - ent_coef H`, optionally with a clipped value loss
+//!   (`E[max((V - R)², (V_old + clip(V - V_old, ±ε_v) - R)²)]`). Gradients with respect to the network outputs are
+//!   closed-form ([`policy_loss_grads`], [`value_loss_grads`]) and flow through [`Mlp::backward_into`].
+//! - Observation normalisation: running mean / variance (Chan's parallel update), clipped to ±`clip_obs`, updated
+//!   on every collected observation and saved with the policy. Optional reward scaling as SB3's `VecNormalize`
+//!   (divide by the running std of the discounted return).
+//! - Optional linear learning-rate annealing to zero and early stopping on an approximate KL.
+
+use std::io::Write;
+use std::path::Path;
+
+use edirl_birl::Progress;
+use rand::seq::SliceRandom;
+use rand::Rng;
+use rand_distr::StandardNormal;
+use serde::{Deserialize, Serialize};
+
+use crate::env::{ActionSpace, Env, VecEnv};
+use crate::nn::{Activation, Adam, Init, Mlp, NnError, Tape};
+
+/// PPO hyperparameters. Defaults follow SB3 (`n_steps` 2048, batch 64, 10 epochs, γ 0.99, λ 0.95, clip 0.2,
+/// lr 3e-4, `[64, 64]` tanh, max grad norm 0.5, vf_coef 0.5, no entropy bonus, constant learning rate).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct PpoConfig {
+    pub total_timesteps: u64,
+    pub n_envs: usize,
+    /// Steps collected per environment copy per update (the rollout has `n_envs * n_steps` transitions).
+    pub n_steps: usize,
+    /// Minibatch size.
+    pub batch_size: usize,
+    pub n_epochs: usize,
+    pub gamma: f64,
+    pub gae_lambda: f64,
+    pub clip_range: f32,
+    /// Clip range of the value-function change (None: unclipped value loss, SB3's default).
+    pub clip_range_vf: Option<f32>,
+    pub ent_coef: f32,
+    pub vf_coef: f32,
+    pub max_grad_norm: Option<f32>,
+    pub learning_rate: f32,
+    /// Anneal the learning rate linearly to zero over training.
+    pub anneal_lr: bool,
+    pub adam_eps: f32,
+    /// Hidden layer sizes of both the policy and the value network.
+    pub hidden: Vec<usize>,
+    pub activation: Activation,
+    pub log_std_init: f32,
+    pub normalize_advantage: bool,
+    pub normalize_obs: bool,
+    pub clip_obs: f32,
+    /// Scale rewards by the running std of the discounted return (SB3 `VecNormalize(norm_reward=True)`).
+    pub normalize_reward: bool,
+    pub clip_reward: f32,
+    /// Stop an update's epochs early when the approximate KL exceeds `1.5 * target_kl` (SB3's rule).
+    pub target_kl: Option<f32>,
+}
+
+impl Default for PpoConfig {
+    fn default() -> Self {
+        PpoConfig {
+            total_timesteps: 1_000_000,
+            n_envs: 1,
+            n_steps: 2048,
+            batch_size: 64,
+            n_epochs: 10,
+            gamma: 0.99,
+            gae_lambda: 0.95,
+            clip_range: 0.2,
+            clip_range_vf: None,
+            ent_coef: 0.0,
+            vf_coef: 0.5,
+            max_grad_norm: Some(0.5),
+            learning_rate: 3e-4,
+            anneal_lr: false,
+            adam_eps: 1e-5,
+            hidden: vec![64, 64],
+            activation: Activation::Tanh,
+            log_std_init: 0.0,
+            normalize_advantage: true,
+            normalize_obs: true,
+            clip_obs: 10.0,
+            normalize_reward: false,
+            clip_reward: 10.0,
+            target_kl: None,
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum PpoError {
+    #[error("PPO here supports continuous (Box) action spaces only, got {0:?}")]
+    UnsupportedActionSpace(ActionSpace),
+    #[error("invalid PPO configuration: {0}")]
+    Config(String),
+    #[error(transparent)]
+    Nn(#[from] NnError),
+    #[error("I/O error: {0}")]
+    Io(#[from] std::io::Error),
+}
+
+/// Running mean and (population) variance per feature, merged batch by batch with Chan et al.'s formula.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunningMeanStd {
+    pub mean: Vec<f64>,
+    pub var: Vec<f64>,
+    pub count: f64,
+}
+
+impl RunningMeanStd {
+    pub fn new(dim: usize) -> Self {
+        RunningMeanStd { mean: vec![0.0; dim], var: vec![1.0; dim], count: 0.0 }
+    }
+
+    pub fn dim(&self) -> usize {
+        self.mean.len()
+    }
+
+    /// Merges a batch `[n, dim]`.
+    pub fn update(&mut self, batch: &[f32]) {
+        let d = self.dim();
+        let n = batch.len() / d;
+        if n == 0 {
+            return;
+        }
+        let nb = n as f64;
+        let mut bmean = vec![0.0f64; d];
+        for row in batch.chunks_exact(d) {
+            bmean.iter_mut().zip(row).for_each(|(m, &x)| *m += x as f64 / nb);
+        }
+        let mut bvar = vec![0.0f64; d];
+        for row in batch.chunks_exact(d) {
+            bvar.iter_mut().zip(row).zip(&bmean).for_each(|((v, &x), m)| *v += (x as f64 - m).powi(2) / nb);
+        }
+        let tot = self.count + nb;
+        for i in 0..d {
+            let delta = bmean[i] - self.mean[i];
+            let m2 = self.var[i] * self.count + bvar[i] * nb + delta * delta * self.count * nb / tot;
+            self.mean[i] += delta * nb / tot;
+            self.var[i] = m2 / tot;
+        }
+        self.count = tot;
+    }
+
+    /// `clip((x - mean) / sqrt(var + 1e-8), ±clip)` for a batch `[n, dim]`.
+    pub fn normalize(&self, batch: &[f32], clip: f32) -> Vec<f32> {
+        let d = self.dim();
+        let inv_std: Vec<f64> = self.var.iter().map(|v| 1.0 / (v + 1e-8).sqrt()).collect();
+        batch
+            .iter()
+            .enumerate()
+            .map(|(k, &x)| (((x as f64 - self.mean[k % d]) * inv_std[k % d]) as f32).clamp(-clip, clip))
+            .collect()
+    }
+}
+
+/// A trained stochastic policy with its observation normaliser (what is saved and deployed).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GaussianPolicy {
+    /// Maps normalised observations to action means.
+    pub mean: Mlp,
+    pub log_std: Vec<f32>,
+    pub obs_norm: Option<RunningMeanStd>,
+    pub clip_obs: f32,
+    pub action_space: ActionSpace,
+}
+
+impl GaussianPolicy {
+    pub fn obs_dim(&self) -> usize {
+        self.mean.input_size()
+    }
+    pub fn action_dim(&self) -> usize {
+        self.log_std.len()
+    }
+
+    /// Observations as the networks see them.
+    pub fn normalize_obs(&self, obs: &[f32]) -> Vec<f32> {
+        match &self.obs_norm {
+            Some(rms) => rms.normalize(obs, self.clip_obs),
+            None => obs.to_vec(),
+        }
+    }
+
+    /// Actions for a batch of raw observations `[n, obs_dim]`: the mean if `rng` is None, otherwise a sample.
+    /// Unclipped; pass them through [`ActionSpace::clip`] before stepping an environment.
+    pub fn act<R: Rng>(&self, obs: &[f32], rng: Option<&mut R>) -> Vec<f32> {
+        let n = obs.len() / self.obs_dim();
+        let mut a = self.mean.predict(&self.normalize_obs(obs), n);
+        if let Some(rng) = rng {
+            let a_dim = self.action_dim();
+            for (k, v) in a.iter_mut().enumerate() {
+                *v += self.log_std[k % a_dim].exp() * rng.sample::<f32, _>(StandardNormal);
+            }
+        }
+        a
+    }
+
+    fn validate(&self) -> Result<(), NnError> {
+        let a_dim = self.action_space.dim();
+        if self.mean.output_size() != a_dim || self.log_std.len() != a_dim {
+            return Err(NnError::ParamCount { expected: a_dim, found: self.log_std.len() });
+        }
+        if let Some(rms) = &self.obs_norm {
+            if rms.dim() != self.obs_dim() || rms.var.len() != rms.dim() {
+                return Err(NnError::ParamCount { expected: self.obs_dim(), found: rms.dim() });
+            }
+        }
+        Ok(())
+    }
+
+    /// Saves as JSON (the [`Mlp`] format inside, plus log-std, normaliser and action space).
+    pub fn save_json(&self, path: impl AsRef<Path>) -> Result<(), NnError> {
+        std::fs::write(path, serde_json::to_vec(self)?)?;
+        Ok(())
+    }
+
+    pub fn load_json(path: impl AsRef<Path>) -> Result<Self, NnError> {
+        let p: GaussianPolicy = serde_json::from_slice(&std::fs::read(path)?)?;
+        p.validate()?;
+        Ok(p)
+    }
+}
+
+const LOG_SQRT_2PI: f32 = 0.918_938_5;
+
+/// `log N(a; mu, diag(exp(log_std))²)` for one action.
+pub fn gaussian_log_prob(a: &[f32], mu: &[f32], log_std: &[f32]) -> f32 {
+    a.iter()
+        .zip(mu)
+        .zip(log_std)
+        .map(|((&a, &m), &ls)| {
+            let z = (a - m) * (-ls).exp();
+            -0.5 * z * z - ls - LOG_SQRT_2PI
+        })
+        .sum()
+}
+
+/// Entropy of a diagonal Gaussian: `sum(log_std) + dim (0.5 + log sqrt(2 pi))`.
+pub fn gaussian_entropy(log_std: &[f32]) -> f32 {
+    log_std.iter().map(|&ls| ls + 0.5 + LOG_SQRT_2PI).sum()
+}
+
+/// Minibatch statistics of the policy loss.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PolicyLoss {
+    /// `pg_loss - ent_coef * entropy`.
+    pub loss: f32,
+    pub pg_loss: f32,
+    pub entropy: f32,
+    /// CleanRL's `mean((r - 1) - log r)`.
+    pub approx_kl: f32,
+    pub clip_frac: f32,
+}
+
+/// Clipped-surrogate loss with entropy bonus for a minibatch of `B` samples (`mu`, `actions`: `[B, A]`), and its
+/// closed-form gradients: `grad_mu` (`[B, A]`, overwritten) and `grad_log_std` (`[A]`, overwritten).
+///
+/// With `r = exp(log p - log p_old)`: `d(-min(r A, clip(r) A))/d log p = -r A` unless the clipped branch is active
+/// (`A > 0, r > 1 + ε` or `A < 0, r < 1 - ε`), where it is 0. Then `d log p/d mu = (a - mu)/σ²` and
+/// `d log p/d log σ = (a - mu)²/σ² - 1`; `dH/d log σ = 1`.
+#[allow(clippy::too_many_arguments)]
+pub fn policy_loss_grads(
+    mu: &[f32],
+    log_std: &[f32],
+    actions: &[f32],
+    old_log_prob: &[f32],
+    advantages: &[f32],
+    clip: f32,
+    ent_coef: f32,
+    grad_mu: &mut [f32],
+    grad_log_std: &mut [f32],
+) -> PolicyLoss {
+    let a_dim = log_std.len();
+    let b = advantages.len();
+    let inv_var: Vec<f32> = log_std.iter().map(|&ls| (-2.0 * ls).exp()).collect();
+    grad_log_std.iter_mut().for_each(|g| *g = 0.0);
+    let (mut pg, mut kl, mut clipped) = (0.0f64, 0.0f64, 0usize);
+    for i in 0..b {
+        let row = i * a_dim..(i + 1) * a_dim;
+        let (a, m) = (&actions[row.clone()], &mu[row.clone()]);
+        let log_ratio = gaussian_log_prob(a, m, log_std) - old_log_prob[i];
+        let ratio = log_ratio.exp();
+        let adv = advantages[i];
+        let clipped_ratio = ratio.clamp(1.0 - clip, 1.0 + clip);
+        pg -= (ratio * adv).min(clipped_ratio * adv) as f64;
+        kl += ((ratio - 1.0) - log_ratio) as f64;
+        if (ratio - 1.0).abs() > clip {
+            clipped += 1;
+        }
+        let active = !((adv > 0.0 && ratio > 1.0 + clip) || (adv < 0.0 && ratio < 1.0 - clip));
+        let dl_dlogp = if active { -ratio * adv / b as f32 } else { 0.0 };
+        for j in 0..a_dim {
+            let diff = a[j] - m[j];
+            grad_mu[i * a_dim + j] = dl_dlogp * diff * inv_var[j];
+            grad_log_std[j] += dl_dlogp * (diff * diff * inv_var[j] - 1.0);
+        }
+    }
+    grad_log_std.iter_mut().for_each(|g| *g -= ent_coef);
+    let entropy = gaussian_entropy(log_std);
+    let pg_loss = (pg / b as f64) as f32;
+    PolicyLoss {
+        loss: pg_loss - ent_coef * entropy,
+        pg_loss,
+        entropy,
+        approx_kl: (kl / b as f64) as f32,
+        clip_frac: clipped as f32 / b as f32,
+    }
+}
+
+/// Value loss `vf_coef * mean((v - R)²)`, or with `clip_vf`, `vf_coef * mean(max((v - R)², (v_c - R)²))` where
+/// `v_c = v_old + clip(v - v_old, ±clip_vf)`. Writes `dL/dv` into `grad_v`; returns the loss without `vf_coef`.
+pub fn value_loss_grads(
+    v: &[f32],
+    old_v: &[f32],
+    returns: &[f32],
+    clip_vf: Option<f32>,
+    vf_coef: f32,
+    grad_v: &mut [f32],
+) -> f32 {
+    let b = v.len() as f32;
+    let mut loss = 0.0f64;
+    for i in 0..v.len() {
+        let err = v[i] - returns[i];
+        let (l, g) = match clip_vf {
+            None => (err * err, 2.0 * err),
+            Some(c) => {
+                let dv = v[i] - old_v[i];
+                let err_c = old_v[i] + dv.clamp(-c, c) - returns[i];
+                if err * err >= err_c * err_c {
+                    (err * err, 2.0 * err)
+                } else {
+                    // The clipped branch depends on v only inside the clip interval.
+                    (err_c * err_c, if dv.abs() < c { 2.0 * err_c } else { 0.0 })
+                }
+            }
+        };
+        loss += l as f64;
+        grad_v[i] = vf_coef * g / b;
+    }
+    (loss / b as f64) as f32
+}
+
+/// Generalised advantage estimation over one environment's consecutive transitions.
+///
+/// `next_values[t]` is `V(s_{t+1})` for the state actually reached (for a truncated step, the final observation
+/// of the episode, not the reset one). `terminated[t]`: no bootstrap. `ended[t]`: the episode ended (terminated or
+/// truncated), so the advantage recursion stops there. Returns `(advantages, returns = advantages + values)`.
+pub fn gae(
+    rewards: &[f32],
+    values: &[f32],
+    next_values: &[f32],
+    terminated: &[bool],
+    ended: &[bool],
+    gamma: f32,
+    lambda: f32,
+) -> (Vec<f32>, Vec<f32>) {
+    let n = rewards.len();
+    let mut adv = vec![0.0f32; n];
+    let mut next_adv = 0.0f32;
+    for t in (0..n).rev() {
+        let bootstrap = if terminated[t] { 0.0 } else { gamma * next_values[t] };
+        let delta = rewards[t] + bootstrap - values[t];
+        let carry = if ended[t] { 0.0 } else { gamma * lambda * next_adv };
+        adv[t] = delta + carry;
+        next_adv = adv[t];
+    }
+    let ret = adv.iter().zip(values).map(|(a, v)| a + v).collect();
+    (adv, ret)
+}
+
+/// One finished training episode: undiscounted raw return after `env_steps` total environment steps.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CurvePoint {
+    pub env_steps: u64,
+    pub episode_return: f64,
+    pub episode_length: usize,
+}
+
+/// Writes `env_steps,episode_return,episode_length` rows with a header.
+pub fn write_curve_csv(path: impl AsRef<Path>, curve: &[CurvePoint]) -> std::io::Result<()> {
+    let mut w = std::io::BufWriter::new(std::fs::File::create(path)?);
+    writeln!(w, "env_steps,episode_return,episode_length")?;
+    for p in curve {
+        writeln!(w, "{},{},{}", p.env_steps, p.episode_return, p.episode_length)?;
+    }
+    w.flush()
+}
+
+/// Diagnostics of one PPO update, passed to the `on_update` callback.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct UpdateInfo {
+    /// 1-based update index.
+    pub update: usize,
+    pub n_updates: usize,
+    pub env_steps: u64,
+    pub learning_rate: f32,
+    pub pg_loss: f32,
+    pub value_loss: f32,
+    pub entropy: f32,
+    pub approx_kl: f32,
+    pub clip_frac: f32,
+    pub explained_variance: f32,
+    pub std_mean: f32,
+    pub epochs_done: usize,
+    /// Wall time of the rollout (environment steps and action sampling) and of the optimisation epochs.
+    pub rollout_seconds: f64,
+    pub optimise_seconds: f64,
+    /// Mean return of the episodes finished during this update's rollout, if any.
+    pub mean_episode_return: Option<f64>,
+}
+
+/// What [`train`] returns.
+#[derive(Debug, Clone)]
+pub struct TrainOutput {
+    pub policy: GaussianPolicy,
+    pub value: Mlp,
+    pub curve: Vec<CurvePoint>,
+}
+
+// Seed-derivation tags.
+const TAG_POLICY: u64 = 1;
+const TAG_VALUE: u64 = 2;
+const TAG_ENVS: u64 = 3;
+const TAG_ACTIONS: u64 = 4;
+const TAG_SHUFFLE: u64 = 5;
+
+/// Trains a PPO agent on `cfg.n_envs` copies from `env_factory(i)`. Deterministic given `seed` (independent of
+/// the rayon thread count). `progress` receives environment steps; `on_update` is called after every update.
+pub fn train<E, F, P>(
+    env_factory: F,
+    cfg: &PpoConfig,
+    seed: u64,
+    progress: &P,
+    mut on_update: impl FnMut(&UpdateInfo),
+) -> Result<TrainOutput, PpoError>
+where
+    E: Env,
+    F: Fn(usize) -> E,
+    P: Progress + ?Sized,
+{
+    let (n_envs, n_steps) = (cfg.n_envs, cfg.n_steps);
+    let buffer = n_envs * n_steps;
+    if n_envs == 0 || n_steps == 0 || cfg.batch_size == 0 || cfg.batch_size > buffer {
+        return Err(PpoError::Config(format!(
+            "need 0 < batch_size ({}) <= n_envs * n_steps ({buffer})",
+            cfg.batch_size
+        )));
+    }
+    let mut venv = VecEnv::from_factory(n_envs, env_factory, edirl_birl::seed::derive(seed, TAG_ENVS));
+    let action_space = venv.action_space().clone();
+    if !matches!(action_space, ActionSpace::Box { .. }) {
+        return Err(PpoError::UnsupportedActionSpace(action_space));
+    }
+    let (obs_dim, a_dim) = (venv.obs_dim(), action_space.dim());
+
+    // Networks: SB3's orthogonal gains (sqrt 2 hidden, 0.01 policy head, 1 value head).
+    let sizes = |out: usize| [&[obs_dim][..], &cfg.hidden, &[out]].concat();
+    let mean_init = Init { output_gain: 0.01, ..Init::default() };
+    let mut policy = GaussianPolicy {
+        mean: Mlp::with_init(&sizes(a_dim), cfg.activation, edirl_birl::seed::derive(seed, TAG_POLICY), mean_init),
+        log_std: vec![cfg.log_std_init; a_dim],
+        obs_norm: cfg.normalize_obs.then(|| RunningMeanStd::new(obs_dim)),
+        clip_obs: cfg.clip_obs,
+        action_space: action_space.clone(),
+    };
+    let mut value =
+        Mlp::with_init(&sizes(1), cfg.activation, edirl_birl::seed::derive(seed, TAG_VALUE), Init::default());
+    let (n_pi, n_v) = (policy.mean.num_params(), value.num_params());
+    let n_params = n_pi + a_dim + n_v;
+    let mut adam = Adam::new(n_params, cfg.learning_rate).with_eps(cfg.adam_eps).with_max_grad_norm(cfg.max_grad_norm);
+    let mut act_rng = edirl_birl::seed::rng(seed, TAG_ACTIONS);
+    let mut shuffle_rng = edirl_birl::seed::rng(seed, TAG_SHUFFLE);
+
+    let mut ret_rms = RunningMeanStd::new(1);
+    let mut running_ret = vec![0.0f64; n_envs];
+
+    // Rollout storage, env-major: index e * n_steps + t.
+    let mut b_obs = vec![0.0f32; buffer * obs_dim];
+    let mut b_act = vec![0.0f32; buffer * a_dim];
+    let mut b_logp = vec![0.0f32; buffer];
+    let mut b_val = vec![0.0f32; buffer];
+    let mut b_rew = vec![0.0f32; buffer];
+    let mut b_next_val = vec![0.0f32; buffer];
+    let mut b_term = vec![false; buffer];
+    let mut b_end = vec![false; buffer];
+    let (mut b_adv, mut b_ret) = (vec![0.0f32; buffer], vec![0.0f32; buffer]);
+
+    // Minibatch scratch.
+    let mb = cfg.batch_size;
+    let (mut tape_pi, mut tape_v) = (Tape::default(), Tape::default());
+    let mut m_obs = vec![0.0f32; mb * obs_dim];
+    let mut m_act = vec![0.0f32; mb * a_dim];
+    let (mut m_logp, mut m_adv, mut m_ret, mut m_val) = (vec![0.0; mb], vec![0.0; mb], vec![0.0; mb], vec![0.0; mb]);
+    let mut grad_mu = vec![0.0f32; mb * a_dim];
+    let mut grad_v = vec![0.0f32; mb];
+    let mut grads = vec![0.0f32; n_params];
+    let mut flat = vec![0.0f32; n_params];
+    let mut indices: Vec<usize> = (0..buffer).collect();
+
+    let n_updates = (cfg.total_timesteps as usize).div_ceil(buffer).max(1);
+    let mut curve = Vec::new();
+    let mut env_steps = 0u64;
+
+    for update in 1..=n_updates {
+        if cfg.anneal_lr {
+            adam.lr = cfg.learning_rate * (1.0 - (update - 1) as f32 / n_updates as f32);
+        }
+
+        // ---- Rollout ----
+        let rollout_start = std::time::Instant::now();
+        let mut finished = Vec::new();
+        for t in 0..n_steps {
+            if let Some(rms) = &mut policy.obs_norm {
+                rms.update(venv.obs());
+            }
+            let obs = policy.normalize_obs(venv.obs());
+            let mu = policy.mean.predict(&obs, n_envs);
+            let v = value.predict(&obs, n_envs);
+            let mut actions = mu.clone();
+            for (k, a) in actions.iter_mut().enumerate() {
+                *a += policy.log_std[k % a_dim].exp() * act_rng.sample::<f32, _>(StandardNormal);
+            }
+            let mut clipped = actions.clone();
+            for row in clipped.chunks_exact_mut(a_dim) {
+                action_space.clip(row);
+            }
+            let step = venv.step(&clipped);
+            env_steps += n_envs as u64;
+            progress.inc(n_envs as u64);
+
+            if cfg.normalize_reward {
+                for (r, &rew) in running_ret.iter_mut().zip(&step.rewards) {
+                    *r = *r * cfg.gamma + rew;
+                }
+                ret_rms.update(&running_ret.iter().map(|&r| r as f32).collect::<Vec<_>>());
+            }
+            let reward_scale = if cfg.normalize_reward { 1.0 / (ret_rms.var[0] + 1e-8).sqrt() } else { 1.0 };
+
+            for e in 0..n_envs {
+                let i = e * n_steps + t;
+                b_obs[i * obs_dim..(i + 1) * obs_dim].copy_from_slice(&obs[e * obs_dim..(e + 1) * obs_dim]);
+                b_act[i * a_dim..(i + 1) * a_dim].copy_from_slice(&actions[e * a_dim..(e + 1) * a_dim]);
+                let row = e * a_dim..(e + 1) * a_dim;
+                b_logp[i] = gaussian_log_prob(&actions[row.clone()], &mu[row], &policy.log_std);
+                b_val[i] = v[e];
+                let r = step.rewards[e] * reward_scale;
+                b_rew[i] =
+                    if cfg.normalize_reward { (r as f32).clamp(-cfg.clip_reward, cfg.clip_reward) } else { r as f32 };
+                b_term[i] = step.terminated[e];
+                b_end[i] = step.terminated[e] || step.truncated[e];
+                b_next_val[i] = 0.0;
+                if step.truncated[e] {
+                    let last = step.final_obs[e].as_ref().expect("truncated step without final obs");
+                    b_next_val[i] = value.predict(&policy.normalize_obs(last), 1)[0];
+                }
+                if b_end[i] {
+                    running_ret[e] = 0.0;
+                }
+                if let Some(ep) = step.episodes[e] {
+                    curve.push(CurvePoint { env_steps, episode_return: ep.ret, episode_length: ep.len });
+                    finished.push(ep.ret);
+                }
+            }
+        }
+        // Values of the states reached by non-final steps: the next stored value, or V(current obs) at the end.
+        let last_v = value.predict(&policy.normalize_obs(venv.obs()), n_envs);
+        for (e, &last) in last_v.iter().enumerate() {
+            for t in 0..n_steps {
+                let i = e * n_steps + t;
+                if !b_end[i] {
+                    b_next_val[i] = if t + 1 < n_steps { b_val[i + 1] } else { last };
+                }
+            }
+            let seg = e * n_steps..(e + 1) * n_steps;
+            let (adv, ret) = gae(
+                &b_rew[seg.clone()],
+                &b_val[seg.clone()],
+                &b_next_val[seg.clone()],
+                &b_term[seg.clone()],
+                &b_end[seg.clone()],
+                cfg.gamma as f32,
+                cfg.gae_lambda as f32,
+            );
+            b_adv[seg.clone()].copy_from_slice(&adv);
+            b_ret[seg].copy_from_slice(&ret);
+        }
+
+        // ---- Optimisation ----
+        let optimise_start = std::time::Instant::now();
+        let rollout_seconds = (optimise_start - rollout_start).as_secs_f64();
+        let (mut sum_pg, mut sum_vl, mut sum_kl, mut sum_cf, mut n_mb) = (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0usize);
+        let mut entropy = 0.0;
+        let mut epochs_done = 0;
+        'epochs: for _epoch in 0..cfg.n_epochs {
+            indices.shuffle(&mut shuffle_rng);
+            for chunk in indices.chunks(mb) {
+                let b = chunk.len();
+                for (k, &i) in chunk.iter().enumerate() {
+                    m_obs[k * obs_dim..(k + 1) * obs_dim].copy_from_slice(&b_obs[i * obs_dim..(i + 1) * obs_dim]);
+                    m_act[k * a_dim..(k + 1) * a_dim].copy_from_slice(&b_act[i * a_dim..(i + 1) * a_dim]);
+                    (m_logp[k], m_adv[k], m_ret[k], m_val[k]) = (b_logp[i], b_adv[i], b_ret[i], b_val[i]);
+                }
+                let adv = &mut m_adv[..b];
+                if cfg.normalize_advantage && b > 1 {
+                    let mean = adv.iter().sum::<f32>() / b as f32;
+                    let std = (adv.iter().map(|a| (a - mean).powi(2)).sum::<f32>() / (b - 1) as f32).sqrt();
+                    adv.iter_mut().for_each(|a| *a = (*a - mean) / (std + 1e-8));
+                }
+
+                let mu = policy.mean.forward(&m_obs[..b * obs_dim], b, &mut tape_pi);
+                let (grad_pi, rest) = grads.split_at_mut(n_pi);
+                let (grad_log_std, grad_val) = rest.split_at_mut(a_dim);
+                let pl = policy_loss_grads(
+                    mu,
+                    &policy.log_std,
+                    &m_act[..b * a_dim],
+                    &m_logp[..b],
+                    &m_adv[..b],
+                    cfg.clip_range,
+                    cfg.ent_coef,
+                    &mut grad_mu[..b * a_dim],
+                    grad_log_std,
+                );
+                if let Some(target) = cfg.target_kl {
+                    if pl.approx_kl > 1.5 * target {
+                        break 'epochs;
+                    }
+                }
+                policy.mean.backward_into(&mut tape_pi, &grad_mu[..b * a_dim], grad_pi, None);
+
+                let v = value.forward(&m_obs[..b * obs_dim], b, &mut tape_v);
+                let vl =
+                    value_loss_grads(v, &m_val[..b], &m_ret[..b], cfg.clip_range_vf, cfg.vf_coef, &mut grad_v[..b]);
+                value.backward_into(&mut tape_v, &grad_v[..b], grad_val, None);
+
+                // One Adam step over [policy mean params, log_std, value params].
+                flat[..n_pi].copy_from_slice(policy.mean.params());
+                flat[n_pi..n_pi + a_dim].copy_from_slice(&policy.log_std);
+                flat[n_pi + a_dim..].copy_from_slice(value.params());
+                adam.step(&mut flat, &mut grads);
+                policy.mean.params_mut().copy_from_slice(&flat[..n_pi]);
+                policy.log_std.copy_from_slice(&flat[n_pi..n_pi + a_dim]);
+                value.params_mut().copy_from_slice(&flat[n_pi + a_dim..]);
+
+                sum_pg += pl.pg_loss as f64;
+                sum_vl += vl as f64;
+                sum_kl += pl.approx_kl as f64;
+                sum_cf += pl.clip_frac as f64;
+                entropy = pl.entropy;
+                n_mb += 1;
+            }
+            epochs_done += 1;
+        }
+
+        let nm = n_mb.max(1) as f64;
+        let info = UpdateInfo {
+            update,
+            n_updates,
+            env_steps,
+            learning_rate: adam.lr,
+            pg_loss: (sum_pg / nm) as f32,
+            value_loss: (sum_vl / nm) as f32,
+            entropy,
+            approx_kl: (sum_kl / nm) as f32,
+            clip_frac: (sum_cf / nm) as f32,
+            explained_variance: explained_variance(&b_val, &b_ret),
+            std_mean: policy.log_std.iter().map(|l| l.exp()).sum::<f32>() / a_dim as f32,
+            epochs_done,
+            rollout_seconds,
+            optimise_seconds: optimise_start.elapsed().as_secs_f64(),
+            mean_episode_return: (!finished.is_empty()).then(|| finished.iter().sum::<f64>() / finished.len() as f64),
+        };
+        on_update(&info);
+    }
+    Ok(TrainOutput { policy, value, curve })
+}
+
+/// `1 - Var(returns - values) / Var(returns)` (NaN if the returns are constant).
+fn explained_variance(values: &[f32], returns: &[f32]) -> f32 {
+    let var = |x: &mut dyn Iterator<Item = f64>| {
+        let v: Vec<f64> = x.collect();
+        let m = v.iter().sum::<f64>() / v.len() as f64;
+        v.iter().map(|a| (a - m).powi(2)).sum::<f64>() / v.len() as f64
+    };
+    let var_ret = var(&mut returns.iter().map(|&r| r as f64));
+    let var_res = var(&mut returns.iter().zip(values).map(|(&r, &v)| (r - v) as f64));
+    (1.0 - var_res / var_ret) as f32
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::{PointReach, PointReachDesign};
+    use rand::SeedableRng;
+
+    #[test]
+    fn normaliser_matches_batch_statistics() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let data: Vec<f32> =
+            (0..3 * 1000).map(|k| rng.random_range(-1.0..1.0) * (k % 3 + 1) as f32 + k as f32 % 3.0).collect();
+        let mut rms = RunningMeanStd::new(3);
+        for chunk in data.chunks(3 * 37) {
+            rms.update(chunk);
+        }
+        for j in 0..3 {
+            let col: Vec<f64> = data.iter().skip(j).step_by(3).map(|&x| x as f64).collect();
+            let m = col.iter().sum::<f64>() / col.len() as f64;
+            let v = col.iter().map(|x| (x - m).powi(2)).sum::<f64>() / col.len() as f64;
+            assert!((rms.mean[j] - m).abs() < 1e-9 && (rms.var[j] - v).abs() < 1e-9, "{j}: {m} {v} vs {rms:?}");
+        }
+        assert_eq!(rms.count, 1000.0);
+        let z = rms.normalize(&data, 10.0);
+        let zm: f64 = z.iter().step_by(3).map(|&x| x as f64).sum::<f64>() / 1000.0;
+        assert!(zm.abs() < 1e-5);
+        assert!(rms.normalize(&[1e6, 0.0, 0.0], 5.0)[0] == 5.0);
+    }
+
+    #[test]
+    fn gae_by_hand_with_truncation_and_termination() {
+        // t0: ordinary step; t1: truncated (bootstrap from V(final obs) = 10, but the recursion stops);
+        // t2: terminated (no bootstrap).
+        let (g, l) = (0.9f32, 0.5f32);
+        let rewards = [1.0, 2.0, 3.0];
+        let values = [0.5, 1.0, 1.5];
+        let next_values = [1.0, 10.0, 99.0];
+        let terminated = [false, false, true];
+        let ended = [false, true, true];
+        let (adv, ret) = gae(&rewards, &values, &next_values, &terminated, &ended, g, l);
+        let d2 = 3.0 - 1.5; // 1.5
+        let d1 = 2.0 + 0.9 * 10.0 - 1.0; // 10.0
+        let d0 = 1.0 + 0.9 * 1.0 - 0.5; // 1.4
+        let want = [d0 + g * l * d1, d1, d2];
+        for k in 0..3 {
+            assert!((adv[k] - want[k]).abs() < 1e-6, "{adv:?} vs {want:?}");
+            assert!((ret[k] - (want[k] + values[k])).abs() < 1e-6);
+        }
+    }
+
+    /// Central differences of the full minibatch loss (policy + value parts) against the closed forms, for
+    /// unclipped and clipped samples. Tolerance 2e-3 absolute + 1e-2 relative (f32, h = 1e-3).
+    #[test]
+    fn loss_gradients_match_finite_differences() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let (b, a_dim) = (6, 2);
+        let mu: Vec<f32> = (0..b * a_dim).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let log_std = vec![-0.3f32, 0.2];
+        let actions: Vec<f32> = (0..b * a_dim).map(|_| rng.random_range(-1.5..1.5)).collect();
+        // Old log-probs near the current ones (ratios in about [0.6, 1.5]) so both clip branches occur.
+        let old: Vec<f32> = (0..b)
+            .map(|i| {
+                gaussian_log_prob(&actions[i * 2..i * 2 + 2], &mu[i * 2..i * 2 + 2], &log_std)
+                    + rng.random_range(-0.4..0.5)
+            })
+            .collect();
+        let adv: Vec<f32> = (0..b).map(|i| if i % 2 == 0 { 1.0 + i as f32 } else { -1.0 - i as f32 }).collect();
+        let loss = |mu: &[f32], ls: &[f32]| {
+            let (mut gm, mut gl) = (vec![0.0; b * a_dim], vec![0.0; a_dim]);
+            policy_loss_grads(mu, ls, &actions, &old, &adv, 0.2, 0.01, &mut gm, &mut gl)
+        };
+        let (mut gm, mut gl) = (vec![0.0; b * a_dim], vec![0.0; a_dim]);
+        let out = policy_loss_grads(&mu, &log_std, &actions, &old, &adv, 0.2, 0.01, &mut gm, &mut gl);
+        assert!(out.clip_frac > 0.0 && out.clip_frac < 1.0, "both branches exercised: {out:?}");
+        let h = 1e-3f32;
+        let close = |fd: f32, an: f32| (fd - an).abs() <= 2e-3 + 1e-2 * an.abs();
+        for k in 0..mu.len() {
+            let (mut p, mut m) = (mu.clone(), mu.clone());
+            p[k] += h;
+            m[k] -= h;
+            let fd = (loss(&p, &log_std).loss - loss(&m, &log_std).loss) / (2.0 * h);
+            assert!(close(fd, gm[k]), "mu {k}: {fd} vs {}", gm[k]);
+        }
+        for k in 0..a_dim {
+            let (mut p, mut m) = (log_std.clone(), log_std.clone());
+            p[k] += h;
+            m[k] -= h;
+            let fd = (loss(&mu, &p).loss - loss(&mu, &m).loss) / (2.0 * h);
+            assert!(close(fd, gl[k]), "log_std {k}: {fd} vs {}", gl[k]);
+        }
+        // Value loss, clipped and unclipped.
+        let v = [0.5f32, -1.0, 2.0, 0.0];
+        let old_v = [0.0f32, -0.2, 2.1, 1.0];
+        let ret = [1.0f32, -2.0, 1.0, -0.5];
+        for clip in [None, Some(0.3)] {
+            let mut g = [0.0f32; 4];
+            value_loss_grads(&v, &old_v, &ret, clip, 0.5, &mut g);
+            for k in 0..4 {
+                let (mut p, mut m) = (v, v);
+                p[k] += h;
+                m[k] -= h;
+                let mut scratch = [0.0; 4];
+                let fd = 0.5
+                    * (value_loss_grads(&p, &old_v, &ret, clip, 0.5, &mut scratch)
+                        - value_loss_grads(&m, &old_v, &ret, clip, 0.5, &mut scratch))
+                    / (2.0 * h);
+                assert!(close(fd, g[k]), "value {clip:?} {k}: {fd} vs {}", g[k]);
+            }
+        }
+    }
+
+    fn quick_config() -> PpoConfig {
+        PpoConfig { total_timesteps: 60_000, n_envs: 4, n_steps: 256, anneal_lr: true, ..PpoConfig::default() }
+    }
+
+    /// PPO must improve PointReach quickly. Random-policy returns are about -50; the check compares the mean of
+    /// the first 40 and the last 40 training episodes.
+    #[test]
+    fn ppo_improves_point_reach() {
+        let start = std::time::Instant::now();
+        let cfg = quick_config();
+        let (mut updates, mut rollout_s, mut optimise_s) = (0, 0.0, 0.0);
+        let out = train(
+            |_| PointReach::new(PointReachDesign::default()),
+            &cfg,
+            7,
+            &(),
+            |u| {
+                updates += 1;
+                rollout_s += u.rollout_seconds;
+                optimise_s += u.optimise_seconds;
+            },
+        )
+        .unwrap();
+        let secs = start.elapsed().as_secs_f64();
+        let n = 40;
+        let first = out.curve[..n].iter().map(|p| p.episode_return).sum::<f64>() / n as f64;
+        let last = out.curve[out.curve.len() - n..].iter().map(|p| p.episode_return).sum::<f64>() / n as f64;
+        eprintln!(
+            "PPO PointReach: {} steps in {secs:.2} s ({:.0} steps/s), {updates} updates (rollout {rollout_s:.2} s, \
+             optimisation {optimise_s:.2} s), first {n} mean {first:.2}, last {n} mean {last:.2}",
+            out.curve.last().unwrap().env_steps,
+            out.curve.last().unwrap().env_steps as f64 / secs,
+        );
+        assert!(last > first + 10.0, "no improvement: first {first:.2}, last {last:.2}");
+        assert!(last > 0.6 * first, "last {last:.2} not better than 60% of first {first:.2}");
+    }
+
+    /// PPO throughput on PointReach in release: `cargo test --release -p edirl-learn -- --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn bench_ppo_point_reach() {
+        let cfg = PpoConfig { total_timesteps: 100_000, ..quick_config() };
+        let (mut rollout_s, mut optimise_s) = (0.0, 0.0);
+        let start = std::time::Instant::now();
+        let out = train(
+            |_| PointReach::default(),
+            &cfg,
+            7,
+            &(),
+            |u| {
+                rollout_s += u.rollout_seconds;
+                optimise_s += u.optimise_seconds;
+            },
+        )
+        .unwrap();
+        let secs = start.elapsed().as_secs_f64();
+        let steps = out.curve.last().unwrap().env_steps;
+        eprintln!(
+            "PPO PointReach (4 envs x 256 steps, 10 epochs, batch 64): {steps} steps in {secs:.2} s = {:.0} env \
+             steps/s (rollout {rollout_s:.2} s, optimisation {optimise_s:.2} s)",
+            steps as f64 / secs
+        );
+    }
+
+    #[test]
+    fn policy_save_load_round_trip() {
+        let cfg = PpoConfig { total_timesteps: 512, n_envs: 2, n_steps: 128, ..PpoConfig::default() };
+        let out = train(|_| PointReach::default(), &cfg, 1, &(), |_| {}).unwrap();
+        let dir = std::env::temp_dir().join(format!("edirl-learn-ppo-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("policy.json");
+        out.policy.save_json(&path).unwrap();
+        let back = GaussianPolicy::load_json(&path).unwrap();
+        assert_eq!(back, out.policy);
+        let obs = [0.1f32, 0.2, 0.0, 0.0, 0.4, 0.3];
+        assert_eq!(
+            back.act::<rand_chacha::ChaCha8Rng>(&obs, None),
+            out.policy.act::<rand_chacha::ChaCha8Rng>(&obs, None)
+        );
+        write_curve_csv(dir.join("curve.csv"), &out.curve).unwrap();
+        let csv = std::fs::read_to_string(dir.join("curve.csv")).unwrap();
+        assert!(csv.starts_with("env_steps,episode_return,episode_length\n"));
+        assert_eq!(csv.lines().count(), out.curve.len() + 1);
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn training_is_deterministic_across_thread_counts() {
+        let cfg = PpoConfig { total_timesteps: 1024, n_envs: 3, n_steps: 128, ..PpoConfig::default() };
+        let run = |threads| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            pool.install(|| train(|_| PointReach::default(), &cfg, 5, &(), |_| {}).unwrap())
+        };
+        let (a, b) = (run(1), run(2));
+        assert_eq!(a.policy, b.policy);
+        assert_eq!(a.curve, b.curve);
+    }
+
+    #[test]
+    fn rejects_bad_configs() {
+        let cfg = PpoConfig { n_steps: 16, batch_size: 64, ..PpoConfig::default() };
+        assert!(matches!(train(|_| PointReach::default(), &cfg, 0, &(), |_| {}), Err(PpoError::Config(_))));
+    }
+}

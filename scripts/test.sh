@@ -1,0 +1,8 @@
+#!/usr/bin/env bash
+# The project's test command (the README's): the tabular and learning crates, then the MuJoCo crate, whose
+# library the setup step fetches first (nothing needs installing by hand).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+cargo test --workspace
+bash scripts/setup-mujoco.sh
+(cd mujoco && cargo test)
