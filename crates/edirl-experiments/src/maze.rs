@@ -19,10 +19,10 @@
 //! Maze ids: `base`, or `obstacles=12,13,40` (the full sorted obstacle set when it differs from the base's).
 
 use edirl_birl::{seed, Belief, BirlConfig, BoltzmannExpert, PosteriorSummary, Progress, Trajectory};
-use edirl_design::regret::{bayesian_regret, RegretOptions};
+use edirl_design::regret::RegretOptions;
 use edirl_design::{
-    extended_value_iteration, run_loop_with, Choice, Chooser, EnvironmentChooser, EviOptions, LoopConfig, RoundRecord,
-    SimulatedExpert,
+    extended_value_iteration, run_loop_with, score_candidates, Choice, Chooser, EnvironmentChooser, EviOptions,
+    LoopConfig, RoundRecord, SimulatedExpert,
 };
 use edirl_envs::maze::{Cell, MazeLayout, EAST, NORTH, N_ACTIONS, SOUTH, WEST};
 use edirl_envset::{EnvId, StateChoice, StructuredSet};
@@ -383,25 +383,13 @@ impl EnvironmentChooser for MazeChooser {
                     return Err("no maze in which a goal is reachable from the start".into());
                 }
                 let slip = self.cfg.slip;
-                let scores: Vec<f64> = pool
-                    .par_iter()
-                    .map(|m| {
-                        bayesian_regret(&m.transitions(slip), belief, gamma, initial, RegretOptions::default()).regret
-                    })
-                    .collect();
-                let mut best = 0;
-                for (i, &sc) in scores.iter().enumerate() {
-                    if sc > scores[best] {
-                        best = i;
-                    }
-                }
-                self.last_scores = pool.iter().zip(&scores).map(|(m, &r)| (maze_id(&self.base, m), r)).collect();
-                let id = maze_id(&self.base, &pool[best]);
-                return Ok(Choice {
-                    env: id,
-                    transitions: Arc::new(pool[best].transitions(self.cfg.slip)),
-                    regret: Some(scores[best]),
-                });
+                let ts: Vec<(EnvId, Transitions)> =
+                    pool.iter().map(|m| (maze_id(&self.base, m), m.transitions(slip))).collect();
+                let refs: Vec<(EnvId, &Transitions)> = ts.iter().map(|(id, t)| (id.clone(), t)).collect();
+                let (scored, best) = score_candidates(&refs, belief, gamma, initial, RegretOptions::default(), &());
+                self.last_scores = scored.iter().map(|sc| (sc.id.clone(), sc.regret)).collect();
+                let (id, t) = ts.into_iter().nth(best).expect("best is an index of the pool");
+                return Ok(Choice { env: id, transitions: Arc::new(t), regret: Some(scored[best].regret) });
             }
         };
         Ok(Choice {

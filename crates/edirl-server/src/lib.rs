@@ -303,13 +303,7 @@ async fn demonstrate(
         .await
         .map_err(internal)?
         .map_err(bad)?;
-    if !o.duplicate {
-        start_job(&st);
-    }
-    Ok((
-        StatusCode::ACCEPTED,
-        Json(Accepted { id: o.record.id, duplicate: o.duplicate, round: o.record.round, job: st.job() }),
-    ))
+    Ok(accepted(&st, o))
 }
 
 async fn simulate(State(st): State<Arc<AppState>>) -> Result<(StatusCode, Json<Accepted>), ApiError> {
@@ -321,13 +315,18 @@ async fn simulate(State(st): State<Arc<AppState>>) -> Result<(StatusCode, Json<A
     .await
     .map_err(internal)?
     .map_err(bad)?;
+    Ok(accepted(&st, o))
+}
+
+/// Start the job for a new demonstration and answer 202.
+fn accepted(st: &Arc<AppState>, o: edirl_session::Observed) -> (StatusCode, Json<Accepted>) {
     if !o.duplicate {
-        start_job(&st);
+        start_job(st);
     }
-    Ok((
+    (
         StatusCode::ACCEPTED,
         Json(Accepted { id: o.record.id, duplicate: o.duplicate, round: o.record.round, job: st.job() }),
-    ))
+    )
 }
 
 async fn propose(State(st): State<Arc<AppState>>) -> (StatusCode, Json<Job>) {
