@@ -9,6 +9,8 @@
 
 pub mod design;
 pub mod env;
+pub mod learn;
+pub mod pointmaze;
 mod rng;
 
 use std::path::PathBuf;
