@@ -1,0 +1,155 @@
+//! The `edirl-mujoco expert` binary: train (tiny budget), resume, rollouts (JSONL + npz), bad inputs.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use edirl_mujoco::reference_env_sets_dir;
+use serde_json::Value;
+
+fn bin(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_edirl-mujoco")).args(args).output().expect("spawn edirl-mujoco")
+}
+
+fn ok(args: &[&str]) {
+    let o = bin(args);
+    assert!(o.status.success(), "{args:?} failed: {}", String::from_utf8_lossy(&o.stderr));
+}
+
+/// Fails with a one-line message containing `needle`.
+fn fails_naming(args: &[&str], needle: &str) {
+    let o = bin(args);
+    assert!(!o.status.success(), "{args:?} succeeded");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(err.trim_end().lines().count(), 1, "not one line: {err}");
+    assert!(err.contains(needle), "{err:?} does not name {needle:?}");
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("edirl-mujoco-expert-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn swimmer_design() -> String {
+    format!("{}:1", reference_env_sets_dir().join("swimmer/demo.json").display())
+}
+
+/// Entries of a zip with stored entries: (name, data).
+fn unzip_stored(bytes: &[u8]) -> Vec<(String, Vec<u8>)> {
+    let u16_at = |i: usize| u16::from_le_bytes([bytes[i], bytes[i + 1]]) as usize;
+    let u32_at = |i: usize| u32::from_le_bytes(bytes[i..i + 4].try_into().unwrap()) as usize;
+    let (mut i, mut out) = (0, Vec::new());
+    while u32_at(i) == 0x0403_4b50 {
+        assert_eq!(u16_at(i + 8), 0, "stored");
+        let (size, name_len, extra) = (u32_at(i + 18), u16_at(i + 26), u16_at(i + 28));
+        let name = String::from_utf8(bytes[i + 30..i + 30 + name_len].to_vec()).unwrap();
+        let start = i + 30 + name_len + extra;
+        out.push((name, bytes[start..start + size].to_vec()));
+        i = start + size;
+    }
+    assert_eq!(u32_at(i), 0x0201_4b50, "central directory follows the entries");
+    out
+}
+
+/// (descr, shape, data length) of a .npy v1.0 file.
+fn npy_header(b: &[u8]) -> (String, Vec<usize>, usize) {
+    assert_eq!(&b[..8], b"\x93NUMPY\x01\x00");
+    let hlen = u16::from_le_bytes([b[8], b[9]]) as usize;
+    assert_eq!((10 + hlen) % 64, 0, "header aligned to 64");
+    let h = std::str::from_utf8(&b[10..10 + hlen]).unwrap();
+    assert!(h.ends_with('\n') && h.contains("'fortran_order': False"), "{h}");
+    let descr = h.split("'descr': '").nth(1).unwrap().split('\'').next().unwrap().to_string();
+    let shape = h.split("'shape': (").nth(1).unwrap().split(')').next().unwrap();
+    let shape = shape.split(',').map(str::trim).filter(|s| !s.is_empty()).map(|s| s.parse().unwrap()).collect();
+    (descr, shape, b.len() - 10 - hlen)
+}
+
+#[test]
+fn train_resume_rollouts_and_bad_inputs() {
+    let dir = tmp("run");
+    let out = dir.join("expert");
+    let (design, out_s) = (swimmer_design(), out.display().to_string());
+    let train = ["expert", "train", "--task", "swimmer", "--design", &design, "--out", &out_s, "--steps", "4096"];
+    ok(&train);
+    for f in ["policy.json", "curve.csv", "curve.png", "train.json"] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    let png = std::fs::read(out.join("curve.png")).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+    let csv = std::fs::read_to_string(out.join("curve.csv")).unwrap();
+    assert!(csv.starts_with("env_steps,episode_return,episode_length\n") && csv.lines().count() >= 2, "{csv}");
+    let rec: Value = serde_json::from_slice(&std::fs::read(out.join("train.json")).unwrap()).unwrap();
+    assert_eq!(rec["task"], "swimmer");
+    assert_eq!(rec["design"], design.as_str());
+    assert_eq!(rec["config"]["gamma"], 0.9999);
+    assert_eq!(rec["seed"], 0);
+    assert_eq!(rec["complete"], true);
+    assert!(rec["steps_done"].as_u64().unwrap() >= 4096);
+
+    // --resume on the finished run: nothing to do; on a different budget: refused (cannot continue a run).
+    let policy_before = std::fs::read(out.join("policy.json")).unwrap();
+    ok(&[&train[..], &["--resume"]].concat());
+    assert_eq!(std::fs::read(out.join("policy.json")).unwrap(), policy_before);
+    let mut longer = train;
+    longer[9] = "8192";
+    fails_naming(&[&longer[..], &["--resume"]].concat(), "--resume");
+
+    // Rollouts: exactly 3 episodes, obs = acts + 1, npz arrays consistent with the JSONL.
+    let (jsonl, npz) = (dir.join("demos.jsonl"), dir.join("demos.npz"));
+    let policy = out.join("policy.json").display().to_string();
+    let (jsonl_s, npz_s) = (jsonl.display().to_string(), npz.display().to_string());
+    let roll = ["expert", "rollouts", "--policy", &policy, "--task", "swimmer", "--design", &design, "-n", "3"];
+    ok(&[&roll[..], &["--out", &jsonl_s, "--npz", &npz_s]].concat());
+    let eps: Vec<Value> =
+        std::fs::read_to_string(&jsonl).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(eps.len(), 3);
+    let mut lens = vec![];
+    for e in &eps {
+        let (obs, acts, rews) = (e["obs"].as_array().unwrap(), e["acts"].as_array().unwrap(), e["rewards"].as_array());
+        assert_eq!(obs.len(), acts.len() + 1);
+        assert_eq!(rews.unwrap().len(), acts.len());
+        assert_eq!(obs[0].as_array().unwrap().len(), 8);
+        assert_eq!(acts[0].as_array().unwrap().len(), 2);
+        assert_eq!(e["task"], "swimmer");
+        assert!(e["terminated"].is_boolean());
+        let sum: f64 = rews.unwrap().iter().map(|r| r.as_f64().unwrap()).sum();
+        assert!((sum - e["return"].as_f64().unwrap()).abs() < 1e-9);
+        lens.push(acts.len());
+    }
+    let entries = unzip_stored(&std::fs::read(&npz).unwrap());
+    let names: Vec<&str> = entries.iter().map(|(n, _)| n.as_str()).collect();
+    assert_eq!(names, ["obs.npy", "acts.npy", "rews.npy", "terminal.npy", "indices.npy"]);
+    let total: usize = lens.iter().sum();
+    let expect: [(&str, Vec<usize>, usize); 5] = [
+        ("<f4", vec![total + 3, 8], 4),
+        ("<f4", vec![total, 2], 4),
+        ("<f8", vec![total], 8),
+        ("|b1", vec![3], 1),
+        ("<i8", vec![2], 8),
+    ];
+    for ((name, data), (descr, shape, item)) in entries.iter().zip(expect) {
+        let (d, s, n) = npy_header(data);
+        assert_eq!((d.as_str(), &s), (descr, &shape), "{name}");
+        assert_eq!(n, shape.iter().product::<usize>() * item, "{name} data length");
+    }
+    let idx = &entries[4].1[entries[4].1.len() - 16..];
+    assert_eq!(i64::from_le_bytes(idx[..8].try_into().unwrap()) as usize, lens[0]);
+    assert_eq!(i64::from_le_bytes(idx[8..].try_into().unwrap()) as usize, lens[0] + lens[1]);
+
+    // Bad inputs.
+    let bad_out = dir.join("bad").display().to_string();
+    fails_naming(&["expert", "train", "--task", "walker", "--design", "base", "--out", &bad_out], "--task");
+    let unknown = format!("{}:nope", reference_env_sets_dir().join("swimmer/demo.json").display());
+    fails_naming(&["expert", "train", "--task", "swimmer", "--design", &unknown, "--out", &bad_out], "\"nope\"");
+    let missing = dir.join("missing/policy.json").display().to_string();
+    fails_naming(
+        &[
+            "expert", "rollouts", "--policy", &missing, "--task", "swimmer", "--design", "base", "-n", "1", "--out",
+            &jsonl_s,
+        ],
+        &missing,
+    );
+    assert!(!Path::new(&bad_out).join("policy.json").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
