@@ -94,6 +94,16 @@ fn train_resume_rollouts_and_bad_inputs() {
     let mut longer = train;
     longer[9] = "8192";
     fails_naming(&[&longer[..], &["--resume"]].concat(), "--resume");
+    // An interrupted run (the record says 2,048 of 4,096 steps, not complete) is continued from the checkpoint.
+    let mut partial = rec.clone();
+    partial["steps_done"] = serde_json::json!(2048);
+    partial["complete"] = serde_json::json!(false);
+    std::fs::write(out.join("train.json"), serde_json::to_vec(&partial).unwrap()).unwrap();
+    ok(&[&train[..], &["--resume"]].concat());
+    let rec2: Value = serde_json::from_slice(&std::fs::read(out.join("train.json")).unwrap()).unwrap();
+    assert_eq!(rec2["complete"], true);
+    assert!(rec2["steps_done"].as_u64().unwrap() >= 4096);
+    assert_ne!(std::fs::read(out.join("policy.json")).unwrap(), policy_before, "trained further");
 
     // Rollouts: exactly 3 episodes, obs = acts + 1, npz arrays consistent with the JSONL.
     let (jsonl, npz) = (dir.join("demos.jsonl"), dir.join("demos.npz"));

@@ -12,5 +12,6 @@ pub mod ppo;
 pub use env::{ActionSpace, Env, PointReach, PointReachDesign, Step, VecEnv};
 pub use nn::{Activation, Adam, Mlp, NnError, Tape};
 pub use ppo::{
-    train, write_curve_csv, CurvePoint, GaussianPolicy, PpoConfig, PpoError, RunningMeanStd, TrainOutput, UpdateInfo,
+    train, train_from, write_curve_csv, CurvePoint, GaussianPolicy, PpoConfig, PpoError, RunningMeanStd, TrainOutput,
+    UpdateInfo,
 };

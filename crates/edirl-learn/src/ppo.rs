@@ -447,6 +447,25 @@ where
     F: Fn(usize) -> E,
     P: Progress + ?Sized,
 {
+    train_from(env_factory, cfg, seed, progress, None, |u, _| on_update(u))
+}
+
+/// [`train`], optionally starting from a saved policy (its mean network, log-std and observation statistics;
+/// the value network and the optimiser start afresh, so this is a warm start, not an exact continuation), with
+/// the current policy passed to `on_update` after every update (for checkpoints).
+pub fn train_from<E, F, P>(
+    env_factory: F,
+    cfg: &PpoConfig,
+    seed: u64,
+    progress: &P,
+    init: Option<&GaussianPolicy>,
+    mut on_update: impl FnMut(&UpdateInfo, &GaussianPolicy),
+) -> Result<TrainOutput, PpoError>
+where
+    E: Env,
+    F: Fn(usize) -> E,
+    P: Progress + ?Sized,
+{
     let (n_envs, n_steps) = (cfg.n_envs, cfg.n_steps);
     let buffer = n_envs * n_steps;
     if n_envs == 0 || n_steps == 0 || cfg.batch_size == 0 || cfg.batch_size > buffer {
@@ -472,6 +491,19 @@ where
         clip_obs: cfg.clip_obs,
         action_space: action_space.clone(),
     };
+    if let Some(p) = init {
+        if p.obs_dim() != obs_dim || p.action_dim() != a_dim || p.mean.sizes() != policy.mean.sizes() {
+            return Err(PpoError::Config(format!(
+                "the starting policy has {} observations, {} actions and layers {:?}; the task and config need {obs_dim}, {a_dim} and {:?}",
+                p.obs_dim(),
+                p.action_dim(),
+                p.mean.sizes(),
+                policy.mean.sizes()
+            )));
+        }
+        policy = p.clone();
+        policy.action_space = action_space.clone();
+    }
     let mut value =
         Mlp::with_init(&sizes(1), cfg.activation, edirl_birl::seed::derive(seed, TAG_VALUE), Init::default());
     let (n_pi, n_v) = (policy.mean.num_params(), value.num_params());
@@ -679,7 +711,7 @@ where
             optimise_seconds: optimise_start.elapsed().as_secs_f64(),
             mean_episode_return: (!finished.is_empty()).then(|| finished.iter().sum::<f64>() / finished.len() as f64),
         };
-        on_update(&info);
+        on_update(&info, &policy);
     }
     Ok(TrainOutput { policy, value, curve })
 }
@@ -841,6 +873,48 @@ mod tests {
         );
         assert!(last > first + 10.0, "no improvement: first {first:.2}, last {last:.2}");
         assert!(last > 0.6 * first, "last {last:.2} not better than 60% of first {first:.2}");
+    }
+
+    /// A warm start from a trained policy starts where it left off; the callback sees the policy every update.
+    #[test]
+    fn train_from_a_saved_policy_starts_better() {
+        let cfg = PpoConfig { n_envs: 2, n_steps: 256, total_timesteps: 20_000, ..PpoConfig::default() };
+        let first_return = |curve: &[CurvePoint]| curve[..10].iter().map(|p| p.episode_return).sum::<f64>() / 10.0;
+        let mut seen = 0;
+        let trained = train_from(
+            |_| PointReach::default(),
+            &cfg,
+            3,
+            &(),
+            None,
+            |_, p| {
+                assert_eq!(p.obs_dim(), 6);
+                seen += 1;
+            },
+        )
+        .unwrap();
+        assert!(seen > 0);
+        let fresh =
+            train(|_| PointReach::default(), &PpoConfig { total_timesteps: 2_048, ..cfg.clone() }, 4, &(), |_| {})
+                .unwrap();
+        let warm = train_from(
+            |_| PointReach::default(),
+            &PpoConfig { total_timesteps: 2_048, ..cfg.clone() },
+            4,
+            &(),
+            Some(&trained.policy),
+            |_, _| {},
+        )
+        .unwrap();
+        assert!(
+            first_return(&warm.curve) > first_return(&fresh.curve) + 5.0,
+            "warm {} vs fresh {}",
+            first_return(&warm.curve),
+            first_return(&fresh.curve)
+        );
+        // A policy of the wrong shape is refused.
+        let other = PpoConfig { hidden: vec![8], ..cfg.clone() };
+        assert!(train_from(|_| PointReach::default(), &other, 4, &(), Some(&trained.policy), |_, _| {}).is_err());
     }
 
     /// PPO throughput on PointReach in release: `cargo test --release -p edirl-learn -- --ignored --nocapture`.

@@ -75,8 +75,9 @@ enum Expert {
         config: Option<PathBuf>,
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Skip training if DIR already holds a finished run with the same task, design, config and seed.
-        /// A partial run CANNOT be continued (edirl-learn's `train` takes no initial policy): then this fails.
+        /// Continue in DIR: a finished run with the same task, design, config and seed is left alone; an
+        /// interrupted one (policy.json is checkpointed after every update) is warm-started from its latest policy
+        /// for the remaining steps (the value network and optimiser start afresh; curve.csv covers the resumed part).
         #[arg(long)]
         resume: bool,
     },
@@ -192,24 +193,37 @@ fn train(
     std::fs::create_dir_all(out).map_err(|e| format!("--out: {}: {e}", out.display()))?;
     let (policy_path, record_path) = (out.join("policy.json"), out.join("train.json"));
     let finished = train_record(task, design_spec, &cfg, seed, cfg.total_timesteps, true);
-    if resume {
-        let prev: Option<Value> =
-            std::fs::read(&record_path).ok().and_then(|b| serde_json::from_slice::<Value>(&b).ok());
-        if policy_path.exists() {
-            if let Some(mut prev) = prev {
-                prev["steps_done"] = json!(cfg.total_timesteps); // actual steps round up to whole updates
-                if prev == finished {
-                    eprintln!("{}: run already complete; nothing to do", out.display());
-                    return Ok(());
-                }
-            }
+    // `--resume`: a finished identical run is left alone; an interrupted one (its latest policy is checkpointed
+    // after every update) is warm-started from that policy for the remaining steps.
+    let mut init: Option<GaussianPolicy> = None;
+    let mut already = 0u64;
+    if resume && policy_path.exists() {
+        let prev: Value = std::fs::read(&record_path)
+            .ok()
+            .and_then(|b| serde_json::from_slice::<Value>(&b).ok())
+            .ok_or_else(|| format!("--resume: {}: missing or unreadable", record_path.display()))?;
+        let mut same = prev.clone();
+        same["steps_done"] = json!(cfg.total_timesteps);
+        same["complete"] = json!(true);
+        if same != finished {
             return Err(format!(
-                "--resume: {}: holds a partial or different run; edirl-learn's train cannot start from a saved \
-                 policy, rerun without --resume",
+                "--resume: {}: holds a run with another task, design, config or seed; use another --out",
                 out.display()
             ));
         }
+        if prev["complete"] == json!(true) {
+            eprintln!("{}: run already complete; nothing to do", out.display());
+            return Ok(());
+        }
+        already = prev["steps_done"].as_u64().unwrap_or(0);
+        init = Some(
+            GaussianPolicy::load_json(&policy_path).map_err(|e| format!("--resume: {}: {e}", policy_path.display()))?,
+        );
+        eprintln!("{}: resuming after {already} steps from the checkpointed policy", out.display());
     }
+    let mut cfg = cfg;
+    let full_cfg = cfg.clone();
+    cfg.total_timesteps = cfg.total_timesteps.saturating_sub(already).max(1);
     let pb = ProgressBar::new(cfg.total_timesteps);
     pb.set_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} steps {per_sec} eta {eta} {msg}")
@@ -219,13 +233,20 @@ fn train(
     let mut write_err = None;
     let mut steps_done = 0;
     let make = LearnEnv::factory(task, design, EnvOptions::default());
-    let result = edirl_learn::train(make, &cfg, seed, &inc, |u| {
+    let result = edirl_learn::train_from(make, &cfg, seed, &inc, init.as_ref(), |u, policy| {
         if let Some(r) = u.mean_episode_return {
             pb.set_message(format!("mean return {r:.1}"));
         }
-        steps_done = u.env_steps;
-        let rec = train_record(task, design_spec, &cfg, seed, u.env_steps, false);
-        if let Err(e) = write_atomic(&record_path, &serde_json::to_vec_pretty(&rec).unwrap()) {
+        steps_done = already + u.env_steps;
+        // Checkpoint: the latest policy, then the record saying how far it got.
+        let res = serde_json::to_vec(policy)
+            .map_err(|e| e.to_string())
+            .and_then(|b| write_atomic(&policy_path, &b))
+            .and_then(|_| {
+                let rec = train_record(task, design_spec, &full_cfg, seed, steps_done, false);
+                write_atomic(&record_path, &serde_json::to_vec_pretty(&rec).expect("records serialise"))
+            });
+        if let Err(e) = res {
             write_err.get_or_insert(e);
         }
     });
@@ -239,7 +260,7 @@ fn train(
     let csv = out.join("curve.csv");
     edirl_learn::write_curve_csv(&csv, &result.curve).map_err(|e| format!("{}: {e}", csv.display()))?;
     plot_curve(&out.join("curve.png"), &format!("{} PPO, {design_spec}", task.name()), &result.curve)?;
-    let rec = train_record(task, design_spec, &cfg, seed, steps_done, true);
+    let rec = train_record(task, design_spec, &full_cfg, seed, steps_done, true);
     write_atomic(&record_path, &serde_json::to_vec_pretty(&rec).unwrap())?;
     let tail = &result.curve[result.curve.len().saturating_sub(10)..];
     let mean = tail.iter().map(|p| p.episode_return).sum::<f64>() / tail.len().max(1) as f64;
