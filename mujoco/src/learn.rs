@@ -181,6 +181,75 @@ impl<'de> Deserialize<'de> for Design {
     }
 }
 
+/// The continuous point-mass maze as an [`edirl_learn::Env`] (observation `(x, y, d0, d1, d2)`, actions in the
+/// design's box: `[-1, 1]^2`, or `[0, 0]^2` for a disabled design), so PPO can train maze experts.
+pub struct MazeLearnEnv {
+    env: crate::pointmaze::PointMaze,
+    action_space: ActionSpace,
+}
+
+impl std::fmt::Debug for MazeLearnEnv {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("MazeLearnEnv").field("design", self.env.design()).finish()
+    }
+}
+
+impl MazeLearnEnv {
+    pub fn new(design: &crate::pointmaze::MazeDesign) -> Result<Self, String> {
+        let env = crate::pointmaze::PointMaze::new(design)?;
+        let b = env.action_bounds();
+        let action_space = ActionSpace::Box {
+            low: b.iter().map(|x| x.0 as f32).collect(),
+            high: b.iter().map(|x| x.1 as f32).collect(),
+        };
+        Ok(MazeLearnEnv { env, action_space })
+    }
+
+    /// A factory for [`edirl_learn::train`] and [`edirl_learn::VecEnv::from_factory`].
+    ///
+    /// # Panics
+    /// If the design cannot be compiled (validate it first with [`crate::pointmaze::parse_maze_designs`]).
+    pub fn factory(design: crate::pointmaze::MazeDesign) -> impl Fn(usize) -> MazeLearnEnv + Clone {
+        move |_| MazeLearnEnv::new(&design).unwrap_or_else(|e| panic!("point-mass maze: {e}"))
+    }
+
+    pub fn inner(&self) -> &crate::pointmaze::PointMaze {
+        &self.env
+    }
+}
+
+impl Env for MazeLearnEnv {
+    type Design = crate::pointmaze::MazeDesign;
+
+    fn obs_dim(&self) -> usize {
+        5
+    }
+    fn action_space(&self) -> ActionSpace {
+        self.action_space.clone()
+    }
+    fn reset(&mut self, seed: u64) -> Vec<f32> {
+        to_f32(&self.env.reset(seed))
+    }
+    fn step(&mut self, action: &[f32]) -> Step {
+        // Clip to the design's box first (a disabled design then pays no action cost, as under RLlib).
+        let mut clipped = action.to_vec();
+        self.action_space.clip(&mut clipped);
+        let a: Vec<f64> = clipped.iter().map(|&x| x as f64).collect();
+        let s = self.env.step(&a);
+        Step { obs: to_f32(&s.obs), reward: s.reward, terminated: s.terminated, truncated: s.truncated }
+    }
+    fn design(&self) -> crate::pointmaze::MazeDesign {
+        self.env.design().clone()
+    }
+    /// Rebuilds the model at once.
+    ///
+    /// # Panics
+    /// If the design cannot be compiled.
+    fn set_design(&mut self, design: crate::pointmaze::MazeDesign) {
+        *self = MazeLearnEnv::new(&design).unwrap_or_else(|e| panic!("point-mass maze: {e}"));
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

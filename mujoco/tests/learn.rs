@@ -154,3 +154,42 @@ fn short_ppo_run_produces_a_learning_curve() {
     std::fs::remove_file(&file).ok();
     assert_eq!(text.lines().count(), 21);
 }
+
+/// The point-mass maze through the bridge: every published design works, episodes truncate at 250 steps, a
+/// disabled design has an empty action box, and a short PPO run on it completes.
+#[test]
+fn point_mass_maze_through_the_bridge() {
+    use edirl_mujoco::learn::MazeLearnEnv;
+    use edirl_mujoco::pointmaze::{parse_maze_designs, MAX_STEPS};
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/reference-env-sets/maze");
+    let demo = parse_maze_designs(&root.join("demo.json")).unwrap();
+    for (_, d) in &demo {
+        let mut env = MazeLearnEnv::new(d).unwrap();
+        assert_eq!(env.reset(1).len(), 5);
+        let space = env.action_space();
+        if d.disabled {
+            assert!(matches!(&space, ActionSpace::Box { low, high } if low.iter().chain(high).all(|&x| x == 0.0)));
+        }
+        let mut steps = 0;
+        loop {
+            let s = env.step(&[1.0, 1.0]);
+            steps += 1;
+            assert!(!s.terminated);
+            if s.truncated {
+                break;
+            }
+        }
+        assert_eq!(steps, MAX_STEPS);
+    }
+    let base = demo[0].1.clone();
+    let cfg = PpoConfig {
+        n_envs: 2,
+        n_steps: 500,
+        batch_size: 100,
+        n_epochs: 2,
+        total_timesteps: 2_000,
+        ..PpoConfig::default()
+    };
+    let out = edirl_learn::train(MazeLearnEnv::factory(base), &cfg, 3, &(), |_| {}).unwrap();
+    assert!(!out.curve.is_empty());
+}
