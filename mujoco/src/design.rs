@@ -266,6 +266,12 @@ impl Design {
 /// Reads a `{demo,test}.json` design file: a JSON object mapping keys to designs. Keeps file order.
 /// Duplicate keys: the last one wins (serde_json).
 pub fn parse_design_file(task: Task, path: &Path) -> Result<Vec<NamedDesign>, DesignError> {
+    let (file, text) = read_design_text(path)?;
+    parse_design_str(task, &text, &file)
+}
+
+/// A design file's name (for messages) and text, or an error naming the file.
+pub(crate) fn read_design_text(path: &Path) -> Result<(String, String), DesignError> {
     let file = path.display().to_string();
     let text = std::fs::read_to_string(path).map_err(|e| DesignError {
         file: file.clone(),
@@ -273,7 +279,7 @@ pub fn parse_design_file(task: Task, path: &Path) -> Result<Vec<NamedDesign>, De
         field: None,
         message: format!("cannot read: {e}"),
     })?;
-    parse_design_str(task, &text, &file)
+    Ok((file, text))
 }
 
 /// As [`parse_design_file`], from a string; `file` names it in errors.

@@ -223,13 +223,7 @@ fn check_fields(obj: &serde_json::Map<String, Value>) -> Result<(), (Option<Stri
 /// Reads `reference-env-sets/maze/{demo,test}.json`: a JSON object mapping keys to designs, in file order.
 /// Returns (key, design) pairs; keys are the file's ("0".."9" in test.json), ids are `params_id` (20..29 there).
 pub fn parse_maze_designs(path: &Path) -> Result<Vec<(String, MazeDesign)>, DesignError> {
-    let file = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|e| DesignError {
-        file: file.clone(),
-        id: None,
-        field: None,
-        message: format!("cannot read: {e}"),
-    })?;
+    let (file, text) = crate::design::read_design_text(path)?;
     parse_maze_designs_str(&text, &file)
 }
 
