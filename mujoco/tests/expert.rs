@@ -18,7 +18,7 @@ fn ok(args: &[&str]) {
 /// Fails with a one-line message containing `needle`.
 fn fails_naming(args: &[&str], needle: &str) {
     let o = bin(args);
-    assert!(!o.status.success(), "{args:?} succeeded");
+    assert_eq!(o.status.code(), Some(2), "{args:?}: exit code 2 for bad input");
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(err.trim_end().lines().count(), 1, "not one line: {err}");
     assert!(err.contains(needle), "{err:?} does not name {needle:?}");
