@@ -63,6 +63,21 @@ pub trait Env: Send {
     fn design(&self) -> Self::Design;
     /// Changes the design; it is guaranteed to be in effect from the next [`Env::reset`].
     fn set_design(&mut self, design: Self::Design);
+
+    /// The complete simulation state that [`Env::step`] depends on (positions, velocities, step counter, solver
+    /// warm starts, episode randomness), for checkpoints that resume *exactly*: after
+    /// `other.restore(&env.snapshot().unwrap())` on a copy with the same design, `other.step(a)` returns bitwise
+    /// what `env.step(a)` returns. `None` (the default) means unsupported; a resumed run then starts a fresh
+    /// episode in this copy.
+    fn snapshot(&self) -> Option<serde_json::Value> {
+        None
+    }
+
+    /// Restores a state taken by [`Env::snapshot`]. Errors name what does not fit (e.g. a wrong length).
+    fn restore(&mut self, snapshot: &serde_json::Value) -> Result<(), String> {
+        let _ = snapshot;
+        Err("this environment does not support snapshots".into())
+    }
 }
 
 /// Return and length of a finished episode.
@@ -85,6 +100,24 @@ pub struct VecStep {
     pub final_obs: Vec<Option<Vec<f32>>>,
     /// For copies whose episode ended this step: its undiscounted return and length.
     pub episodes: Vec<Option<EpisodeStats>>,
+}
+
+/// The state of a [`VecEnv`] (see [`VecEnv::snapshot`]): per copy its reset-seed stream, the running episode
+/// return and length, and the environment's own [`Env::snapshot`] if it has one.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct VecEnvSnapshot {
+    /// Current observations, `[n_envs, obs_dim]`.
+    pub obs: Vec<f32>,
+    pub slots: Vec<SlotSnapshot>,
+}
+
+/// One copy of a [`VecEnvSnapshot`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SlotSnapshot {
+    pub seeds: ChaCha8Rng,
+    pub ret: f64,
+    pub len: usize,
+    pub env: Option<serde_json::Value>,
 }
 
 struct Slot<E> {
@@ -147,6 +180,53 @@ impl<E: Env> VecEnv<E> {
     /// Mutable access, e.g. to change a copy's design (call [`VecEnv::reset`] afterwards to apply it at once).
     pub fn env_mut(&mut self, i: usize) -> &mut E {
         &mut self.slots[i].env
+    }
+
+    /// The state of every copy, for checkpoints.
+    pub fn snapshot(&self) -> VecEnvSnapshot {
+        VecEnvSnapshot {
+            obs: self.obs.clone(),
+            slots: self
+                .slots
+                .iter()
+                .map(|s| SlotSnapshot { seeds: s.seeds.clone(), ret: s.ret, len: s.len, env: s.env.snapshot() })
+                .collect(),
+        }
+    }
+
+    /// Restores a [`VecEnv::snapshot`] taken of copies with the same designs. Copies without an environment
+    /// snapshot (the environment does not support [`Env::snapshot`]) start a new episode with the next seed of
+    /// their stream. Returns true if every copy was restored exactly.
+    pub fn restore(&mut self, snap: &VecEnvSnapshot) -> Result<bool, String> {
+        if snap.slots.len() != self.slots.len() || snap.obs.len() != self.slots.len() * self.obs_dim {
+            return Err(format!(
+                "snapshot of {} copies with {} observation values; this VecEnv has {} copies of dimension {}",
+                snap.slots.len(),
+                snap.obs.len(),
+                self.slots.len(),
+                self.obs_dim
+            ));
+        }
+        let mut exact = true;
+        for (i, (slot, s)) in self.slots.iter_mut().zip(&snap.slots).enumerate() {
+            slot.seeds = s.seeds.clone();
+            let row = i * self.obs_dim..(i + 1) * self.obs_dim;
+            match &s.env {
+                Some(state) => {
+                    slot.env.restore(state).map_err(|e| format!("copy {i}: {e}"))?;
+                    (slot.ret, slot.len) = (s.ret, s.len);
+                    self.obs[row.clone()].copy_from_slice(&snap.obs[row]);
+                }
+                None => {
+                    exact = false;
+                    (slot.ret, slot.len) = (0.0, 0);
+                    let seed = slot.seeds.random::<u64>();
+                    let obs = slot.env.reset(seed);
+                    self.obs[row].copy_from_slice(&obs);
+                }
+            }
+        }
+        Ok(exact)
     }
 
     /// Resets every copy (with the next seed of its stream) and returns the observations.
@@ -307,6 +387,20 @@ impl Env for PointReach {
     }
     fn set_design(&mut self, design: PointReachDesign) {
         self.design = design;
+    }
+    fn snapshot(&self) -> Option<serde_json::Value> {
+        Some(serde_json::json!({"pos": self.pos, "vel": self.vel, "t": self.t}))
+    }
+    fn restore(&mut self, snapshot: &serde_json::Value) -> Result<(), String> {
+        #[derive(Deserialize)]
+        struct State {
+            pos: [f32; 2],
+            vel: [f32; 2],
+            t: usize,
+        }
+        let s: State = serde_json::from_value(snapshot.clone()).map_err(|e| format!("PointReach snapshot: {e}"))?;
+        (self.pos, self.vel, self.t) = (s.pos, s.vel, s.t);
+        Ok(())
     }
 }
 

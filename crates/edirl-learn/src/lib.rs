@@ -9,9 +9,9 @@ pub mod env;
 pub mod nn;
 pub mod ppo;
 
-pub use env::{ActionSpace, Env, PointReach, PointReachDesign, Step, VecEnv};
+pub use env::{ActionSpace, Env, PointReach, PointReachDesign, SlotSnapshot, Step, VecEnv, VecEnvSnapshot};
 pub use nn::{Activation, Adam, Mlp, NnError, Tape};
 pub use ppo::{
-    train, train_from, write_curve_csv, CurvePoint, GaussianPolicy, PpoConfig, PpoError, RunningMeanStd, TrainOutput,
-    UpdateInfo,
+    train, train_from, write_curve_csv, Checkpoint, CurvePoint, GaussianPolicy, PpoConfig, PpoError, RunningMeanStd,
+    TrainOutput, Trainer, UpdateInfo, CHECKPOINT_VERSION,
 };

@@ -419,7 +419,7 @@ impl Mlp {
 
 /// Adam (Kingma & Ba) with bias correction in PyTorch's form, optional global gradient-norm clipping (PyTorch's
 /// `clip_grad_norm_`: scale by `max / (norm + 1e-6)` when `norm > max`), and a public learning rate for schedules.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Adam {
     pub lr: f32,
     pub beta1: f32,
@@ -456,6 +456,13 @@ impl Adam {
     /// Number of steps taken.
     pub fn steps(&self) -> u64 {
         self.t
+    }
+    /// Number of parameters it optimises.
+    pub fn len(&self) -> usize {
+        self.m.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.m.is_empty()
     }
 
     /// One update of `params` from `grads` (clipped in place if a max norm is set). Returns the gradient norm

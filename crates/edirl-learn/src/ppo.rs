@@ -21,10 +21,11 @@ use std::path::Path;
 use edirl_birl::Progress;
 use rand::seq::SliceRandom;
 use rand::Rng;
+use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
-use crate::env::{ActionSpace, Env, VecEnv};
+use crate::env::{ActionSpace, Env, VecEnv, VecEnvSnapshot};
 use crate::nn::{Activation, Adam, Init, Mlp, NnError, Tape};
 
 /// PPO hyperparameters. Defaults follow SB3 (`n_steps` 2048, batch 64, 10 epochs, γ 0.99, λ 0.95, clip 0.2,
@@ -433,149 +434,321 @@ const TAG_ENVS: u64 = 3;
 const TAG_ACTIONS: u64 = 4;
 const TAG_SHUFFLE: u64 = 5;
 
-/// Trains a PPO agent on `cfg.n_envs` copies from `env_factory(i)`. Deterministic given `seed` (independent of
-/// the rayon thread count). `progress` receives environment steps; `on_update` is called after every update.
-pub fn train<E, F, P>(
-    env_factory: F,
-    cfg: &PpoConfig,
-    seed: u64,
-    progress: &P,
-    mut on_update: impl FnMut(&UpdateInfo),
-) -> Result<TrainOutput, PpoError>
-where
-    E: Env,
-    F: Fn(usize) -> E,
-    P: Progress + ?Sized,
-{
-    train_from(env_factory, cfg, seed, progress, None, |u, _| on_update(u))
+/// Version of the [`Checkpoint`] layout (bumped when fields change meaning).
+pub const CHECKPOINT_VERSION: u32 = 1;
+
+/// Everything a PPO run needs to continue *exactly* where it stopped: the networks, the optimiser moments, the
+/// normalisers, the random streams, the counters, the learning curve so far, and the environment copies'
+/// states ([`VecEnvSnapshot`]). A run resumed from the checkpoint after update `k` produces bitwise the same
+/// policy and curve as the uninterrupted run, provided the environments implement [`Env::snapshot`] (otherwise
+/// the copies start fresh episodes and the continuation is statistically, not bitwise, the same) and the
+/// configuration is unchanged.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Checkpoint {
+    pub version: u32,
+    pub config: PpoConfig,
+    pub seed: u64,
+    /// Updates completed.
+    pub updates_done: usize,
+    pub env_steps: u64,
+    pub policy: GaussianPolicy,
+    pub value: Mlp,
+    pub adam: Adam,
+    pub act_rng: ChaCha8Rng,
+    pub shuffle_rng: ChaCha8Rng,
+    pub ret_rms: RunningMeanStd,
+    pub running_ret: Vec<f64>,
+    /// The minibatch order, shuffled in place every epoch (a permutation of the rollout indices).
+    pub indices: Vec<usize>,
+    pub envs: VecEnvSnapshot,
+    pub curve: Vec<CurvePoint>,
 }
 
-/// [`train`], optionally starting from a saved policy (its mean network, log-std and observation statistics;
-/// the value network and the optimiser start afresh, so this is a warm start, not an exact continuation), with
-/// the current policy passed to `on_update` after every update (for checkpoints).
-pub fn train_from<E, F, P>(
-    env_factory: F,
-    cfg: &PpoConfig,
+impl Checkpoint {
+    /// Writes the checkpoint as JSON through a temporary file and a rename, so a crash never leaves half a file.
+    pub fn save_json(&self, path: impl AsRef<Path>) -> Result<(), PpoError> {
+        let path = path.as_ref();
+        let tmp = path.with_extension("json.tmp");
+        std::fs::write(&tmp, serde_json::to_vec(self).map_err(NnError::from)?)?;
+        std::fs::rename(&tmp, path)?;
+        Ok(())
+    }
+
+    pub fn load_json(path: impl AsRef<Path>) -> Result<Self, PpoError> {
+        let c: Checkpoint = serde_json::from_slice(&std::fs::read(path)?).map_err(NnError::from)?;
+        if c.version != CHECKPOINT_VERSION {
+            return Err(PpoError::Config(format!(
+                "checkpoint version {} (this build reads version {CHECKPOINT_VERSION})",
+                c.version
+            )));
+        }
+        c.policy.validate()?;
+        Ok(c)
+    }
+}
+
+/// A PPO run, one update at a time: [`Trainer::update`] collects `n_envs * n_steps` transitions and optimises;
+/// [`Trainer::checkpoint`] captures the complete state and [`Trainer::resume`] continues from it.
+/// [`train`] and [`train_from`] are loops over this.
+pub struct Trainer<E: Env> {
+    cfg: PpoConfig,
     seed: u64,
-    progress: &P,
-    init: Option<&GaussianPolicy>,
-    mut on_update: impl FnMut(&UpdateInfo, &GaussianPolicy),
-) -> Result<TrainOutput, PpoError>
-where
-    E: Env,
-    F: Fn(usize) -> E,
-    P: Progress + ?Sized,
-{
-    let (n_envs, n_steps) = (cfg.n_envs, cfg.n_steps);
-    let buffer = n_envs * n_steps;
-    if n_envs == 0 || n_steps == 0 || cfg.batch_size == 0 || cfg.batch_size > buffer {
+    venv: VecEnv<E>,
+    action_space: ActionSpace,
+    policy: GaussianPolicy,
+    value: Mlp,
+    adam: Adam,
+    act_rng: ChaCha8Rng,
+    shuffle_rng: ChaCha8Rng,
+    ret_rms: RunningMeanStd,
+    running_ret: Vec<f64>,
+    indices: Vec<usize>,
+    updates_done: usize,
+    n_updates: usize,
+    env_steps: u64,
+    curve: Vec<CurvePoint>,
+}
+
+fn check_config(cfg: &PpoConfig) -> Result<(), PpoError> {
+    let buffer = cfg.n_envs * cfg.n_steps;
+    if cfg.n_envs == 0 || cfg.n_steps == 0 || cfg.batch_size == 0 || cfg.batch_size > buffer {
         return Err(PpoError::Config(format!(
             "need 0 < batch_size ({}) <= n_envs * n_steps ({buffer})",
             cfg.batch_size
         )));
     }
-    let mut venv = VecEnv::from_factory(n_envs, env_factory, edirl_birl::seed::derive(seed, TAG_ENVS));
-    let action_space = venv.action_space().clone();
-    if !matches!(action_space, ActionSpace::Box { .. }) {
-        return Err(PpoError::UnsupportedActionSpace(action_space));
-    }
-    let (obs_dim, a_dim) = (venv.obs_dim(), action_space.dim());
+    Ok(())
+}
 
-    // Networks: SB3's orthogonal gains (sqrt 2 hidden, 0.01 policy head, 1 value head).
-    let sizes = |out: usize| [&[obs_dim][..], &cfg.hidden, &[out]].concat();
-    let mean_init = Init { output_gain: 0.01, ..Init::default() };
-    let mut policy = GaussianPolicy {
-        mean: Mlp::with_init(&sizes(a_dim), cfg.activation, edirl_birl::seed::derive(seed, TAG_POLICY), mean_init),
-        log_std: vec![cfg.log_std_init; a_dim],
-        obs_norm: cfg.normalize_obs.then(|| RunningMeanStd::new(obs_dim)),
-        clip_obs: cfg.clip_obs,
-        action_space: action_space.clone(),
-    };
-    if let Some(p) = init {
-        if p.obs_dim() != obs_dim || p.action_dim() != a_dim || p.mean.sizes() != policy.mean.sizes() {
+fn is_permutation(v: &[usize], n: usize) -> bool {
+    let mut seen = vec![false; n];
+    v.len() == n && v.iter().all(|&i| i < n && !std::mem::replace(&mut seen[i], true))
+}
+
+fn n_updates(cfg: &PpoConfig) -> usize {
+    (cfg.total_timesteps as usize).div_ceil(cfg.n_envs * cfg.n_steps).max(1)
+}
+
+impl<E: Env> Trainer<E> {
+    /// A fresh run on `cfg.n_envs` copies from `env_factory(i)`, optionally starting from a saved policy (its mean
+    /// network, log-std and observation statistics; the value network and optimiser start afresh: a warm start).
+    pub fn new(
+        env_factory: impl Fn(usize) -> E,
+        cfg: &PpoConfig,
+        seed: u64,
+        init: Option<&GaussianPolicy>,
+    ) -> Result<Self, PpoError> {
+        check_config(cfg)?;
+        let n_envs = cfg.n_envs;
+        let venv = VecEnv::from_factory(n_envs, env_factory, edirl_birl::seed::derive(seed, TAG_ENVS));
+        let action_space = venv.action_space().clone();
+        if !matches!(action_space, ActionSpace::Box { .. }) {
+            return Err(PpoError::UnsupportedActionSpace(action_space));
+        }
+        let (obs_dim, a_dim) = (venv.obs_dim(), action_space.dim());
+
+        // Networks: SB3's orthogonal gains (sqrt 2 hidden, 0.01 policy head, 1 value head).
+        let sizes = |out: usize| [&[obs_dim][..], &cfg.hidden, &[out]].concat();
+        let mean_init = Init { output_gain: 0.01, ..Init::default() };
+        let mut policy = GaussianPolicy {
+            mean: Mlp::with_init(&sizes(a_dim), cfg.activation, edirl_birl::seed::derive(seed, TAG_POLICY), mean_init),
+            log_std: vec![cfg.log_std_init; a_dim],
+            obs_norm: cfg.normalize_obs.then(|| RunningMeanStd::new(obs_dim)),
+            clip_obs: cfg.clip_obs,
+            action_space: action_space.clone(),
+        };
+        if let Some(p) = init {
+            if p.obs_dim() != obs_dim || p.action_dim() != a_dim || p.mean.sizes() != policy.mean.sizes() {
+                return Err(PpoError::Config(format!(
+                    "the starting policy has {} observations, {} actions and layers {:?}; the task and config need {obs_dim}, {a_dim} and {:?}",
+                    p.obs_dim(),
+                    p.action_dim(),
+                    p.mean.sizes(),
+                    policy.mean.sizes()
+                )));
+            }
+            policy = p.clone();
+            policy.action_space = action_space.clone();
+        }
+        let value =
+            Mlp::with_init(&sizes(1), cfg.activation, edirl_birl::seed::derive(seed, TAG_VALUE), Init::default());
+        let n_params = policy.mean.num_params() + a_dim + value.num_params();
+        let adam = Adam::new(n_params, cfg.learning_rate).with_eps(cfg.adam_eps).with_max_grad_norm(cfg.max_grad_norm);
+        Ok(Trainer {
+            cfg: cfg.clone(),
+            seed,
+            venv,
+            action_space,
+            policy,
+            value,
+            adam,
+            act_rng: edirl_birl::seed::rng(seed, TAG_ACTIONS),
+            shuffle_rng: edirl_birl::seed::rng(seed, TAG_SHUFFLE),
+            ret_rms: RunningMeanStd::new(1),
+            running_ret: vec![0.0; n_envs],
+            indices: (0..n_envs * cfg.n_steps).collect(),
+            updates_done: 0,
+            n_updates: n_updates(cfg),
+            env_steps: 0,
+            curve: Vec::new(),
+        })
+    }
+
+    /// Continues a run from `ckpt` on copies from `env_factory(i)` (which must build the same environments as
+    /// the original run). Returns whether the continuation is exact: false if some copy could not restore its
+    /// simulation state (it then starts a fresh episode; see [`VecEnv::restore`]).
+    pub fn resume(env_factory: impl Fn(usize) -> E, ckpt: Checkpoint) -> Result<(Self, bool), PpoError> {
+        let cfg = ckpt.config;
+        check_config(&cfg)?;
+        let mut venv = VecEnv::from_factory(cfg.n_envs, env_factory, edirl_birl::seed::derive(ckpt.seed, TAG_ENVS));
+        let action_space = venv.action_space().clone();
+        let (obs_dim, a_dim) = (venv.obs_dim(), action_space.dim());
+        let p = &ckpt.policy;
+        let n_params = p.mean.num_params() + a_dim + ckpt.value.num_params();
+        let fits = p.obs_dim() == obs_dim
+            && p.action_dim() == a_dim
+            && p.action_space == action_space
+            && ckpt.value.input_size() == obs_dim
+            && ckpt.value.output_size() == 1
+            && ckpt.adam.len() == n_params
+            && ckpt.running_ret.len() == cfg.n_envs
+            && is_permutation(&ckpt.indices, cfg.n_envs * cfg.n_steps)
+            && ckpt.updates_done <= n_updates(&cfg);
+        if !fits {
             return Err(PpoError::Config(format!(
-                "the starting policy has {} observations, {} actions and layers {:?}; the task and config need {obs_dim}, {a_dim} and {:?}",
-                p.obs_dim(),
-                p.action_dim(),
-                p.mean.sizes(),
-                policy.mean.sizes()
+                "the checkpoint does not fit these environments ({obs_dim} observations, {a_dim} actions, {} copies)",
+                cfg.n_envs
             )));
         }
-        policy = p.clone();
-        policy.action_space = action_space.clone();
+        let exact = venv.restore(&ckpt.envs).map_err(PpoError::Config)?;
+        let trainer = Trainer {
+            n_updates: n_updates(&cfg),
+            cfg,
+            seed: ckpt.seed,
+            venv,
+            action_space,
+            policy: ckpt.policy,
+            value: ckpt.value,
+            adam: ckpt.adam,
+            act_rng: ckpt.act_rng,
+            shuffle_rng: ckpt.shuffle_rng,
+            ret_rms: ckpt.ret_rms,
+            running_ret: ckpt.running_ret,
+            indices: ckpt.indices,
+            updates_done: ckpt.updates_done,
+            env_steps: ckpt.env_steps,
+            curve: ckpt.curve,
+        };
+        Ok((trainer, exact))
     }
-    let mut value =
-        Mlp::with_init(&sizes(1), cfg.activation, edirl_birl::seed::derive(seed, TAG_VALUE), Init::default());
-    let (n_pi, n_v) = (policy.mean.num_params(), value.num_params());
-    let n_params = n_pi + a_dim + n_v;
-    let mut adam = Adam::new(n_params, cfg.learning_rate).with_eps(cfg.adam_eps).with_max_grad_norm(cfg.max_grad_norm);
-    let mut act_rng = edirl_birl::seed::rng(seed, TAG_ACTIONS);
-    let mut shuffle_rng = edirl_birl::seed::rng(seed, TAG_SHUFFLE);
 
-    let mut ret_rms = RunningMeanStd::new(1);
-    let mut running_ret = vec![0.0f64; n_envs];
-
-    // Rollout storage, env-major: index e * n_steps + t.
-    let mut b_obs = vec![0.0f32; buffer * obs_dim];
-    let mut b_act = vec![0.0f32; buffer * a_dim];
-    let mut b_logp = vec![0.0f32; buffer];
-    let mut b_val = vec![0.0f32; buffer];
-    let mut b_rew = vec![0.0f32; buffer];
-    let mut b_next_val = vec![0.0f32; buffer];
-    let mut b_term = vec![false; buffer];
-    let mut b_end = vec![false; buffer];
-    let (mut b_adv, mut b_ret) = (vec![0.0f32; buffer], vec![0.0f32; buffer]);
-
-    // Minibatch scratch.
-    let mb = cfg.batch_size;
-    let (mut tape_pi, mut tape_v) = (Tape::default(), Tape::default());
-    let mut m_obs = vec![0.0f32; mb * obs_dim];
-    let mut m_act = vec![0.0f32; mb * a_dim];
-    let (mut m_logp, mut m_adv, mut m_ret, mut m_val) = (vec![0.0; mb], vec![0.0; mb], vec![0.0; mb], vec![0.0; mb]);
-    let mut grad_mu = vec![0.0f32; mb * a_dim];
-    let mut grad_v = vec![0.0f32; mb];
-    let mut grads = vec![0.0f32; n_params];
-    let mut flat = vec![0.0f32; n_params];
-    let mut indices: Vec<usize> = (0..buffer).collect();
-
-    let n_updates = (cfg.total_timesteps as usize).div_ceil(buffer).max(1);
-    let mut curve = Vec::new();
-    let mut env_steps = 0u64;
-
-    for update in 1..=n_updates {
-        if cfg.anneal_lr {
-            adam.lr = cfg.learning_rate * (1.0 - (update - 1) as f32 / n_updates as f32);
+    /// The complete state after the updates done so far.
+    pub fn checkpoint(&self) -> Checkpoint {
+        Checkpoint {
+            version: CHECKPOINT_VERSION,
+            config: self.cfg.clone(),
+            seed: self.seed,
+            updates_done: self.updates_done,
+            env_steps: self.env_steps,
+            policy: self.policy.clone(),
+            value: self.value.clone(),
+            adam: self.adam.clone(),
+            act_rng: self.act_rng.clone(),
+            shuffle_rng: self.shuffle_rng.clone(),
+            ret_rms: self.ret_rms.clone(),
+            running_ret: self.running_ret.clone(),
+            indices: self.indices.clone(),
+            envs: self.venv.snapshot(),
+            curve: self.curve.clone(),
         }
+    }
+
+    pub fn policy(&self) -> &GaussianPolicy {
+        &self.policy
+    }
+    pub fn value(&self) -> &Mlp {
+        &self.value
+    }
+    pub fn config(&self) -> &PpoConfig {
+        &self.cfg
+    }
+    /// Finished training episodes so far.
+    pub fn curve(&self) -> &[CurvePoint] {
+        &self.curve
+    }
+    pub fn env_steps(&self) -> u64 {
+        self.env_steps
+    }
+    pub fn updates_done(&self) -> usize {
+        self.updates_done
+    }
+    /// Updates of the whole run (`total_timesteps / (n_envs * n_steps)`, rounded up).
+    pub fn n_updates(&self) -> usize {
+        self.n_updates
+    }
+    pub fn is_done(&self) -> bool {
+        self.updates_done >= self.n_updates
+    }
+
+    /// The networks and the learning curve.
+    pub fn into_output(self) -> TrainOutput {
+        TrainOutput { policy: self.policy, value: self.value, curve: self.curve }
+    }
+
+    /// One PPO update: a rollout of `n_steps` per copy, then `n_epochs` of minibatch optimisation.
+    pub fn update<P: Progress + ?Sized>(&mut self, progress: &P) -> UpdateInfo {
+        let cfg = &self.cfg;
+        let (n_envs, n_steps) = (cfg.n_envs, cfg.n_steps);
+        let buffer = n_envs * n_steps;
+        let (obs_dim, a_dim) = (self.venv.obs_dim(), self.action_space.dim());
+        let (policy, value, adam) = (&mut self.policy, &mut self.value, &mut self.adam);
+        let (n_pi, n_v) = (policy.mean.num_params(), value.num_params());
+        let n_params = n_pi + a_dim + n_v;
+        let update = self.updates_done + 1;
+        if cfg.anneal_lr {
+            adam.lr = cfg.learning_rate * (1.0 - (update - 1) as f32 / self.n_updates as f32);
+        }
+
+        // Rollout storage, env-major: index e * n_steps + t.
+        let mut b_obs = vec![0.0f32; buffer * obs_dim];
+        let mut b_act = vec![0.0f32; buffer * a_dim];
+        let mut b_logp = vec![0.0f32; buffer];
+        let mut b_val = vec![0.0f32; buffer];
+        let mut b_rew = vec![0.0f32; buffer];
+        let mut b_next_val = vec![0.0f32; buffer];
+        let mut b_term = vec![false; buffer];
+        let mut b_end = vec![false; buffer];
+        let (mut b_adv, mut b_ret) = (vec![0.0f32; buffer], vec![0.0f32; buffer]);
 
         // ---- Rollout ----
         let rollout_start = std::time::Instant::now();
         let mut finished = Vec::new();
         for t in 0..n_steps {
             if let Some(rms) = &mut policy.obs_norm {
-                rms.update(venv.obs());
+                rms.update(self.venv.obs());
             }
-            let obs = policy.normalize_obs(venv.obs());
+            let obs = policy.normalize_obs(self.venv.obs());
             let mu = policy.mean.predict(&obs, n_envs);
             let v = value.predict(&obs, n_envs);
             let mut actions = mu.clone();
             for (k, a) in actions.iter_mut().enumerate() {
-                *a += policy.log_std[k % a_dim].exp() * act_rng.sample::<f32, _>(StandardNormal);
+                *a += policy.log_std[k % a_dim].exp() * self.act_rng.sample::<f32, _>(StandardNormal);
             }
             let mut clipped = actions.clone();
             for row in clipped.chunks_exact_mut(a_dim) {
-                action_space.clip(row);
+                self.action_space.clip(row);
             }
-            let step = venv.step(&clipped);
-            env_steps += n_envs as u64;
+            let step = self.venv.step(&clipped);
+            self.env_steps += n_envs as u64;
             progress.inc(n_envs as u64);
 
             if cfg.normalize_reward {
-                for (r, &rew) in running_ret.iter_mut().zip(&step.rewards) {
+                for (r, &rew) in self.running_ret.iter_mut().zip(&step.rewards) {
                     *r = *r * cfg.gamma + rew;
                 }
-                ret_rms.update(&running_ret.iter().map(|&r| r as f32).collect::<Vec<_>>());
+                self.ret_rms.update(&self.running_ret.iter().map(|&r| r as f32).collect::<Vec<_>>());
             }
-            let reward_scale = if cfg.normalize_reward { 1.0 / (ret_rms.var[0] + 1e-8).sqrt() } else { 1.0 };
+            let reward_scale = if cfg.normalize_reward { 1.0 / (self.ret_rms.var[0] + 1e-8).sqrt() } else { 1.0 };
 
             for e in 0..n_envs {
                 let i = e * n_steps + t;
@@ -595,16 +768,20 @@ where
                     b_next_val[i] = value.predict(&policy.normalize_obs(last), 1)[0];
                 }
                 if b_end[i] {
-                    running_ret[e] = 0.0;
+                    self.running_ret[e] = 0.0;
                 }
                 if let Some(ep) = step.episodes[e] {
-                    curve.push(CurvePoint { env_steps, episode_return: ep.ret, episode_length: ep.len });
+                    self.curve.push(CurvePoint {
+                        env_steps: self.env_steps,
+                        episode_return: ep.ret,
+                        episode_length: ep.len,
+                    });
                     finished.push(ep.ret);
                 }
             }
         }
         // Values of the states reached by non-final steps: the next stored value, or V(current obs) at the end.
-        let last_v = value.predict(&policy.normalize_obs(venv.obs()), n_envs);
+        let last_v = value.predict(&policy.normalize_obs(self.venv.obs()), n_envs);
         for (e, &last) in last_v.iter().enumerate() {
             for t in 0..n_steps {
                 let i = e * n_steps + t;
@@ -629,12 +806,22 @@ where
         // ---- Optimisation ----
         let optimise_start = std::time::Instant::now();
         let rollout_seconds = (optimise_start - rollout_start).as_secs_f64();
+        let mb = cfg.batch_size;
+        let (mut tape_pi, mut tape_v) = (Tape::default(), Tape::default());
+        let mut m_obs = vec![0.0f32; mb * obs_dim];
+        let mut m_act = vec![0.0f32; mb * a_dim];
+        let (mut m_logp, mut m_adv, mut m_ret, mut m_val) =
+            (vec![0.0; mb], vec![0.0; mb], vec![0.0; mb], vec![0.0; mb]);
+        let mut grad_mu = vec![0.0f32; mb * a_dim];
+        let mut grad_v = vec![0.0f32; mb];
+        let mut grads = vec![0.0f32; n_params];
+        let mut flat = vec![0.0f32; n_params];
         let (mut sum_pg, mut sum_vl, mut sum_kl, mut sum_cf, mut n_mb) = (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0usize);
         let mut entropy = 0.0;
         let mut epochs_done = 0;
         'epochs: for _epoch in 0..cfg.n_epochs {
-            indices.shuffle(&mut shuffle_rng);
-            for chunk in indices.chunks(mb) {
+            self.indices.shuffle(&mut self.shuffle_rng);
+            for chunk in self.indices.chunks(mb) {
                 let b = chunk.len();
                 for (k, &i) in chunk.iter().enumerate() {
                     m_obs[k * obs_dim..(k + 1) * obs_dim].copy_from_slice(&b_obs[i * obs_dim..(i + 1) * obs_dim]);
@@ -692,12 +879,13 @@ where
             }
             epochs_done += 1;
         }
+        self.updates_done = update;
 
         let nm = n_mb.max(1) as f64;
-        let info = UpdateInfo {
+        UpdateInfo {
             update,
-            n_updates,
-            env_steps,
+            n_updates: self.n_updates,
+            env_steps: self.env_steps,
             learning_rate: adam.lr,
             pg_loss: (sum_pg / nm) as f32,
             value_loss: (sum_vl / nm) as f32,
@@ -710,10 +898,48 @@ where
             rollout_seconds,
             optimise_seconds: optimise_start.elapsed().as_secs_f64(),
             mean_episode_return: (!finished.is_empty()).then(|| finished.iter().sum::<f64>() / finished.len() as f64),
-        };
-        on_update(&info, &policy);
+        }
     }
-    Ok(TrainOutput { policy, value, curve })
+}
+
+/// Trains a PPO agent on `cfg.n_envs` copies from `env_factory(i)`. Deterministic given `seed` (independent of
+/// the rayon thread count). `progress` receives environment steps; `on_update` is called after every update.
+pub fn train<E, F, P>(
+    env_factory: F,
+    cfg: &PpoConfig,
+    seed: u64,
+    progress: &P,
+    mut on_update: impl FnMut(&UpdateInfo),
+) -> Result<TrainOutput, PpoError>
+where
+    E: Env,
+    F: Fn(usize) -> E,
+    P: Progress + ?Sized,
+{
+    train_from(env_factory, cfg, seed, progress, None, |u, _| on_update(u))
+}
+
+/// [`train`], optionally starting from a saved policy (a warm start: see [`Trainer::new`]; for an exact
+/// continuation use [`Trainer`] directly), with the current policy passed to `on_update` after every update.
+pub fn train_from<E, F, P>(
+    env_factory: F,
+    cfg: &PpoConfig,
+    seed: u64,
+    progress: &P,
+    init: Option<&GaussianPolicy>,
+    mut on_update: impl FnMut(&UpdateInfo, &GaussianPolicy),
+) -> Result<TrainOutput, PpoError>
+where
+    E: Env,
+    F: Fn(usize) -> E,
+    P: Progress + ?Sized,
+{
+    let mut trainer = Trainer::new(env_factory, cfg, seed, init)?;
+    while !trainer.is_done() {
+        let info = trainer.update(progress);
+        on_update(&info, trainer.policy());
+    }
+    Ok(trainer.into_output())
 }
 
 /// `1 - Var(returns - values) / Var(returns)` (NaN if the returns are constant).
@@ -976,6 +1202,105 @@ mod tests {
         let (a, b) = (run(1), run(2));
         assert_eq!(a.policy, b.policy);
         assert_eq!(a.curve, b.curve);
+    }
+
+    /// Stop after two updates, round-trip the checkpoint through JSON, resume: bitwise the uninterrupted run.
+    #[test]
+    fn resume_from_a_checkpoint_is_exact() {
+        let cfg = PpoConfig {
+            total_timesteps: 4 * 3 * 64,
+            n_envs: 3,
+            n_steps: 64,
+            batch_size: 48,
+            n_epochs: 3,
+            anneal_lr: true,
+            normalize_reward: true,
+            ..PpoConfig::default()
+        };
+        // Horizon 50 < 64, so episodes end inside updates and some are mid-way at the checkpoint.
+        let make = |_| PointReach::default();
+        let whole = train(make, &cfg, 9, &(), |_| {}).unwrap();
+
+        let mut first = Trainer::new(make, &cfg, 9, None).unwrap();
+        first.update(&());
+        first.update(&());
+        let json = serde_json::to_string(&first.checkpoint()).unwrap();
+        drop(first);
+        let ckpt: Checkpoint = serde_json::from_str(&json).unwrap();
+        assert_eq!(ckpt.updates_done, 2);
+        assert!(ckpt.envs.slots.iter().any(|s| s.len > 0), "no episode in progress at the checkpoint");
+        let (mut second, exact) = Trainer::resume(make, ckpt).unwrap();
+        assert!(exact);
+        while !second.is_done() {
+            second.update(&());
+        }
+        assert_eq!(second.updates_done(), 4);
+        let resumed = second.into_output();
+        assert_eq!(resumed.policy, whole.policy);
+        assert_eq!(resumed.value, whole.value);
+        assert_eq!(resumed.curve, whole.curve);
+    }
+
+    /// Environments without snapshots resume with fresh episodes (not exact, but it runs and says so).
+    #[test]
+    fn resume_without_env_snapshots_restarts_episodes() {
+        struct NoSnap(PointReach);
+        impl Env for NoSnap {
+            type Design = PointReachDesign;
+            fn obs_dim(&self) -> usize {
+                self.0.obs_dim()
+            }
+            fn action_space(&self) -> ActionSpace {
+                self.0.action_space()
+            }
+            fn reset(&mut self, seed: u64) -> Vec<f32> {
+                self.0.reset(seed)
+            }
+            fn step(&mut self, a: &[f32]) -> crate::env::Step {
+                self.0.step(a)
+            }
+            fn design(&self) -> PointReachDesign {
+                self.0.design()
+            }
+            fn set_design(&mut self, d: PointReachDesign) {
+                self.0.set_design(d)
+            }
+        }
+        let cfg = PpoConfig { total_timesteps: 3 * 128, n_envs: 2, n_steps: 64, ..PpoConfig::default() };
+        let make = |_| NoSnap(PointReach::default());
+        let mut t = Trainer::new(make, &cfg, 2, None).unwrap();
+        t.update(&());
+        let ckpt = t.checkpoint();
+        assert!(ckpt.envs.slots.iter().all(|s| s.env.is_none()));
+        let (mut r, exact) = Trainer::resume(make, ckpt.clone()).unwrap();
+        assert!(!exact);
+        while !r.is_done() {
+            r.update(&());
+        }
+        assert_eq!(r.env_steps(), 3 * 128);
+        // A checkpoint for other environments is refused with an error, not a panic.
+        let mut wrong = ckpt;
+        wrong.running_ret.push(0.0);
+        assert!(matches!(Trainer::resume(make, wrong), Err(PpoError::Config(_))));
+    }
+
+    #[test]
+    fn checkpoint_file_round_trip_and_version_check() {
+        let cfg = PpoConfig { total_timesteps: 128, n_envs: 2, n_steps: 64, ..PpoConfig::default() };
+        let mut t = Trainer::new(|_| PointReach::default(), &cfg, 1, None).unwrap();
+        t.update(&());
+        let dir = std::env::temp_dir().join(format!("edirl-learn-ckpt-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("checkpoint.json");
+        let c = t.checkpoint();
+        c.save_json(&path).unwrap();
+        assert_eq!(Checkpoint::load_json(&path).unwrap(), c);
+        let mut old = c;
+        old.version = 0;
+        old.save_json(&path).unwrap();
+        let err = Checkpoint::load_json(&path).unwrap_err().to_string();
+        assert!(err.contains("version 0"), "{err}");
+        std::fs::remove_dir_all(&dir).ok();
     }
 
     #[test]
