@@ -28,6 +28,10 @@
 //! edirl expert rollouts --policy DIR/policy.json --task swimmer --design base -n 10 --out demos.jsonl
 //! ```
 //!
+//! Tasks: the MuJoCo tasks of [`Task`] (1000-step episodes, [`EnvOptions::default`]) and `maze`, the continuous
+//! point-mass maze ([`crate::pointmaze`], 250-step episodes; the reference's training time-limit noise of ±10 steps
+//! is not applied). Per-task PPO defaults: [`ExpertTask::ppo_defaults`].
+//!
 //! # Demonstration format (`expert rollouts --out FILE.jsonl`)
 //!
 //! JSON Lines, one episode per line, exactly `-n` episodes (no filtering by return):
@@ -51,7 +55,8 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use crate::learn::LearnEnv;
+use crate::learn::{LearnEnv, MazeLearnEnv};
+use crate::pointmaze::{parse_maze_designs, MazeDesign};
 use crate::{Design, EnvOptions, Task};
 use clap::Subcommand;
 use edirl_learn::{ActionSpace, CurvePoint, Env, GaussianPolicy, PpoConfig};
@@ -67,21 +72,24 @@ pub enum ExpertCommand {
     /// seed, steps done, complete). After every PPO update policy.json (the checkpoint) and then train.json are
     /// rewritten atomically (temp file + rename).
     Train {
-        /// hopper | halfcheetah | swimmer | ant
+        /// hopper | halfcheetah | swimmer | ant | maze (the continuous point-mass maze)
         #[arg(long)]
         task: String,
         /// SET:ID, where SET is a published design file (reference-env-sets/<task>/{demo,test}.json) and ID a key
-        /// in it; or `base` for the unmodified model.
+        /// in it; or `base` for the unmodified model (for the maze: no walls, the same as maze/demo.json:0).
         #[arg(long)]
         design: String,
+        /// The run folder (created if missing).
         #[arg(long)]
         out: PathBuf,
         /// Environment steps (overrides `total_timesteps` of the config).
         #[arg(long)]
         steps: Option<u64>,
-        /// JSON object of PpoConfig fields overriding the per-task defaults (SB3 defaults; Swimmer gamma 0.9999).
+        /// JSON object of PpoConfig fields overriding the per-task defaults (`ExpertTask::ppo_defaults`: SB3's for
+        /// the MuJoCo tasks, Swimmer gamma 0.9999; the reference's expert settings for the maze).
         #[arg(long)]
         config: Option<PathBuf>,
+        /// Seed of PPO (networks, environment resets, action noise).
         #[arg(long, default_value_t = 0)]
         seed: u64,
         /// Continue in DIR: a finished run with the same task, design, config and seed is left alone; an
@@ -93,37 +101,106 @@ pub enum ExpertCommand {
     /// Rolls out a saved policy for exactly N episodes and writes them as JSON Lines (format in the docs of
     /// `edirl_mujoco::cli` and in mujoco/README.md), optionally also as an `imitation`-style .npz.
     Rollouts {
+        /// A policy.json written by `train`.
         #[arg(long)]
         policy: PathBuf,
+        /// As for `train`.
         #[arg(long)]
         task: String,
         /// SET:ID or `base`, as for `train`.
         #[arg(long)]
         design: String,
+        /// Number of episodes (exactly this many, none filtered out).
         #[arg(short = 'n', long = "episodes")]
         n: usize,
+        /// The JSON Lines file to write.
         #[arg(long)]
         out: PathBuf,
+        /// Also write the episodes in the `imitation` library's .npz layout.
         #[arg(long)]
         npz: Option<PathBuf>,
         /// Sample actions from the Gaussian instead of taking its mean.
         #[arg(long)]
         stochastic: bool,
+        /// Episode i is reset with seed + i; --stochastic samples from a generator seeded with it.
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
 }
 
-fn parse_task(s: &str) -> Result<Task, String> {
-    Task::from_name(s).ok_or_else(|| format!("--task: unknown task {s:?} (expected hopper, halfcheetah, swimmer, ant)"))
+/// What `--task` names: one of the MuJoCo [`Task`]s or the continuous point-mass maze.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ExpertTask {
+    Mujoco(Task),
+    /// [`crate::pointmaze::PointMaze`] through [`MazeLearnEnv`].
+    Maze,
 }
 
-/// `base` or `FILE:ID` (split at the last ':').
+impl ExpertTask {
+    /// The accepted `--task` values, for messages.
+    pub const NAMES: &'static str = "hopper, halfcheetah, swimmer, ant, walker, maze";
+
+    /// Parses a `--task` value: a [`Task::from_name`] name or `maze`.
+    pub fn parse(s: &str) -> Result<ExpertTask, String> {
+        if s == "maze" {
+            return Ok(ExpertTask::Maze);
+        }
+        Task::from_name(s)
+            .map(ExpertTask::Mujoco)
+            .ok_or_else(|| format!("--task: unknown task {s:?} (expected {})", Self::NAMES))
+    }
+
+    /// The name written to `train.json` and to every demonstration line (`reference-env-sets/<name>/`).
+    pub fn name(self) -> &'static str {
+        match self {
+            ExpertTask::Mujoco(t) => t.name(),
+            ExpertTask::Maze => "maze",
+        }
+    }
+
+    /// Per-task PPO defaults (`--config` overrides fields, `--steps` the budget).
+    ///
+    /// MuJoCo tasks: SB3's (`PpoConfig::default()`), except Swimmer's gamma 0.9999 (the benchmark's finding);
+    /// Walker2d has plain SB3 defaults like Hopper, HalfCheetah and Ant.
+    ///
+    /// Maze: the reference's expert settings (reference notes section 4, "expert = ED's inner policy
+    /// optimisation", and the expert budget of 3M steps), for the fields `PpoConfig` has: `gamma` 0.995,
+    /// `gae_lambda` 1, `learning_rate` 2e-4, `clip_range` 0.1, a batch of 80,000 steps of complete 250-step
+    /// episodes (`n_envs` 2 x `n_steps` 40,000), minibatches (`batch_size`) of 16,384, `n_epochs` 20, `vf_coef` 1
+    /// (RLlib's default), `ent_coef` 0 (RLlib's default), no observation normalisation (the maze expert has no
+    /// `MeanStdFilter`), advantages standardised, `total_timesteps` 3,000,000. Not reproduced: RLlib's adaptive KL
+    /// penalty (coefficient .2, target .01; `target_kl` stays off), its value-loss clip at 10 (not SB3's
+    /// `clip_range_vf`), and its state-dependent log-std (ours is a free parameter). Gradient-norm clipping stays at
+    /// SB3's 0.5 (the notes do not say).
+    pub fn ppo_defaults(self) -> PpoConfig {
+        match self {
+            ExpertTask::Mujoco(Task::Swimmer) => PpoConfig { gamma: 0.9999, ..PpoConfig::default() },
+            ExpertTask::Mujoco(Task::Hopper | Task::HalfCheetah | Task::Ant) => PpoConfig::default(),
+            ExpertTask::Maze => PpoConfig {
+                total_timesteps: 3_000_000,
+                n_envs: 2,
+                n_steps: 40_000,
+                batch_size: 16_384,
+                n_epochs: 20,
+                gamma: 0.995,
+                gae_lambda: 1.0,
+                clip_range: 0.1,
+                learning_rate: 2e-4,
+                vf_coef: 1.0,
+                ent_coef: 0.0,
+                normalize_obs: false,
+                ..PpoConfig::default()
+            },
+        }
+    }
+}
+
+/// A MuJoCo design: `base` or `FILE:ID` (split at the last ':').
 fn parse_design(task: Task, spec: &str) -> Result<Design, String> {
     if spec == "base" {
         return Ok(Design::base());
     }
-    let (file, id) = spec.rsplit_once(':').ok_or_else(|| format!("--design: expected SET:ID or base, got {spec:?}"))?;
+    let (file, id) = split_spec(spec)?;
     let designs = task.parse_designs(Path::new(file)).map_err(|e| format!("--design: {e}"))?;
     designs
         .into_iter()
@@ -132,16 +209,26 @@ fn parse_design(task: Task, spec: &str) -> Result<Design, String> {
         .ok_or_else(|| format!("--design: {file}: no design {id:?}"))
 }
 
-/// Per-task PPO defaults: SB3's, except Swimmer's gamma 0.9999 (the benchmark's finding).
-fn task_defaults(task: Task) -> PpoConfig {
-    match task {
-        Task::Swimmer => PpoConfig { gamma: 0.9999, ..PpoConfig::default() },
-        _ => PpoConfig::default(),
+/// A maze design: `base` (no walls, enabled, id 0: the same maze as `maze/demo.json:0`) or `FILE:ID`.
+fn parse_maze_design(spec: &str) -> Result<MazeDesign, String> {
+    if spec == "base" {
+        return Ok(MazeDesign::base(0));
     }
+    let (file, id) = split_spec(spec)?;
+    let designs = parse_maze_designs(Path::new(file)).map_err(|e| format!("--design: {e}"))?;
+    designs
+        .into_iter()
+        .find(|(key, _)| key == id)
+        .map(|(_, d)| d)
+        .ok_or_else(|| format!("--design: {file}: no design {id:?}"))
 }
 
-fn load_config(task: Task, path: Option<&Path>, steps: Option<u64>) -> Result<PpoConfig, String> {
-    let mut cfg = task_defaults(task);
+fn split_spec(spec: &str) -> Result<(&str, &str), String> {
+    spec.rsplit_once(':').ok_or_else(|| format!("--design: expected SET:ID or base, got {spec:?}"))
+}
+
+fn load_config(task: ExpertTask, path: Option<&Path>, steps: Option<u64>) -> Result<PpoConfig, String> {
+    let mut cfg = task.ppo_defaults();
     if let Some(path) = path {
         let text = std::fs::read_to_string(path).map_err(|e| format!("--config: {}: {e}", path.display()))?;
         let over: Value = serde_json::from_str(&text).map_err(|e| format!("--config: {}: {e}", path.display()))?;
@@ -171,7 +258,7 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), String> {
     std::fs::rename(&tmp, path).map_err(|e| format!("{}: {e}", path.display()))
 }
 
-fn train_record(task: Task, design: &str, cfg: &PpoConfig, seed: u64, steps_done: u64, complete: bool) -> Value {
+fn train_record(task: ExpertTask, design: &str, cfg: &PpoConfig, seed: u64, steps_done: u64, complete: bool) -> Value {
     json!({"task": task.name(), "design": design, "config": cfg, "seed": seed, "steps_done": steps_done,
            "complete": complete})
 }
@@ -186,6 +273,16 @@ fn plot_curve(path: &Path, title: &str, curve: &[CurvePoint]) -> Result<(), Stri
     edirl_plot::line_plot_png(path, title, "environment steps", "episode return", &[series]).map_err(|e| e.to_string())
 }
 
+/// The arguments of `expert train` once parsed.
+struct TrainJob<'a> {
+    task: ExpertTask,
+    design_spec: &'a str,
+    out: &'a Path,
+    cfg: PpoConfig,
+    seed: u64,
+    resume: bool,
+}
+
 #[allow(clippy::too_many_arguments)]
 fn train(
     task: &str,
@@ -196,12 +293,31 @@ fn train(
     seed: u64,
     resume: bool,
 ) -> Result<(), String> {
-    let task = parse_task(task)?;
-    let design = parse_design(task, design_spec)?;
-    let cfg = load_config(task, config, steps)?;
+    let task = ExpertTask::parse(task)?;
+    // Parse the design and build one environment first, so bad input fails here and not in a factory panic.
+    match task {
+        ExpertTask::Mujoco(t) => {
+            let design = parse_design(t, design_spec)?;
+            LearnEnv::new(t, &design, EnvOptions::default()).map_err(|e| format!("--design: {e}"))?;
+            let cfg = load_config(task, config, steps)?;
+            let job = TrainJob { task, design_spec, out, cfg, seed, resume };
+            train_on(&job, LearnEnv::factory(t, design, EnvOptions::default()))
+        }
+        ExpertTask::Maze => {
+            let design = parse_maze_design(design_spec)?;
+            MazeLearnEnv::new(&design).map_err(|e| format!("--design: {e}"))?;
+            let cfg = load_config(task, config, steps)?;
+            let job = TrainJob { task, design_spec, out, cfg, seed, resume };
+            train_on(&job, MazeLearnEnv::factory(design))
+        }
+    }
+}
+
+fn train_on<E: Env>(job: &TrainJob, make: impl Fn(usize) -> E) -> Result<(), String> {
+    let TrainJob { task, design_spec, out, ref cfg, seed, resume } = *job;
     std::fs::create_dir_all(out).map_err(|e| format!("--out: {}: {e}", out.display()))?;
     let (policy_path, record_path) = (out.join("policy.json"), out.join("train.json"));
-    let finished = train_record(task, design_spec, &cfg, seed, cfg.total_timesteps, true);
+    let finished = train_record(task, design_spec, cfg, seed, cfg.total_timesteps, true);
     // `--resume`: a finished identical run is left alone; an interrupted one (its latest policy is checkpointed
     // after every update) is warm-started from that policy for the remaining steps.
     let mut init: Option<GaussianPolicy> = None;
@@ -230,10 +346,9 @@ fn train(
         );
         eprintln!("{}: resuming after {already} steps from the checkpointed policy", out.display());
     }
-    let mut cfg = cfg;
-    let full_cfg = cfg.clone();
-    cfg.total_timesteps = cfg.total_timesteps.saturating_sub(already).max(1);
-    let pb = ProgressBar::new(cfg.total_timesteps);
+    let mut run_cfg = cfg.clone();
+    run_cfg.total_timesteps = cfg.total_timesteps.saturating_sub(already).max(1);
+    let pb = ProgressBar::new(run_cfg.total_timesteps);
     pb.set_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} steps {per_sec} eta {eta} {msg}")
             .map_err(|e| e.to_string())?,
@@ -241,8 +356,7 @@ fn train(
     let inc = |n: u64| pb.inc(n);
     let mut write_err = None;
     let mut steps_done = 0;
-    let make = LearnEnv::factory(task, design, EnvOptions::default());
-    let result = edirl_learn::train_from(make, &cfg, seed, &inc, init.as_ref(), |u, policy| {
+    let result = edirl_learn::train_from(make, &run_cfg, seed, &inc, init.as_ref(), |u, policy| {
         if let Some(r) = u.mean_episode_return {
             pb.set_message(format!("mean return {r:.1}"));
         }
@@ -252,7 +366,7 @@ fn train(
             .map_err(|e| e.to_string())
             .and_then(|b| write_atomic(&policy_path, &b))
             .and_then(|_| {
-                let rec = train_record(task, design_spec, &full_cfg, seed, steps_done, false);
+                let rec = train_record(task, design_spec, cfg, seed, steps_done, false);
                 write_atomic(&record_path, &serde_json::to_vec_pretty(&rec).expect("records serialise"))
             });
         if let Err(e) = res {
@@ -269,7 +383,7 @@ fn train(
     let csv = out.join("curve.csv");
     edirl_learn::write_curve_csv(&csv, &result.curve).map_err(|e| format!("{}: {e}", csv.display()))?;
     plot_curve(&out.join("curve.png"), &format!("{} PPO, {design_spec}", task.name()), &result.curve)?;
-    let rec = train_record(task, design_spec, &full_cfg, seed, steps_done, true);
+    let rec = train_record(task, design_spec, cfg, seed, steps_done, true);
     write_atomic(&record_path, &serde_json::to_vec_pretty(&rec).unwrap())?;
     let tail = &result.curve[result.curve.len().saturating_sub(10)..];
     let mean = tail.iter().map(|p| p.episode_return).sum::<f64>() / tail.len().max(1) as f64;
@@ -284,9 +398,22 @@ struct Episode {
     terminated: bool,
 }
 
+/// The arguments of `expert rollouts` once parsed (all but the environment).
+struct RolloutJob<'a> {
+    task: ExpertTask,
+    design_spec: &'a str,
+    policy_path: &'a Path,
+    policy: GaussianPolicy,
+    n: usize,
+    out: &'a Path,
+    npz: Option<&'a Path>,
+    stochastic: bool,
+    seed: u64,
+}
+
 #[allow(clippy::too_many_arguments)]
 fn rollouts(
-    policy: &Path,
+    policy_path: &Path,
     task: &str,
     design_spec: &str,
     n: usize,
@@ -295,25 +422,47 @@ fn rollouts(
     stochastic: bool,
     seed: u64,
 ) -> Result<(), String> {
-    let task = parse_task(task)?;
-    let design = parse_design(task, design_spec)?;
-    if !policy.is_file() {
-        return Err(format!("--policy: {}: no such file", policy.display()));
+    let task = ExpertTask::parse(task)?;
+    enum AnyEnv {
+        Mujoco(LearnEnv),
+        Maze(MazeLearnEnv),
     }
-    let pi = GaussianPolicy::load_json(policy).map_err(|e| format!("--policy: {}: {e}", policy.display()))?;
-    let mut env = LearnEnv::new(task, &design, EnvOptions::default())?;
-    if pi.obs_dim() != env.obs_dim() || pi.action_dim() != env.action_space().dim() {
+    let env = match task {
+        ExpertTask::Mujoco(t) => {
+            let design = parse_design(t, design_spec)?;
+            AnyEnv::Mujoco(LearnEnv::new(t, &design, EnvOptions::default()).map_err(|e| format!("--design: {e}"))?)
+        }
+        ExpertTask::Maze => {
+            let design = parse_maze_design(design_spec)?;
+            AnyEnv::Maze(MazeLearnEnv::new(&design).map_err(|e| format!("--design: {e}"))?)
+        }
+    };
+    if !policy_path.is_file() {
+        return Err(format!("--policy: {}: no such file", policy_path.display()));
+    }
+    let policy =
+        GaussianPolicy::load_json(policy_path).map_err(|e| format!("--policy: {}: {e}", policy_path.display()))?;
+    let job = RolloutJob { task, design_spec, policy_path, policy, n, out, npz, stochastic, seed };
+    match env {
+        AnyEnv::Mujoco(mut env) => rollouts_on(&job, &mut env),
+        AnyEnv::Maze(mut env) => rollouts_on(&job, &mut env),
+    }
+}
+
+fn rollouts_on<E: Env>(job: &RolloutJob, env: &mut E) -> Result<(), String> {
+    let RolloutJob { task, design_spec, policy_path, ref policy, n, out, npz, stochastic, seed } = *job;
+    let space: ActionSpace = env.action_space();
+    if policy.obs_dim() != env.obs_dim() || policy.action_dim() != space.dim() {
         return Err(format!(
             "--policy: {}: obs/action dims {}/{} do not match {} ({}/{})",
-            policy.display(),
-            pi.obs_dim(),
-            pi.action_dim(),
+            policy_path.display(),
+            policy.obs_dim(),
+            policy.action_dim(),
             task.name(),
             env.obs_dim(),
-            env.action_space().dim()
+            space.dim()
         ));
     }
-    let space: ActionSpace = env.action_space();
     let mut rng = seeded_rng(seed);
     let mut w =
         std::io::BufWriter::new(std::fs::File::create(out).map_err(|e| format!("--out: {}: {e}", out.display()))?);
@@ -327,7 +476,7 @@ fn rollouts(
         };
         loop {
             let o = ep.obs.last().unwrap();
-            let mut a = if stochastic { pi.act(o, Some(&mut rng)) } else { pi.act::<ChaCha8Rng>(o, None) };
+            let mut a = if stochastic { policy.act(o, Some(&mut rng)) } else { policy.act::<ChaCha8Rng>(o, None) };
             space.clip(&mut a);
             let s = env.step(&a);
             ep.acts.push(a);

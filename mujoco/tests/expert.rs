@@ -1,4 +1,5 @@
-//! The `edirl-mujoco expert` binary: train (tiny budget), resume, rollouts (JSONL + npz), bad inputs.
+//! The `edirl-mujoco expert` binary: train (tiny budget), resume, rollouts (JSONL + npz), bad inputs; the MuJoCo
+//! tasks and the point-mass maze.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -149,7 +150,7 @@ fn train_resume_rollouts_and_bad_inputs() {
 
     // Bad inputs.
     let bad_out = dir.join("bad").display().to_string();
-    fails_naming(&["expert", "train", "--task", "walker", "--design", "base", "--out", &bad_out], "--task");
+    fails_naming(&["expert", "train", "--task", "humanoid", "--design", "base", "--out", &bad_out], "--task");
     let unknown = format!("{}:nope", reference_env_sets_dir().join("swimmer/demo.json").display());
     fails_naming(&["expert", "train", "--task", "swimmer", "--design", &unknown, "--out", &bad_out], "\"nope\"");
     let missing = dir.join("missing/policy.json").display().to_string();
@@ -162,4 +163,124 @@ fn train_resume_rollouts_and_bad_inputs() {
     );
     assert!(!Path::new(&bad_out).join("policy.json").exists());
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Reads a JSON Lines file of episodes.
+fn read_jsonl(path: &Path) -> Vec<Value> {
+    std::fs::read_to_string(path).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect()
+}
+
+#[test]
+fn maze_expert_trains_and_rolls_out() {
+    let dir = tmp("maze");
+    let out = dir.join("expert");
+    let design = format!("{}:3", reference_env_sets_dir().join("maze/demo.json").display());
+    // A tiny budget: 2 updates of 2 x 1,000 steps (the maze defaults collect 80,000 steps per update).
+    let cfg = dir.join("ppo.json");
+    std::fs::write(&cfg, r#"{"n_steps": 1000, "batch_size": 500, "n_epochs": 2}"#).unwrap();
+    let (out_s, cfg_s) = (out.display().to_string(), cfg.display().to_string());
+    let train = ["expert", "train", "--task", "maze", "--design", &design, "--out", &out_s, "--steps", "4000"];
+    ok(&[&train[..], &["--config", &cfg_s]].concat());
+    for f in ["policy.json", "curve.csv", "curve.png", "train.json"] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    let rec: Value = serde_json::from_slice(&std::fs::read(out.join("train.json")).unwrap()).unwrap();
+    assert_eq!((rec["task"].as_str(), rec["design"].as_str()), (Some("maze"), Some(design.as_str())));
+    assert_eq!(rec["complete"], true);
+    assert_eq!(rec["steps_done"], 4000);
+    // The maze's own defaults, with the overrides.
+    let c = &rec["config"];
+    assert_eq!(
+        (c["gamma"].as_f64(), c["gae_lambda"].as_f64(), c["clip_range"].as_f64()),
+        (Some(0.995), Some(1.0), Some(0.1f32 as f64))
+    );
+    assert_eq!((c["n_envs"].as_u64(), c["n_steps"].as_u64(), c["n_epochs"].as_u64()), (Some(2), Some(1000), Some(2)));
+    assert_eq!(c["normalize_obs"], false);
+    let csv = std::fs::read_to_string(out.join("curve.csv")).unwrap();
+    // 4,000 steps of 250-step episodes: 16 complete episodes.
+    assert_eq!(csv.lines().skip(1).filter(|l| l.ends_with(",250")).count(), 16, "{csv}");
+
+    // Rollouts: exactly 4 episodes of 250 steps, 5-d observations, 2-d actions, tagged with the design.
+    let (jsonl, npz) = (dir.join("demos.jsonl"), dir.join("demos.npz"));
+    let policy = out.join("policy.json").display().to_string();
+    let (jsonl_s, npz_s) = (jsonl.display().to_string(), npz.display().to_string());
+    let roll = ["expert", "rollouts", "--policy", &policy, "--task", "maze", "--design", &design, "-n", "4"];
+    ok(&[&roll[..], &["--out", &jsonl_s, "--npz", &npz_s, "--stochastic", "--seed", "5"]].concat());
+    let eps = read_jsonl(&jsonl);
+    assert_eq!(eps.len(), 4);
+    for e in &eps {
+        let (obs, acts, rews) = (e["obs"].as_array().unwrap(), e["acts"].as_array().unwrap(), e["rewards"].as_array());
+        assert_eq!((obs.len(), acts.len(), rews.unwrap().len()), (251, 250, 250));
+        assert!(obs.iter().all(|o| o.as_array().unwrap().len() == 5));
+        assert!(acts.iter().flat_map(|a| a.as_array().unwrap()).all(|x| x.as_f64().unwrap().abs() <= 1.0));
+        assert_eq!((e["task"].as_str(), e["design"].as_str()), (Some("maze"), Some(design.as_str())));
+        assert_eq!(e["terminated"], false, "the maze never terminates");
+        // The reset observation is the start (0.3, 0) with no target found.
+        assert_eq!(obs[0], serde_json::json!([0.3f32 as f64, 0.0, 0.0, 0.0, 0.0]), "observations are f32");
+        let sum: f64 = rews.unwrap().iter().map(|r| r.as_f64().unwrap()).sum();
+        assert!((sum - e["return"].as_f64().unwrap()).abs() < 1e-9 && sum <= 3.0);
+    }
+    let entries = unzip_stored(&std::fs::read(&npz).unwrap());
+    let shapes: Vec<(String, Vec<usize>)> = entries.iter().map(|(_, d)| (npy_header(d).0, npy_header(d).1)).collect();
+    let want =
+        [("<f4", vec![4 * 251, 5]), ("<f4", vec![1000, 2]), ("<f8", vec![1000]), ("|b1", vec![4]), ("<i8", vec![3])];
+    for ((d, s), (wd, ws)) in shapes.iter().zip(&want) {
+        assert_eq!((d.as_str(), s), (*wd, ws));
+    }
+    let idx = &entries[4].1[entries[4].1.len() - 24..];
+    let idx: Vec<i64> = idx.chunks(8).map(|c| i64::from_le_bytes(c.try_into().unwrap())).collect();
+    assert_eq!(idx, [250, 500, 750]);
+
+    // `base` is the wall-free maze; the policy fits it too (same spaces).
+    let base_jsonl = dir.join("base.jsonl").display().to_string();
+    ok(&[
+        "expert",
+        "rollouts",
+        "--policy",
+        &policy,
+        "--task",
+        "maze",
+        "--design",
+        "base",
+        "-n",
+        "1",
+        "--out",
+        &base_jsonl,
+    ]);
+    let base = read_jsonl(Path::new(&base_jsonl));
+    assert_eq!((base.len(), base[0]["design"].as_str()), (1, Some("base")));
+
+    // Bad maze inputs name the field: an unknown id, a MuJoCo design file, a policy of another task.
+    let unknown = format!("{}:99", reference_env_sets_dir().join("maze/demo.json").display());
+    let bad_out = dir.join("bad").display().to_string();
+    fails_naming(&["expert", "train", "--task", "maze", "--design", &unknown, "--out", &bad_out], "\"99\"");
+    let hopper_set = format!("{}:3", reference_env_sets_dir().join("hopper/demo.json").display());
+    fails_naming(
+        &["expert", "train", "--task", "maze", "--design", &hopper_set, "--out", &bad_out],
+        "\"0\".gravity: unknown field",
+    );
+    let swimmer = tmp("maze-swimmer");
+    let sw_out = swimmer.join("expert").display().to_string();
+    ok(&["expert", "train", "--task", "swimmer", "--design", "base", "--out", &sw_out, "--steps", "2048"]);
+    let sw_policy = swimmer.join("expert/policy.json").display().to_string();
+    fails_naming(
+        &[
+            "expert",
+            "rollouts",
+            "--policy",
+            &sw_policy,
+            "--task",
+            "maze",
+            "--design",
+            "base",
+            "-n",
+            "1",
+            "--out",
+            &base_jsonl,
+        ],
+        "do not match maze",
+    );
+    assert!(!Path::new(&bad_out).join("policy.json").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(&swimmer);
 }

@@ -264,3 +264,11 @@ fn steps_per_second() {
     }
     eprintln!("point maze: {:.0} env steps/s (frame skip {FRAME_SKIP})", n as f64 / t.elapsed().as_secs_f64());
 }
+
+#[test]
+fn base_design_is_demo_zero() {
+    // `--design base` of `expert --task maze` is MazeDesign::base(0): the same model as demo.json:0 (which lists
+    // its switched-off walls with zero coordinates).
+    assert_eq!(mjcf(&MazeDesign::base(0)), mjcf(&demo(0)));
+    assert!(demo(0).walls().is_empty() && !demo(0).disabled);
+}
