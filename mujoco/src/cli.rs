@@ -68,11 +68,12 @@ use serde_json::{json, Value};
 #[derive(Debug, Clone, Subcommand)]
 pub enum ExpertCommand {
     /// Trains a PPO expert on one design. Writes DIR/policy.json (GaussianPolicy with its observation normaliser),
-    /// DIR/curve.csv and DIR/curve.png (episode return vs env steps) and DIR/train.json (task, design, config,
-    /// seed, steps done, complete). After every PPO update policy.json (the checkpoint) and then train.json are
-    /// rewritten atomically (temp file + rename).
+    /// DIR/curve.csv and DIR/curve.png (episode return vs env steps), DIR/checkpoint.json (the complete trainer
+    /// state: `edirl_learn::Checkpoint`) and DIR/train.json (task, design, config, seed, steps done, complete).
+    /// After every PPO update checkpoint.json, policy.json, curve.csv and then train.json are rewritten atomically
+    /// (temp file + rename), so an interrupted run loses at most one update.
     Train {
-        /// hopper | halfcheetah | swimmer | ant | maze (the continuous point-mass maze)
+        /// hopper | halfcheetah | swimmer | ant | walker | maze (the continuous point-mass maze)
         #[arg(long)]
         task: String,
         /// SET:ID, where SET is a published design file (reference-env-sets/<task>/{demo,test}.json) and ID a key
@@ -89,14 +90,15 @@ pub enum ExpertCommand {
         /// the MuJoCo tasks, Swimmer gamma 0.9999; the reference's expert settings for the maze).
         #[arg(long)]
         config: Option<PathBuf>,
-        /// Seed of PPO (networks, environment resets, action noise).
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
         /// Continue in DIR: a finished run with the same task, design, config and seed is left alone; an
-        /// interrupted one (policy.json is checkpointed after every update) is warm-started from its latest policy
-        /// for the remaining steps (the value network and optimiser start afresh; curve.csv covers the resumed part).
+        /// interrupted one continues from checkpoint.json exactly (bitwise the run that was not interrupted: the
+        /// networks, Adam moments, normalisers, random streams and the simulations' states are all restored).
         #[arg(long)]
         resume: bool,
+        /// Stop after this many PPO updates in this invocation (the run stays incomplete; `--resume` continues
+        /// it). For running a long training in slices.
+        #[arg(long)]
+        max_updates: Option<usize>,
     },
     /// Rolls out a saved policy for exactly N episodes and writes them as JSON Lines (format in the docs of
     /// `edirl_mujoco::cli` and in mujoco/README.md), optionally also as an `imitation`-style .npz.
@@ -122,9 +124,6 @@ pub enum ExpertCommand {
         /// Sample actions from the Gaussian instead of taking its mean.
         #[arg(long)]
         stochastic: bool,
-        /// Episode i is reset with seed + i; --stochastic samples from a generator seeded with it.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
     },
 }
 
@@ -175,7 +174,7 @@ impl ExpertTask {
     pub fn ppo_defaults(self) -> PpoConfig {
         match self {
             ExpertTask::Mujoco(Task::Swimmer) => PpoConfig { gamma: 0.9999, ..PpoConfig::default() },
-            ExpertTask::Mujoco(Task::Hopper | Task::HalfCheetah | Task::Ant) => PpoConfig::default(),
+            ExpertTask::Mujoco(Task::Hopper | Task::HalfCheetah | Task::Ant | Task::Walker2d) => PpoConfig::default(),
             ExpertTask::Maze => PpoConfig {
                 total_timesteps: 3_000_000,
                 n_envs: 2,
@@ -281,6 +280,7 @@ struct TrainJob<'a> {
     cfg: PpoConfig,
     seed: u64,
     resume: bool,
+    max_updates: Option<usize>,
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -292,6 +292,7 @@ fn train(
     config: Option<&Path>,
     seed: u64,
     resume: bool,
+    max_updates: Option<usize>,
 ) -> Result<(), String> {
     let task = ExpertTask::parse(task)?;
     // Parse the design and build one environment first, so bad input fails here and not in a factory panic.
@@ -300,33 +301,32 @@ fn train(
             let design = parse_design(t, design_spec)?;
             LearnEnv::new(t, &design, EnvOptions::default()).map_err(|e| format!("--design: {e}"))?;
             let cfg = load_config(task, config, steps)?;
-            let job = TrainJob { task, design_spec, out, cfg, seed, resume };
+            let job = TrainJob { task, design_spec, out, cfg, seed, resume, max_updates };
             train_on(&job, LearnEnv::factory(t, design, EnvOptions::default()))
         }
         ExpertTask::Maze => {
             let design = parse_maze_design(design_spec)?;
             MazeLearnEnv::new(&design).map_err(|e| format!("--design: {e}"))?;
             let cfg = load_config(task, config, steps)?;
-            let job = TrainJob { task, design_spec, out, cfg, seed, resume };
+            let job = TrainJob { task, design_spec, out, cfg, seed, resume, max_updates };
             train_on(&job, MazeLearnEnv::factory(design))
         }
     }
 }
 
 fn train_on<E: Env>(job: &TrainJob, make: impl Fn(usize) -> E) -> Result<(), String> {
-    let TrainJob { task, design_spec, out, ref cfg, seed, resume } = *job;
+    let TrainJob { task, design_spec, out, ref cfg, seed, resume, max_updates } = *job;
     std::fs::create_dir_all(out).map_err(|e| format!("--out: {}: {e}", out.display()))?;
     let (policy_path, record_path) = (out.join("policy.json"), out.join("train.json"));
+    let (ckpt_path, csv_path) = (out.join("checkpoint.json"), out.join("curve.csv"));
     let finished = train_record(task, design_spec, cfg, seed, cfg.total_timesteps, true);
-    // `--resume`: a finished identical run is left alone; an interrupted one (its latest policy is checkpointed
-    // after every update) is warm-started from that policy for the remaining steps.
-    let mut init: Option<GaussianPolicy> = None;
-    let mut already = 0u64;
-    if resume && policy_path.exists() {
+    // `--resume`: a finished identical run is left alone; an interrupted one continues from its checkpoint.
+    let mut resumed = None;
+    if resume && record_path.exists() {
         let prev: Value = std::fs::read(&record_path)
             .ok()
             .and_then(|b| serde_json::from_slice::<Value>(&b).ok())
-            .ok_or_else(|| format!("--resume: {}: missing or unreadable", record_path.display()))?;
+            .ok_or_else(|| format!("--resume: {}: unreadable", record_path.display()))?;
         let mut same = prev.clone();
         same["steps_done"] = json!(cfg.total_timesteps);
         same["complete"] = json!(true);
@@ -340,55 +340,75 @@ fn train_on<E: Env>(job: &TrainJob, make: impl Fn(usize) -> E) -> Result<(), Str
             eprintln!("{}: run already complete; nothing to do", out.display());
             return Ok(());
         }
-        already = prev["steps_done"].as_u64().unwrap_or(0);
-        init = Some(
-            GaussianPolicy::load_json(&policy_path).map_err(|e| format!("--resume: {}: {e}", policy_path.display()))?,
-        );
-        eprintln!("{}: resuming after {already} steps from the checkpointed policy", out.display());
+        let ckpt = edirl_learn::Checkpoint::load_json(&ckpt_path)
+            .map_err(|e| format!("--resume: {}: {e}", ckpt_path.display()))?;
+        if ckpt.config != *cfg || ckpt.seed != seed {
+            return Err(format!("--resume: {}: config or seed differ from train.json", ckpt_path.display()));
+        }
+        resumed = Some(ckpt);
     }
-    let mut run_cfg = cfg.clone();
-    run_cfg.total_timesteps = cfg.total_timesteps.saturating_sub(already).max(1);
-    let pb = ProgressBar::new(run_cfg.total_timesteps);
+    let (mut trainer, exact) = match resumed {
+        Some(ckpt) => {
+            let (t, exact) = edirl_learn::Trainer::resume(make, ckpt).map_err(|e| format!("--resume: {e}"))?;
+            (t, Some(exact))
+        }
+        None => (edirl_learn::Trainer::new(make, cfg, seed, None).map_err(|e| format!("PPO: {e}"))?, None),
+    };
+    match exact {
+        Some(true) => eprintln!("{}: resuming exactly after {} steps", out.display(), trainer.env_steps()),
+        Some(false) => eprintln!(
+            "{}: resuming after {} steps (this environment has no snapshots: episodes in progress restart)",
+            out.display(),
+            trainer.env_steps()
+        ),
+        None => {}
+    }
+    let total = (trainer.n_updates() * cfg.n_envs * cfg.n_steps) as u64;
+    let pb = ProgressBar::new(total);
     pb.set_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} steps {per_sec} eta {eta} {msg}")
             .map_err(|e| e.to_string())?,
     );
+    pb.set_position(trainer.env_steps());
     let inc = |n: u64| pb.inc(n);
-    let mut write_err = None;
-    let mut steps_done = 0;
-    let result = edirl_learn::train_from(make, &run_cfg, seed, &inc, init.as_ref(), |u, policy| {
+    let mut updates_here = 0;
+    while !trainer.is_done() && max_updates.is_none_or(|m| updates_here < m) {
+        let u = trainer.update(&inc);
+        updates_here += 1;
         if let Some(r) = u.mean_episode_return {
             pb.set_message(format!("mean return {r:.1}"));
         }
-        steps_done = already + u.env_steps;
-        // Checkpoint: the latest policy, then the record saying how far it got.
-        let res = serde_json::to_vec(policy)
-            .map_err(|e| e.to_string())
-            .and_then(|b| write_atomic(&policy_path, &b))
-            .and_then(|_| {
-                let rec = train_record(task, design_spec, cfg, seed, steps_done, false);
-                write_atomic(&record_path, &serde_json::to_vec_pretty(&rec).expect("records serialise"))
-            });
-        if let Err(e) = res {
-            write_err.get_or_insert(e);
-        }
-    });
-    pb.finish();
-    let result = result.map_err(|e| format!("PPO: {e}"))?;
-    if let Some(e) = write_err {
-        return Err(e);
+        // Checkpoint first; train.json, which says how far the run got, last.
+        trainer.checkpoint().save_json(&ckpt_path).map_err(|e| format!("{}: {e}", ckpt_path.display()))?;
+        write_atomic(&policy_path, &serde_json::to_vec(trainer.policy()).map_err(|e| e.to_string())?)?;
+        write_curve(&csv_path, trainer.curve())?;
+        let rec = train_record(task, design_spec, cfg, seed, trainer.env_steps(), trainer.is_done());
+        write_atomic(&record_path, &serde_json::to_vec_pretty(&rec).expect("records serialise"))?;
     }
-    let policy_json = serde_json::to_vec(&result.policy).map_err(|e| e.to_string())?;
-    write_atomic(&policy_path, &policy_json)?;
-    let csv = out.join("curve.csv");
-    edirl_learn::write_curve_csv(&csv, &result.curve).map_err(|e| format!("{}: {e}", csv.display()))?;
-    plot_curve(&out.join("curve.png"), &format!("{} PPO, {design_spec}", task.name()), &result.curve)?;
-    let rec = train_record(task, design_spec, cfg, seed, steps_done, true);
-    write_atomic(&record_path, &serde_json::to_vec_pretty(&rec).unwrap())?;
-    let tail = &result.curve[result.curve.len().saturating_sub(10)..];
+    pb.finish();
+    if !trainer.is_done() {
+        eprintln!(
+            "{}: stopped after {} of {} updates ({} steps); continue with --resume",
+            out.display(),
+            trainer.updates_done(),
+            trainer.n_updates(),
+            trainer.env_steps()
+        );
+        return Ok(());
+    }
+    let curve = trainer.curve();
+    plot_curve(&out.join("curve.png"), &format!("{} PPO, {design_spec}", task.name()), curve)?;
+    let tail = &curve[curve.len().saturating_sub(10)..];
     let mean = tail.iter().map(|p| p.episode_return).sum::<f64>() / tail.len().max(1) as f64;
     eprintln!("{}: mean return of the last {} episodes {mean:.1}", out.display(), tail.len());
     Ok(())
+}
+
+/// The learning curve as CSV, atomically.
+fn write_curve(path: &Path, curve: &[CurvePoint]) -> Result<(), String> {
+    let tmp = path.with_extension("csv.tmp");
+    edirl_learn::write_curve_csv(&tmp, curve).map_err(|e| format!("{}: {e}", tmp.display()))?;
+    std::fs::rename(&tmp, path).map_err(|e| format!("{}: {e}", path.display()))
 }
 
 struct Episode {
@@ -600,14 +620,16 @@ fn write_npz(path: &Path, eps: &[Episode], obs_dim: usize, act_dim: usize) -> Re
     write_atomic(path, &zip_stored(&entries))
 }
 
-/// Runs one `expert` subcommand. Errors are one line naming the flag (and file, field) at fault; the caller
-/// prints them (the binaries as `error: ...` with exit code 2).
-pub fn run_expert(cmd: ExpertCommand) -> Result<(), String> {
+/// Runs one `expert` subcommand with `seed` (the caller's global `--seed`: for `train` the seed of PPO's
+/// networks, resets and action noise; for `rollouts` episode i is reset with seed + i and `--stochastic` samples
+/// from a generator seeded with it). Errors are one line naming the flag (and file, field) at fault; the caller
+/// prints them (the binaries with exit code 2).
+pub fn run_expert(cmd: ExpertCommand, seed: u64) -> Result<(), String> {
     match cmd {
-        ExpertCommand::Train { task, design, out, steps, config, seed, resume } => {
-            train(&task, &design, &out, steps, config.as_deref(), seed, resume)
+        ExpertCommand::Train { task, design, out, steps, config, resume, max_updates } => {
+            train(&task, &design, &out, steps, config.as_deref(), seed, resume, max_updates)
         }
-        ExpertCommand::Rollouts { policy, task, design, n, out, npz, stochastic, seed } => {
+        ExpertCommand::Rollouts { policy, task, design, n, out, npz, stochastic } => {
             rollouts(&policy, &task, &design, n, &out, npz.as_deref(), stochastic, seed)
         }
     }

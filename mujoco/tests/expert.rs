@@ -95,16 +95,21 @@ fn train_resume_rollouts_and_bad_inputs() {
     let mut longer = train;
     longer[9] = "8192";
     fails_naming(&[&longer[..], &["--resume"]].concat(), "--resume");
-    // An interrupted run (the record says 2,048 of 4,096 steps, not complete) is continued from the checkpoint.
-    let mut partial = rec.clone();
-    partial["steps_done"] = serde_json::json!(2048);
-    partial["complete"] = serde_json::json!(false);
-    std::fs::write(out.join("train.json"), serde_json::to_vec(&partial).unwrap()).unwrap();
-    ok(&[&train[..], &["--resume"]].concat());
-    let rec2: Value = serde_json::from_slice(&std::fs::read(out.join("train.json")).unwrap()).unwrap();
-    assert_eq!(rec2["complete"], true);
-    assert!(rec2["steps_done"].as_u64().unwrap() >= 4096);
-    assert_ne!(std::fs::read(out.join("policy.json")).unwrap(), policy_before, "trained further");
+    // Interrupted after one of the two updates, then resumed: bitwise the uninterrupted run.
+    let sliced = dir.join("sliced");
+    let sliced_s = sliced.display().to_string();
+    let mut train2 = train;
+    train2[7] = &sliced_s;
+    ok(&[&train2[..], &["--max-updates", "1"]].concat());
+    let rec1: Value = serde_json::from_slice(&std::fs::read(sliced.join("train.json")).unwrap()).unwrap();
+    assert_eq!(rec1["complete"], false);
+    assert_eq!(rec1["steps_done"], 2048);
+    assert!(!sliced.join("curve.png").exists(), "the figure comes with the finished run");
+    ok(&[&train2[..], &["--resume"]].concat());
+    let rec2: Value = serde_json::from_slice(&std::fs::read(sliced.join("train.json")).unwrap()).unwrap();
+    assert_eq!(rec2, rec);
+    assert!(std::fs::read(sliced.join("policy.json")).unwrap() == policy_before, "resume is not exact");
+    assert!(std::fs::read(sliced.join("curve.csv")).unwrap() == std::fs::read(out.join("curve.csv")).unwrap());
 
     // Rollouts: exactly 3 episodes, obs = acts + 1, npz arrays consistent with the JSONL.
     let (jsonl, npz) = (dir.join("demos.jsonl"), dir.join("demos.npz"));

@@ -11,6 +11,9 @@ use edirl_mujoco::cli::{run_expert, ExpertCommand};
 #[derive(Parser)]
 #[command(name = "edirl-mujoco", about = "MuJoCo tasks of edirl: expert training and demonstrations")]
 struct Cli {
+    /// Seed of every random stream (as `edirl --seed`).
+    #[arg(long, global = true, default_value_t = 0)]
+    seed: u64,
     #[command(subcommand)]
     cmd: Top,
 }
@@ -23,8 +26,9 @@ enum Top {
 }
 
 fn main() -> ExitCode {
-    let Top::Expert(cmd) = Cli::parse().cmd;
-    match run_expert(cmd) {
+    let cli = Cli::parse();
+    let Top::Expert(cmd) = cli.cmd;
+    match run_expert(cmd, cli.seed) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             // One line, like the main `edirl` binary: bad input exits with 2.
