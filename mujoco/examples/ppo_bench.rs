@@ -8,13 +8,15 @@
 //!     [--ppo-steps 100000] [--n-envs 1|2]
 //! ```
 //!
+//! `--tasks` takes any of hopper, halfcheetah, swimmer, ant, walker (default: the first three).
+//!
 //! PPO uses SB3-like settings (`PpoConfig::default()`: n_steps 2048 per env, batch 64, 10 epochs, [64, 64] tanh,
 //! observation normalisation on). Wall time per million steps is extrapolated linearly from `--ppo-steps`.
 //!
 //! Training run (writes `env_steps,episode_return,episode_length` rows):
 //!
 //! ```text
-//! cargo run --release --example ppo_bench -- --train swimmer --budget 1000000 --out swimmer.csv
+//! cargo run --release --example ppo_bench -- --train walker --budget 1000000 --out walker.csv
 //!     [--n-envs 1] [--seed 0] [--gamma 0.99] [--normalize-reward]
 //! ```
 
@@ -28,7 +30,8 @@ use edirl_mujoco::{Design, EnvOptions, Task};
 
 fn usage() -> ! {
     eprintln!(
-        "usage: ppo_bench [--tasks hopper,halfcheetah,swimmer] [--raw-steps N] [--ppo-steps N] [--n-envs 1|2]\n       \
+        "usage: ppo_bench [--tasks hopper,halfcheetah,swimmer,ant,walker] [--raw-steps N] [--ppo-steps N]\n       \
+         \x20   [--n-envs 1|2]\n       \
          ppo_bench --train TASK --budget N --out FILE.csv [--n-envs K] [--seed S] [--gamma G] [--normalize-reward]"
     );
     std::process::exit(2)

@@ -92,6 +92,7 @@ pub(crate) fn layout(task: Task) -> Layout {
         Task::HalfCheetah => Layout { nbody: 8, capsules: &[1, 2, 3, 4, 5, 6, 7, 8], nu: 6 },
         Task::Swimmer => Layout { nbody: 4, capsules: &[1, 2, 3], nu: 2 },
         Task::Ant => Layout { nbody: 14, capsules: &[2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13], nu: 8 },
+        Task::Walker2d => Layout { nbody: 8, capsules: &[1, 2, 3, 4, 5, 6, 7], nu: 6 },
     }
 }
 

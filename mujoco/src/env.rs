@@ -1,4 +1,5 @@
-//! Environments with gymnasium v5 conventions (Hopper-v5, HalfCheetah-v5, Swimmer-v5, Ant-v5 default kwargs).
+//! Environments with gymnasium v5 conventions (Hopper-v5, HalfCheetah-v5, Swimmer-v5, Ant-v5, Walker2d-v5 default
+//! kwargs).
 //!
 //! | task | obs | reward | terminated |
 //! |---|---|---|---|
@@ -6,9 +7,11 @@
 //! | HalfCheetah | qpos[1..] (8), qvel (9) = 17 | Δx/dt − 0.1·Σa² | never |
 //! | Swimmer | qpos[2..] (3), qvel (5) = 8 | Δx/dt − 1e-4·Σa² | never |
 //! | Ant | qpos[2..] (13), qvel (14), clip(cfrc_ext[1..], ±1) (78) = 105 | Δx_torso/dt + 1·healthy − 0.5·Σa² − 5e-4·Σ clip(cfrc_ext)² | not healthy: finite state and z = qpos[2] in [.2, 1] |
+//! | Walker2d | qpos[1..] (8), clip(qvel, ±10) (9) = 17 | Δx/dt + 1·healthy − 1e-3·Σa² | not healthy: z = qpos[1] in (.8, 2), angle qpos[2] in (−1, 1) |
 //!
 //! Episodes truncate after [`EnvOptions::max_steps`] (1000) steps. Reset noise (v5): Hopper qpos, qvel ± U(5e-3);
-//! HalfCheetah qpos ± U(.1), qvel + .1·N(0,1); Swimmer qpos, qvel ± U(.1); Ant qpos ± U(.1), qvel + .1·N(0,1).
+//! HalfCheetah qpos ± U(.1), qvel + .1·N(0,1); Swimmer qpos, qvel ± U(.1); Ant qpos ± U(.1), qvel + .1·N(0,1);
+//! Walker2d qpos, qvel ± U(5e-3). Frame skips 4, 5, 4, 5, 4 (dt .008, .05, .04, .05, .008).
 //!
 //! Conventions where the reference (gym 0.23 `*_v3` + the authors' wrappers) differs:
 //! - Swimmer: the reference observes positions too (10 dims) and divides obs[0] by 10 and obs[1] by 4 in `step`
@@ -21,12 +24,15 @@
 //!   them), while the control cost uses the action as given. Clip to [`MujocoEnv::action_bounds`] beforehand to get
 //!   RLlib's behaviour (the env receives the clipped action).
 //! - The reference's time-limit noise (1000 ± noise) is left to the caller: set `max_steps` per episode.
+//! - Walker2d: v5 loads `walker2d_v5.xml`, whose feet both have friction 1.9; the reference's v3 (like v2-v4) used
+//!   `walker2d.xml`, whose right foot has friction 0.9. [`EnvOptions::reference_walker_model`] loads the latter.
+//!   As in v5 (and unlike v3), the healthy reward is paid only while healthy.
 
 use mujoco_rs::prelude::{MjData, MjModel};
 
 use crate::design::Design;
 use crate::rng::Rng;
-use crate::{load_model, Task};
+use crate::{load_model_from, Task};
 
 /// Options of an environment.
 #[derive(Debug, Clone, PartialEq)]
@@ -35,11 +41,25 @@ pub struct EnvOptions {
     pub max_steps: usize,
     /// Swimmer only: the reference's 10-d observation with positions, scaled in `step` (see the module docs).
     pub reference_swimmer_obs: bool,
+    /// Walker2d only: the reference's (gym v3, and gymnasium v2-v4) model `assets/walker2d.xml`, right foot
+    /// friction 0.9, instead of v5's `walker2d_v5.xml` (both feet 1.9). Same bodies, geoms and designs.
+    pub reference_walker_model: bool,
 }
 
 impl Default for EnvOptions {
     fn default() -> Self {
-        EnvOptions { max_steps: 1000, reference_swimmer_obs: false }
+        EnvOptions { max_steps: 1000, reference_swimmer_obs: false, reference_walker_model: false }
+    }
+}
+
+impl EnvOptions {
+    /// The model file these options select for `task`.
+    pub fn model_path(&self, task: Task) -> std::path::PathBuf {
+        if task == Task::Walker2d && self.reference_walker_model {
+            crate::assets_dir().join("walker2d.xml")
+        } else {
+            task.xml_path()
+        }
     }
 }
 
@@ -77,7 +97,7 @@ impl std::fmt::Debug for MujocoEnv {
 impl MujocoEnv {
     /// Builds the task's model with `design` applied and resets it with seed 0.
     pub fn new(task: Task, design: &Design, opts: EnvOptions) -> Result<Self, String> {
-        let model = load_model(task, design)?;
+        let model = load_model_from(task, &opts.model_path(task), design)?;
         let frame_skip = task.frame_skip();
         let dt = model.opt().timestep * frame_skip as f64;
         let data = MjData::new(Box::new(model));
@@ -136,6 +156,7 @@ impl MujocoEnv {
             (Task::Swimmer, false) => 8,
             (Task::Swimmer, true) => 10,
             (Task::Ant, _) => 105,
+            (Task::Walker2d, _) => 17,
         }
     }
     pub fn qpos(&self) -> &[f64] {
@@ -155,7 +176,7 @@ impl MujocoEnv {
         self.steps = 0;
         self.data.reset();
         let (qpos_noise, qvel_normal, qvel_noise) = match self.task {
-            Task::Hopper => (5e-3, false, 5e-3),
+            Task::Hopper | Task::Walker2d => (5e-3, false, 5e-3),
             Task::HalfCheetah | Task::Ant => (0.1, true, 0.1),
             Task::Swimmer => (0.1, false, 0.1),
         };
@@ -189,7 +210,7 @@ impl MujocoEnv {
         }
     }
 
-    /// Hopper and Ant health (always true for the others).
+    /// Hopper, Ant and Walker2d health (always true for the others).
     pub fn is_healthy(&self) -> bool {
         let q = self.data.qpos();
         let v = self.data.qvel();
@@ -202,6 +223,11 @@ impl MujocoEnv {
             Task::Ant => {
                 let finite = q.iter().chain(v.iter()).all(|s| s.is_finite());
                 finite && (0.2..=1.0).contains(&q[2])
+            }
+            Task::Walker2d => {
+                // v5 checks only height and angle (no finiteness test, unlike its docs say).
+                let (z, angle) = (q[1], q[2]);
+                0.8 < z && z < 2.0 && -1.0 < angle && angle < 1.0
             }
             _ => true,
         }
@@ -217,7 +243,7 @@ impl MujocoEnv {
         let v = self.data.qvel();
         let mut o = Vec::with_capacity(self.obs_dim());
         match self.task {
-            Task::Hopper => {
+            Task::Hopper | Task::Walker2d => {
                 o.extend_from_slice(&q[1..]);
                 o.extend(v.iter().map(|x| x.clamp(-10.0, 10.0)));
             }
@@ -257,7 +283,7 @@ impl MujocoEnv {
         let sq: f64 = action.iter().map(|a| a * a).sum();
         let healthy = self.is_healthy();
         let (reward, terminated) = match self.task {
-            Task::Hopper => (x_velocity + if healthy { 1.0 } else { 0.0 } - 1e-3 * sq, !healthy),
+            Task::Hopper | Task::Walker2d => (x_velocity + if healthy { 1.0 } else { 0.0 } - 1e-3 * sq, !healthy),
             Task::HalfCheetah => (x_velocity - 0.1 * sq, false),
             Task::Swimmer => (x_velocity - 1e-4 * sq, false),
             Task::Ant => {

@@ -1,6 +1,8 @@
 //! MuJoCo tasks for edirl (optional crate, outside the main workspace).
 //!
-//! - [`Task`]: Hopper, HalfCheetah, Swimmer, Ant, on the gymnasium 1.4.0 (v5) model XMLs vendored in `assets/`.
+//! - [`Task`]: Hopper, HalfCheetah, Swimmer, Ant, Walker2d, on the gymnasium 1.4.0 (v5) model XMLs vendored in
+//!   `assets/`.
+//! - [`pointmaze`]: the continuous point-mass maze (the paper's Section 6.2), on MuJoCo as well.
 //! - [`design`]: the published designs (`reference-env-sets/<task>/{demo,test}.json`) and their application to a
 //!   compiled model.
 //! - [`env::MujocoEnv`]: `reset(seed)` / `step(action)` with gymnasium v5 conventions.
@@ -24,14 +26,21 @@ pub use mujoco_rs;
 /// The MuJoCo tasks of the paper's continuous experiments that this crate implements.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Task {
+    /// Hopper-v5 (`hopper.xml`).
     Hopper,
+    /// HalfCheetah-v5 (`half_cheetah.xml`).
     HalfCheetah,
+    /// Swimmer-v5 (`swimmer.xml`).
     Swimmer,
+    /// Ant-v5 (`ant.xml`).
     Ant,
+    /// Walker2d-v5 (model `walker2d_v5.xml`; see [`EnvOptions::reference_walker_model`] for the reference's).
+    Walker2d,
 }
 
 impl Task {
-    pub const ALL: [Task; 4] = [Task::Hopper, Task::HalfCheetah, Task::Swimmer, Task::Ant];
+    /// Every task, in the order of the reference notes' tables.
+    pub const ALL: [Task; 5] = [Task::Hopper, Task::HalfCheetah, Task::Swimmer, Task::Ant, Task::Walker2d];
 
     /// The folder name under `reference-env-sets/`.
     pub fn name(self) -> &'static str {
@@ -40,20 +49,28 @@ impl Task {
             Task::HalfCheetah => "halfcheetah",
             Task::Swimmer => "swimmer",
             Task::Ant => "ant",
+            Task::Walker2d => "walker",
         }
     }
 
+    /// The task of a folder name ([`Self::name`]), a model name ([`Self::xml_name`]) or `walker2d`.
     pub fn from_name(s: &str) -> Option<Task> {
+        if s == "walker2d" {
+            return Some(Task::Walker2d);
+        }
         Task::ALL.into_iter().find(|t| t.name() == s || t.xml_name() == s)
     }
 
-    /// The model file name in `assets/` (without `.xml`).
+    /// The model file name in `assets/` (without `.xml`): the one gymnasium 1.4.0's v5 environment loads by
+    /// default (for Walker2d-v5 that is `walker2d_v5`, whose feet both have friction 1.9; `walker2d.xml`, also
+    /// vendored, is the v2-v4 model with a right foot of friction 0.9, see [`EnvOptions::reference_walker_model`]).
     pub fn xml_name(self) -> &'static str {
         match self {
             Task::Hopper => "hopper",
             Task::HalfCheetah => "half_cheetah",
             Task::Swimmer => "swimmer",
             Task::Ant => "ant",
+            Task::Walker2d => "walker2d_v5",
         }
     }
 
@@ -62,10 +79,10 @@ impl Task {
         assets_dir().join(format!("{}.xml", self.xml_name()))
     }
 
-    /// gymnasium v5 frame skip (dt = timestep * frame_skip: .008, .05, .04, .05).
+    /// gymnasium v5 frame skip (dt = timestep * frame_skip: .008, .05, .04, .05, .008).
     pub fn frame_skip(self) -> usize {
         match self {
-            Task::Hopper | Task::Swimmer => 4,
+            Task::Hopper | Task::Swimmer | Task::Walker2d => 4,
             Task::HalfCheetah | Task::Ant => 5,
         }
     }
@@ -93,8 +110,16 @@ pub fn reference_env_sets_dir() -> PathBuf {
 
 /// Loads the task's compiled model with a design applied.
 pub fn load_model(task: Task, design: &Design) -> Result<mujoco_rs::prelude::MjModel, String> {
-    let path = task.xml_path();
-    let mut model = mujoco_rs::prelude::MjModel::from_xml(&path)
+    load_model_from(task, &task.xml_path(), design)
+}
+
+/// Loads a model file of `task` (e.g. another version of its XML) with a design applied.
+pub fn load_model_from(
+    task: Task,
+    path: &std::path::Path,
+    design: &Design,
+) -> Result<mujoco_rs::prelude::MjModel, String> {
+    let mut model = mujoco_rs::prelude::MjModel::from_xml(path)
         .map_err(|e| format!("{}: cannot load model: {e:?}", path.display()))?;
     design.apply(task, &mut model)?;
     Ok(model)

@@ -47,6 +47,24 @@ fn published_defaults_match_the_notes() {
     assert!((s.body_mass()[1] - 35.6).abs() < 0.01, "{}", s.body_mass()[1]);
     let a = load_model(Task::Ant, &Design::base()).unwrap();
     assert!((a.geom_size()[1][0] - 0.25).abs() < 1e-9);
+    // Walker2d: torso, thigh, leg, foot, then the left leg; half-lengths as in walker2d_v5.xml.
+    let w = load_model(Task::Walker2d, &Design::base()).unwrap();
+    let hl: Vec<f64> = (1..8).map(|g| w.geom_size()[g][1]).collect();
+    for (a, b) in hl.iter().zip([0.2, 0.225, 0.25, 0.1, 0.225, 0.25, 0.1]) {
+        assert!((a - b).abs() < 1e-9, "{hl:?}");
+    }
+}
+
+#[test]
+fn walker_models_differ_only_in_the_right_foot_friction() {
+    // v5's walker2d_v5.xml has both feet at friction 1.9; the reference's walker2d.xml (v2-v4) the right one at 0.9.
+    let v5 = MujocoEnv::new(Task::Walker2d, &Design::base(), EnvOptions::default()).unwrap();
+    let reference = EnvOptions { reference_walker_model: true, ..Default::default() };
+    let v3 = MujocoEnv::new(Task::Walker2d, &Design::base(), reference).unwrap();
+    let friction = |e: &MujocoEnv| (1..8).map(|g| e.model().geom_friction()[g][0]).collect::<Vec<f64>>();
+    assert_eq!(friction(&v5), [0.9, 0.9, 0.9, 1.9, 0.9, 0.9, 1.9]);
+    assert_eq!(friction(&v3), [0.9, 0.9, 0.9, 0.9, 0.9, 0.9, 1.9]);
+    assert_eq!(v5.model().body_mass(), v3.model().body_mass());
 }
 
 #[test]
@@ -96,8 +114,10 @@ fn published_set_quirks() {
         assert!(demo[19].design.disabled, "{task:?}");
         assert!(demo[..19].iter().all(|d| !d.design.disabled));
         let test = task.parse_designs(&set_path(task, "test")).unwrap();
-        // keys differ between files; params_id is the id (20..29)
-        assert_eq!(test.iter().map(|d| d.design.params_id.unwrap()).collect::<Vec<_>>(), (20..30).collect::<Vec<_>>());
+        // Keys differ between files; params_id is the id: 20..29, but Walker's test ids are 0..10 and collide with
+        // its demo ids (a quirk of the published sets). Designs are addressed as FILE:ID, so that is harmless here.
+        let ids = if task == Task::Walker2d { 0..11 } else { 20..30 };
+        assert_eq!(test.iter().map(|d| d.design.params_id.unwrap()).collect::<Vec<_>>(), ids.collect::<Vec<_>>());
         assert_eq!(
             demo.iter().take(19).map(|d| d.design.params_id.unwrap()).collect::<Vec<_>>(),
             (0..19).collect::<Vec<_>>()

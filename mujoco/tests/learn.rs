@@ -37,9 +37,13 @@ fn rollout(env: &mut LearnEnv, seed: u64, n: usize) -> (Vec<f32>, Vec<f64>, Vec<
 
 #[test]
 fn spaces_match_the_tasks() {
-    for (task, obs, act) in
-        [(Task::Hopper, 11, 3), (Task::HalfCheetah, 17, 6), (Task::Swimmer, 8, 2), (Task::Ant, 105, 8)]
-    {
+    for (task, obs, act) in [
+        (Task::Hopper, 11, 3),
+        (Task::HalfCheetah, 17, 6),
+        (Task::Swimmer, 8, 2),
+        (Task::Ant, 105, 8),
+        (Task::Walker2d, 17, 6),
+    ] {
         let env = LearnEnv::new(task, &Design::base(), EnvOptions::default()).unwrap();
         assert_eq!(env.obs_dim(), obs, "{task:?}");
         assert_eq!(env.action_space(), ActionSpace::Box { low: vec![-1.0; act], high: vec![1.0; act] }, "{task:?}");

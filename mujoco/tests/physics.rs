@@ -24,7 +24,7 @@ fn torso_height_after(task: Task, design: &Design, n: usize) -> f64 {
 
 #[test]
 fn gravity_changes_a_free_fall() {
-    for task in [Task::Hopper, Task::HalfCheetah, Task::Ant] {
+    for task in [Task::Hopper, Task::HalfCheetah, Task::Ant, Task::Walker2d] {
         let z0 = torso_height_after(task, &Design::base(), 0);
         // 0.2 s: even at g = -16 the fall (0.32 m) stays above the floor from a 1 m lift
         let dt = MujocoEnv::new(task, &Design::base(), EnvOptions::default()).unwrap().dt();
@@ -75,7 +75,9 @@ fn trajectory(task: Task, design: &Design, n: usize) -> Vec<f64> {
 
 #[test]
 fn heavier_body_changes_the_dynamics() {
-    for (task, body) in [(Task::Hopper, 4), (Task::HalfCheetah, 1), (Task::Swimmer, 3), (Task::Ant, 1)] {
+    for (task, body) in
+        [(Task::Hopper, 4), (Task::HalfCheetah, 1), (Task::Swimmer, 3), (Task::Ant, 1), (Task::Walker2d, 4)]
+    {
         let mut heavy = Design::base();
         let m0 = load_model(task, &Design::base()).unwrap().body_mass()[body];
         heavy.masses.insert(body, 3.0 * m0);
@@ -103,6 +105,25 @@ fn half_length_changes_contacts() {
     assert!(diff > 1e-3, "{diff}");
     let m = load_model(Task::Hopper, &long).unwrap();
     assert!((m.geom_rbound()[4] - 0.56).abs() < 1e-12);
+    // The same for the walker's right foot (geom 4, half-length .1 -> .3).
+    let mut long = Design::base();
+    long.half_lengths.insert(4, 0.3);
+    let (a, b) = (trajectory(Task::Walker2d, &Design::base(), 60), trajectory(Task::Walker2d, &long, 60));
+    let diff: f64 = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).sum();
+    assert!(diff > 1e-3, "walker: {diff}");
+}
+
+#[test]
+fn published_walker_designs_change_the_dynamics() {
+    let path = reference_env_sets_dir().join("walker/demo.json");
+    let demo = Task::Walker2d.parse_designs(&path).unwrap();
+    let base = trajectory(Task::Walker2d, &demo[0].design, 40);
+    assert_eq!(base, trajectory(Task::Walker2d, &Design::base(), 40), "demo 0 is the base model (g = -9.81)");
+    for nd in &demo[1..19] {
+        let t = trajectory(Task::Walker2d, &nd.design, 40);
+        let diff: f64 = base.iter().zip(&t).map(|(x, y)| (x - y).abs()).sum();
+        assert!(diff > 1e-3, "walker demo {}: {diff}", nd.key);
+    }
 }
 
 #[test]
@@ -115,6 +136,7 @@ fn conventions() {
             Task::HalfCheetah => (0.05, 6, 17),
             Task::Swimmer => (0.04, 2, 8),
             Task::Ant => (0.05, 8, 105),
+            Task::Walker2d => (0.008, 6, 17),
         };
         assert!((dt - want.0).abs() < 1e-12 && nu == want.1 && env.obs().len() == want.2, "{task:?}");
     }
@@ -179,4 +201,33 @@ fn env_is_send() {
         e.step(&[0.1, 0.1]).reward
     });
     assert!(h.join().unwrap().is_finite());
+}
+
+#[test]
+fn walker_conventions() {
+    // Walker2d-v5: reward = dx/dt + 1 (while healthy) - 1e-3 |a|^2; terminated once z leaves (.8, 2) or the torso
+    // angle leaves (-1, 1); qvel clipped to ±10 in the observation; reset noise U(±5e-3) on qpos and qvel.
+    let mut w = MujocoEnv::new(Task::Walker2d, &Design::base(), EnvOptions::default()).unwrap();
+    let o = w.reset(4);
+    let q0 = load_model(Task::Walker2d, &Design::base()).unwrap().qpos0().to_vec();
+    assert_eq!(o.len(), 17);
+    assert!(w.qpos().iter().zip(&q0).all(|(q, q0)| (q - q0).abs() <= 5e-3), "qpos noise");
+    assert!(w.qvel().iter().all(|v| v.abs() <= 5e-3) && w.qvel().iter().any(|&v| v != 0.0), "qvel noise");
+    assert_eq!(&o[..8], &w.qpos()[1..]);
+    let a = [0.5, -0.5, 0.5, -0.5, 0.5, -0.5];
+    let mut end = None;
+    for i in 0..1000 {
+        let s = w.step(&a);
+        assert!(s.obs[8..].iter().all(|v| v.abs() <= 10.0), "qvel clipped");
+        let (z, angle) = (w.qpos()[1], w.qpos()[2]);
+        let healthy = 0.8 < z && z < 2.0 && -1.0 < angle && angle < 1.0;
+        assert_eq!(s.terminated, !healthy);
+        let want = s.x_velocity + if healthy { 1.0 } else { 0.0 } - 1e-3 * 1.5;
+        assert!((s.reward - want).abs() < 1e-12, "{i}: {} vs {want}", s.reward);
+        if s.terminated {
+            end = Some(i);
+            break;
+        }
+    }
+    assert!(end.is_some(), "constant torques topple the walker");
 }
