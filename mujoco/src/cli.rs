@@ -1,11 +1,14 @@
 //! The `expert` commands (train a PPO expert on one design, export its demonstrations), as a library so that
 //! both the `edirl-mujoco` binary and the main `edirl` binary (`edirl expert ...`) can embed them.
 //!
-//! Embedding: put [`ExpertCommand`] under a subcommand of your own clap parser and call [`run_expert`]:
+//! Embedding: put [`ExpertCommand`] under a subcommand of your own clap parser and call [`run_expert`] with your
+//! global seed:
 //!
 //! ```no_run
 //! #[derive(clap::Parser)]
 //! struct Cli {
+//!     #[arg(long, global = true, default_value_t = 0)]
+//!     seed: u64,
 //!     #[command(subcommand)]
 //!     cmd: Top,
 //! }
@@ -14,8 +17,9 @@
 //!     #[command(subcommand)]
 //!     Expert(edirl_mujoco::cli::ExpertCommand),
 //! }
-//! let Top::Expert(cmd) = <Cli as clap::Parser>::parse().cmd;
-//! if let Err(e) = edirl_mujoco::cli::run_expert(cmd) {
+//! let cli = <Cli as clap::Parser>::parse();
+//! let Top::Expert(cmd) = cli.cmd;
+//! if let Err(e) = edirl_mujoco::cli::run_expert(cmd, cli.seed) {
 //!     eprintln!("error: {e}");
 //!     std::process::exit(2);
 //! }

@@ -32,6 +32,7 @@ use mujoco_rs::prelude::{MjData, MjModel};
 
 use crate::design::Design;
 use crate::rng::Rng;
+use crate::snapshot;
 use crate::{load_model_from, Task};
 
 /// Options of an environment.
@@ -298,6 +299,50 @@ impl MujocoEnv {
         }
         let truncated = self.steps >= self.opts.max_steps;
         Step { obs, reward, terminated, truncated, x_velocity }
+    }
+
+    /// The complete state that [`Self::step`] depends on, for exact checkpoints: MuJoCo's full integration state
+    /// (`mjSTATE_INTEGRATION`: time, qpos, qvel, ctrl, the constraint solver's warm start, ...), the body positions
+    /// `xpos` (the pre-step x position of Ant is `xpos`, which lags qpos by a substep) and `cfrc_ext` (Ant's
+    /// observation), and the step counter. The reset-noise generator is not included: `step` never draws from it,
+    /// and `reset(seed)` reseeds it. After [`Self::restore`] on an environment of the same task and design,
+    /// `step(a)` returns bitwise what this one's would.
+    ///
+    /// ```text
+    /// {"env": "mujoco", "task": "hopper", "steps": 30, "state": [f64...], "xpos": [f64...], "cfrc_ext": [f64...]}
+    /// ```
+    pub fn snapshot(&self) -> serde_json::Value {
+        serde_json::json!({
+            "env": "mujoco",
+            "task": self.task.name(),
+            "steps": self.steps,
+            "state": snapshot::numbers(snapshot::read_state(&self.data)),
+            "xpos": snapshot::numbers(self.data.xpos().iter().flatten().copied()),
+            "cfrc_ext": snapshot::numbers(self.data.cfrc_ext().iter().flatten().copied()),
+        })
+    }
+
+    /// Restores a [`Self::snapshot`] taken of an environment of the same task and design. Everything is checked
+    /// before anything is changed; errors name the field (a wrong task, a wrong length).
+    pub fn restore(&mut self, snap: &serde_json::Value) -> Result<(), String> {
+        let what = "MuJoCo";
+        let obj = snapshot::object(snap, what)?;
+        let env = snapshot::str_of(obj, what, "env")?;
+        if env != "mujoco" {
+            return Err(format!("{what} snapshot: env: {env:?}, expected \"mujoco\""));
+        }
+        let task = snapshot::str_of(obj, what, "task")?;
+        if task != self.task.name() {
+            return Err(format!("{what} snapshot: task: {task:?}, but this environment is {:?}", self.task.name()));
+        }
+        let nbody = self.model().ffi().nbody as usize;
+        let steps = snapshot::count_of(obj, what, "steps")?;
+        let state = snapshot::numbers_of(obj, what, "state", snapshot::state_len(&self.data))?;
+        let xpos = snapshot::numbers_of(obj, what, "xpos", 3 * nbody)?;
+        let cfrc_ext = snapshot::numbers_of(obj, what, "cfrc_ext", 6 * nbody)?;
+        snapshot::write_state(&mut self.data, &state, &xpos, &cfrc_ext)?;
+        self.steps = steps;
+        Ok(())
     }
 
     /// Raw physics steps with the current ctrl (for benchmarks).

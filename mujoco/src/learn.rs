@@ -123,6 +123,14 @@ impl Env for LearnEnv {
         let opts = self.env.options().clone();
         *self = LearnEnv::with_bounds(task, &design, opts, self.bounds).unwrap_or_else(|e| panic!("{task:?}: {e}"));
     }
+    /// [`MujocoEnv::snapshot`]: exact (the action box is fixed by the design).
+    fn snapshot(&self) -> Option<serde_json::Value> {
+        Some(self.env.snapshot())
+    }
+    /// [`MujocoEnv::restore`].
+    fn restore(&mut self, snapshot: &serde_json::Value) -> Result<(), String> {
+        self.env.restore(snapshot)
+    }
 }
 
 /// Serde form of [`Design`]: its fields one to one (0-based ids; map keys become strings in JSON). This is NOT
@@ -247,6 +255,14 @@ impl Env for MazeLearnEnv {
     /// If the design cannot be compiled.
     fn set_design(&mut self, design: crate::pointmaze::MazeDesign) {
         *self = MazeLearnEnv::new(&design).unwrap_or_else(|e| panic!("point-mass maze: {e}"));
+    }
+    /// [`crate::pointmaze::PointMaze::snapshot`]: exact.
+    fn snapshot(&self) -> Option<serde_json::Value> {
+        Some(self.env.snapshot())
+    }
+    /// [`crate::pointmaze::PointMaze::restore`].
+    fn restore(&mut self, snapshot: &serde_json::Value) -> Result<(), String> {
+        self.env.restore(snapshot)
     }
 }
 

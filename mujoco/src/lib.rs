@@ -16,6 +16,7 @@ pub mod env;
 pub mod learn;
 pub mod pointmaze;
 mod rng;
+mod snapshot;
 
 use std::path::PathBuf;
 

@@ -31,6 +31,7 @@ use serde_json::Value;
 use crate::design::DesignError;
 use crate::env::Step;
 use crate::rng::Rng;
+use crate::snapshot;
 
 /// Targets' positions, in order (d0, d1, d2).
 pub const TARGETS: [[f64; 3]; 3] = [[0.0, 0.3, 0.0], [0.5, 0.3, 0.0], [0.3, 0.5, 0.0]];
@@ -450,6 +451,53 @@ impl PointMaze {
             }
         }
         0.0
+    }
+
+    /// The complete state that [`Self::step`] depends on, for exact checkpoints: MuJoCo's full integration state
+    /// (`mjSTATE_INTEGRATION`, with the solver's warm start), the body positions `xpos` (the reward and the
+    /// observation read the ball's `xpos`, which lags qpos by a substep), the discovered flags (the targets' positions
+    /// follow from them), the step counter and [`Self::max_steps`]. The reset-noise generator is not included: `step`
+    /// never draws from it, and `reset(seed)` reseeds it. After [`Self::restore`] on a maze of the same design,
+    /// `step(a)` returns bitwise what this one's would.
+    ///
+    /// ```text
+    /// {"env": "point_maze", "steps": 30, "max_steps": 250, "flags": [bool, bool, bool], "state": [f64...],
+    ///  "xpos": [f64...]}
+    /// ```
+    pub fn snapshot(&self) -> Value {
+        serde_json::json!({
+            "env": "point_maze",
+            "steps": self.steps,
+            "max_steps": self.max_steps,
+            "flags": self.flags,
+            "state": snapshot::numbers(snapshot::read_state(&self.data)),
+            "xpos": snapshot::numbers(self.data.xpos().iter().flatten().copied()),
+        })
+    }
+
+    /// Restores a [`Self::snapshot`] taken of a maze of the same design. Everything is checked before anything is
+    /// changed; errors name the field (e.g. a wrong length).
+    pub fn restore(&mut self, snap: &Value) -> Result<(), String> {
+        let what = "point-maze";
+        let obj = snapshot::object(snap, what)?;
+        let env = snapshot::str_of(obj, what, "env")?;
+        if env != "point_maze" {
+            return Err(format!("{what} snapshot: env: {env:?}, expected \"point_maze\""));
+        }
+        let steps = snapshot::count_of(obj, what, "steps")?;
+        let max_steps = snapshot::count_of(obj, what, "max_steps")?;
+        let flags_v = snapshot::field(obj, what, "flags")?;
+        let flags: [bool; 3] = serde_json::from_value(flags_v.clone())
+            .map_err(|_| format!("{what} snapshot: flags: expected 3 booleans, got {flags_v}"))?;
+        let nbody = self.model().ffi().nbody as usize;
+        let state = snapshot::numbers_of(obj, what, "state", snapshot::state_len(&self.data))?;
+        let xpos = snapshot::numbers_of(obj, what, "xpos", 3 * nbody)?;
+        snapshot::write_state(&mut self.data, &state, &xpos, &[])?;
+        (self.steps, self.max_steps, self.flags) = (steps, max_steps, flags);
+        for i in 0..3 {
+            self.targets[i] = if flags[i] { TARGET_GONE } else { TARGETS[i] };
+        }
+        Ok(())
     }
 
     /// One step: the reward is computed on the pre-step state, then `action` is applied for 5 substeps.
