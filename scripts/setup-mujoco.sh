@@ -12,7 +12,7 @@ MJ_VERSION=3.17.0
 GYM_VERSION=1.4.0
 LIB_DIR="$ROOT/mujoco/.mujoco/lib"
 ASSET_DIR="$ROOT/mujoco/assets"
-ASSETS="hopper half_cheetah swimmer ant walker2d"
+ASSETS="hopper half_cheetah swimmer ant walker2d walker2d_v5"
 PY="${PYTHON:-python3}"
 PIP_QUIET=(--quiet --disable-pip-version-check --no-input)
 

@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
 # The project's test command (the README's): the tabular and learning crates, then the MuJoCo crate, whose
-# library the setup step fetches first (nothing needs installing by hand).
+# library the setup step fetches first (nothing needs installing by hand), then `edirl expert` (the main binary
+# built with its `mujoco` feature).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo test --workspace
 bash scripts/setup-mujoco.sh
 (cd mujoco && cargo test)
+cargo test -p edirl-cli --features mujoco --test expert

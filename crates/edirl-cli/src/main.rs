@@ -62,6 +62,17 @@ enum Cmd {
     Run(run::RunArgs),
     /// Time the kernels and print a Markdown table (see docs/benchmarks.md).
     Bench(bench::BenchArgs),
+    /// Expert policies for the continuous tasks (point-mass maze, Hopper, HalfCheetah, Swimmer, Ant, Walker2d):
+    /// train with PPO, export demonstrations. Needs the `mujoco` feature.
+    #[cfg(feature = "mujoco")]
+    #[command(subcommand)]
+    Expert(edirl_mujoco::cli::ExpertCommand),
+    /// Expert policies for the continuous tasks (needs MuJoCo: this build has it switched off).
+    #[cfg(not(feature = "mujoco"))]
+    Expert {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
+        args: Vec<String>,
+    },
 }
 
 fn main() -> ExitCode {
@@ -94,6 +105,13 @@ fn main() -> ExitCode {
         Cmd::Serve(a) => session_cmd::serve(a, g),
         Cmd::Run(a) => run::run(a, g),
         Cmd::Bench(a) => bench::bench(a, g),
+        #[cfg(feature = "mujoco")]
+        Cmd::Expert(c) => edirl_mujoco::cli::run_expert(c, g.seed).map_err(anyhow::Error::msg),
+        #[cfg(not(feature = "mujoco"))]
+        Cmd::Expert { .. } => Err(anyhow::anyhow!(
+            "expert: this edirl was built without MuJoCo; run `bash scripts/setup-mujoco.sh`, then \
+             `cargo run --release -p edirl-cli --features mujoco -- expert ...`"
+        )),
     };
     match res {
         Ok(()) => ExitCode::SUCCESS,
