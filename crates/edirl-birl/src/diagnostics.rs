@@ -67,14 +67,27 @@ fn autocovariance(x: &[f64]) -> Vec<f64> {
     let n = x.len();
     let mu = mean(x);
     let len = (2 * n).next_power_of_two();
-    let mut planner = rustfft::FftPlanner::<f64>::new();
     let mut buf: Vec<Complex<f64>> = x.iter().map(|&v| Complex::new(v - mu, 0.0)).collect();
     buf.resize(len, Complex::new(0.0, 0.0));
-    planner.plan_fft_forward(len).process(&mut buf);
-    for z in buf.iter_mut() {
-        *z = Complex::new(z.norm_sqr(), 0.0);
+    // Planning costs more than a transform of this size: plans are cached per thread (a plan depends only on
+    // the length, so results do not depend on which thread ran first).
+    thread_local! {
+        static PLANNER: std::cell::RefCell<(rustfft::FftPlanner<f64>, Vec<Complex<f64>>)> =
+            std::cell::RefCell::new((rustfft::FftPlanner::new(), Vec::new()));
     }
-    planner.plan_fft_inverse(len).process(&mut buf);
+    PLANNER.with(|p| {
+        let (planner, scratch) = &mut *p.borrow_mut();
+        let (fwd, inv) = (planner.plan_fft_forward(len), planner.plan_fft_inverse(len));
+        let need = fwd.get_inplace_scratch_len().max(inv.get_inplace_scratch_len());
+        if scratch.len() < need {
+            scratch.resize(need, Complex::new(0.0, 0.0));
+        }
+        fwd.process_with_scratch(&mut buf, &mut scratch[..need]);
+        for z in buf.iter_mut() {
+            *z = Complex::new(z.norm_sqr(), 0.0);
+        }
+        inv.process_with_scratch(&mut buf, &mut scratch[..need]);
+    });
     buf[..n].iter().map(|z| z.re / len as f64 / n as f64).collect()
 }
 

@@ -97,6 +97,17 @@ impl Likelihood {
         }
     }
 
+    /// [`Likelihood::continuation_values`] from precomputed products `products[s * A + a] = T(s,a).V` at every
+    /// state (e.g. [`edirl_mdp::PolicySolver::products`]), without recomputing them.
+    pub fn continuation_values_from_products(&self, e: usize, products: &[f64], qv: &mut Vec<f64>) {
+        let env = &self.envs[e];
+        let na = self.n_actions;
+        qv.clear();
+        for &s in &env.visited {
+            qv.extend(products[s * na..(s + 1) * na].iter().map(|&p| self.gamma * p));
+        }
+    }
+
     /// `sum n(s,a) [beta q(s,a) - logsumexp_b beta q(s,b)]` for environment `e`, from continuation values.
     pub fn env_log_likelihood(&self, e: usize, qv: &[f64], beta: f64) -> f64 {
         log_likelihood_from_q(&self.envs[e].counts, qv, self.n_actions, beta)

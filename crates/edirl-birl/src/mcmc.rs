@@ -1,8 +1,10 @@
 //! Multi-environment Bayesian IRL by Metropolis-Hastings (paper Section 5.1, after Ramachandran & Amir 2007).
 //!
-//! One step: propose `r'` from a symmetric random walk, solve every distinct environment's `V*_{r'}` by value
-//! iteration *warm-started from the current state's values* (successive rewards differ little, so few sweeps
-//! are needed), and accept with probability `min(1, P(D|r') P(r') / (P(D|r) P(r)))`, all in log space.
+//! One step: propose `r'` from a symmetric random walk, solve every distinct environment's `V*_{r'}`, and accept
+//! with probability `min(1, P(D|r') P(r') / (P(D|r) P(r)))`, all in log space. Stochastic environments are
+//! solved exactly by policy iteration warm-started from the current state's policy ([`PolicySolver`]: low-rank
+//! updates of a cached inverse, so a step usually costs one `O(S^2)` evaluation and one improvement check);
+//! deterministic ones (mazes) by Gauss-Seidel value iteration from a lower bound.
 //! The step size adapts only during burn-in, so the kept chain is a valid Metropolis-Hastings chain.
 //! Chains run in parallel with rayon; each chain's random stream depends only on the seed and its index.
 
@@ -180,11 +182,6 @@ struct State {
     lp: f64,
 }
 
-fn evaluate(lik: &Likelihood, vi: ViOptions, r: &[f64], beta: f64, st: &mut State, sweeps: &mut u64) -> f64 {
-    let mut none = vec![None; lik.envs.len()];
-    evaluate_with(lik, vi, r, beta, st, &mut none, sweeps)
-}
-
 /// The log-likelihood of `r`, solving each environment with its policy solver if it has one (one evaluation
 /// counted as one sweep) and by warm-started value iteration otherwise.
 fn evaluate_with(
@@ -200,7 +197,15 @@ fn evaluate_with(
     for (e, solver) in solvers.iter_mut().enumerate().take(lik.envs.len()) {
         let t = &lik.envs[e].transitions;
         match solver {
-            Some(ps) => *sweeps += ps.solve(t, r, lik.gamma, &mut st.v[e], 100) as u64,
+            Some(ps) => {
+                *sweeps += ps.solve(t, r, lik.gamma, &mut st.v[e], 100) as u64;
+                // The solver's last improvement check formed `T(s,a).V` at every state already.
+                if ps.products().len() == lik.n_states * lik.n_actions {
+                    lik.continuation_values_from_products(e, ps.products(), &mut st.qv[e]);
+                    ll += lik.env_log_likelihood(e, &st.qv[e], beta);
+                    continue;
+                }
+            }
             None => {
                 // Deterministic (or large) environments. Start from the lower bound min(r) / (1 - gamma): values
                 // then only rise, and on mazes (absorbing goals) Gauss-Seidel from below settles in a few sweeps,
@@ -228,7 +233,7 @@ fn run_chain(
     let mut rng = seed::rng(seed, chain as u64);
     let ns = lik.n_states;
     let bounds = cfg.prior.bounds();
-    let vi = ViOptions { tol: cfg.vi_tol, max_sweeps: 100_000 };
+    let vi = ViOptions { tol: cfg.vi_tol, max_sweeps: 100_000, ..Default::default() };
     let ne = lik.envs.len();
     let r0 = match init {
         Some(r) => r.iter().map(|&x| bounds.map_or(x, |(lo, hi)| x.clamp(lo, hi))).collect(),
@@ -237,18 +242,22 @@ fn run_chain(
     let mut sweeps = 0u64;
     let mut cur =
         State { r: r0, beta: cfg.beta, v: vec![vec![0.0; ns]; ne], qv: vec![Vec::new(); ne], ll: 0.0, lp: 0.0 };
-    let r0 = cur.r.clone();
-    cur.ll = evaluate(lik, vi, &r0, cur.beta, &mut cur, &mut sweeps);
-    cur.lp = cfg.prior.log_density(&cur.r);
-    let mut prop = State { r: cur.r.clone(), beta: cur.beta, v: cur.v.clone(), qv: cur.qv.clone(), ll: 0.0, lp: 0.0 };
     // Stochastic environments are solved exactly by policy iteration warm-started from the current state's
     // policy (`PolicySolver`); deterministic ones (mazes) by value iteration from a lower bound.
     let mut solvers: Vec<Option<PolicySolver>> =
         lik.envs.iter().map(|e| PolicySolver::suits(&e.transitions).then(PolicySolver::default)).collect();
-    if solvers.iter().any(Option::is_some) {
-        let r0 = cur.r.clone();
-        cur.ll = evaluate_with(lik, vi, &r0, cur.beta, &mut cur, &mut solvers, &mut sweeps);
+    let r0 = cur.r.clone();
+    for (e, solver) in solvers.iter().enumerate() {
+        if solver.is_some() {
+            // The first policy of a policy solver is greedy for these values (policy iteration then makes them
+            // exact); span bounds reach the tolerance in fewer sweeps on stochastic transitions.
+            let t = &lik.envs[e].transitions;
+            sweeps += value_iteration(t, &r0, lik.gamma, ViOptions::span(cfg.vi_tol), &mut cur.v[e]).sweeps as u64;
+        }
     }
+    cur.ll = evaluate_with(lik, vi, &r0, cur.beta, &mut cur, &mut solvers, &mut sweeps);
+    cur.lp = cfg.prior.log_density(&cur.r);
+    let mut prop = State { r: cur.r.clone(), beta: cur.beta, v: cur.v.clone(), qv: cur.qv.clone(), ll: 0.0, lp: 0.0 };
     let mut prop_solvers = solvers.clone();
 
     let mut step = cfg.proposal.step;
@@ -316,6 +325,13 @@ fn run_chain(
                         prop.beta = cur.beta;
                         std::mem::swap(&mut cur, &mut prop);
                         std::mem::swap(&mut solvers, &mut prop_solvers);
+                    } else {
+                        // Keep an inverse the proposal had to rebuild if it suits the current policy better.
+                        for (s, p) in solvers.iter_mut().zip(&prop_solvers) {
+                            if let (Some(s), Some(p)) = (s, p) {
+                                s.adopt_closer_base(p);
+                            }
+                        }
                     }
                     ok
                 }

@@ -132,3 +132,71 @@ fn bad_config_is_an_error() {
     let res = run_birl(&lik, &cfg(2000), None, 0, &()).unwrap();
     assert!(res.summary.mean.iter().all(|m| (m - 0.5).abs() < 0.2), "{:?}", res.summary.mean);
 }
+
+/// On a stochastic MDP the sampler solves each proposal by policy iteration with low-rank updates of a cached
+/// inverse. On the grid (values k/10, step 0.1, clipped, no adaptation: a symmetric proposal) the target is the
+/// posterior over 11^3 grid rewards, which can be enumerated exactly: the chains' posterior means must match.
+#[test]
+fn stochastic_mdp_posterior_matches_exact_enumeration() {
+    use edirl_birl::{Boundary, Proposal};
+    // 3 states, 2 actions: action 0 moves on (s + 1 mod 3) w.p. 0.7, action 1 stays w.p. 0.6; the rest spread.
+    let (ns, na) = (3, 2);
+    let mut probs = vec![0.0; ns * na * ns];
+    for s in 0..ns {
+        for j in 0..ns {
+            probs[(s * na) * ns + j] = if j == (s + 1) % ns { 0.7 } else { 0.15 };
+            probs[(s * na + 1) * ns + j] = if j == s { 0.6 } else { 0.2 };
+        }
+    }
+    let t = Arc::new(Transitions::dense(ns, na, probs).unwrap());
+    assert!(edirl_mdp::PolicySolver::suits(&t));
+    let truth = [0.0, 0.3, 1.0];
+    let mut rng = seed::rng(5, 0);
+    let demos = BoltzmannExpert { beta: 10.0, horizon: 6 }.demonstrate(
+        &EnvId("base".into()),
+        &t,
+        &truth,
+        0.9,
+        &point_mass(ns, 0),
+        3,
+        &mut rng,
+    );
+    let lik = Likelihood::new(0.9, ns, na, &demos, |_| Ok(t.clone())).unwrap();
+    let beta = 5.0;
+    // Exact posterior means over the grid (uniform prior).
+    let (mut z, mut mean) = (0.0, [0.0; 3]);
+    let lls: Vec<(Vec<f64>, f64)> = (0..11 * 11 * 11)
+        .map(|i| {
+            let r = vec![(i % 11) as f64 / 10.0, (i / 11 % 11) as f64 / 10.0, (i / 121) as f64 / 10.0];
+            let ll = lik.log_likelihood(&r, beta, ViOptions::with_tol(1e-13));
+            (r, ll)
+        })
+        .collect();
+    let top = lls.iter().map(|x| x.1).fold(f64::NEG_INFINITY, f64::max);
+    for (r, ll) in &lls {
+        let w = (ll - top).exp();
+        z += w;
+        for (m, x) in mean.iter_mut().zip(r) {
+            *m += w * x;
+        }
+    }
+    mean.iter_mut().for_each(|m| *m /= z);
+    let c = BirlConfig {
+        beta,
+        proposal: Proposal { step: 0.1, boundary: Boundary::Clip, ..Default::default() },
+        burn_in: 500,
+        steps: 25_000,
+        chains: 4,
+        adapt: false,
+        ..Default::default()
+    };
+    let res = run_birl(&lik, &c, None, 17, &()).unwrap();
+    for (s, &want) in mean.iter().enumerate() {
+        let se = res.summary.sd[s] / res.summary.ess_min.sqrt();
+        assert!(se < 0.01, "Monte Carlo error too large for a meaningful test: {se}");
+        let got = res.summary.mean[s];
+        assert!((got - want).abs() < 5.0 * se, "state {s}: MCMC mean {got} vs exact {want} (se {se})");
+    }
+    // The data must be informative, or the test would only check the prior.
+    assert!((mean[2] - mean[0]).abs() > 0.1, "exact means {mean:?}");
+}

@@ -97,7 +97,7 @@ impl<'a> EviState<'a> {
         }
         rewards.extend_from_slice(&mean);
         let base = set.compose(&set.base()).expect("the base choice is valid");
-        let vi = ViOptions { tol: vi_tol, max_sweeps: 1_000_000 };
+        let vi = ViOptions { tol: vi_tol, max_sweeps: 1_000_000, ..Default::default() };
         let mut v_mean = vec![0.0; ns];
         // As in `bayesian_regret`: policy iteration from the mean's policy on stochastic environments.
         let mut mean_solver = PolicySolver::suits(&base).then(PolicySolver::default);

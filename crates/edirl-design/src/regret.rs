@@ -41,7 +41,7 @@ pub struct Regret {
 
 /// `min_pi BR_P(T, pi)` for the empirical belief `belief` (see the module docs).
 pub fn bayesian_regret(t: &Transitions, belief: &Belief, gamma: f64, initial: &[f64], opts: RegretOptions) -> Regret {
-    let vi = ViOptions { tol: opts.vi_tol, max_sweeps: 1_000_000 };
+    let vi = ViOptions { tol: opts.vi_tol, max_sweeps: 1_000_000, ..Default::default() };
     let mean = belief.mean();
     let mut v_mean = vec![0.0; t.n_states()];
     // Stochastic environments: exact policy iteration, each sample starting from the mean's optimal policy
@@ -83,7 +83,7 @@ pub fn bayesian_regret_of_policy(
     policy: &Policy,
     opts: RegretOptions,
 ) -> Result<f64, edirl_mdp::MdpError> {
-    let vi = ViOptions { tol: opts.vi_tol, max_sweeps: 1_000_000 };
+    let vi = ViOptions { tol: opts.vi_tol, max_sweeps: 1_000_000, ..Default::default() };
     let mut total = 0.0;
     let mut v = vec![0.0; t.n_states()];
     for r in &belief.samples {

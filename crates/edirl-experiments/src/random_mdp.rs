@@ -36,7 +36,8 @@ use edirl_envs::random_mdp::{perturb_row, RandomMdp};
 use edirl_envset::EnvironmentSet;
 use edirl_mdp::io::{write_atomic, write_json_atomic, FileError};
 use edirl_mdp::{
-    greedy_policy, point_mass, policy_evaluation, q_values, value_iteration, EvalMethod, Policy, Transitions, ViOptions,
+    greedy_policy, point_mass, policy_evaluation, q_values, value_iteration, EvalMethod, Policy, Stopping, Transitions,
+    ViOptions,
 };
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -389,7 +390,7 @@ pub fn instance_sweep_set(
 }
 
 /// Value-iteration settings of the evaluation: tight, so that greedy policies are exact up to near-ties.
-const EVAL_VI: ViOptions = ViOptions { tol: 1e-11, max_sweeps: 1_000_000 };
+const EVAL_VI: ViOptions = ViOptions { tol: 1e-11, max_sweeps: 1_000_000, stopping: Stopping::SupNormChange };
 /// Policy-iteration steps that confirm (or improve on) the greedy policy of value iteration for `V*`.
 const MAX_POLICY_ITERATIONS: usize = 20;
 

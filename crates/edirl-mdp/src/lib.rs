@@ -4,7 +4,8 @@
 //! * [`Transitions`]: the transition function `T(s' | s, a)`, stored sparse (CSR rows) when most entries are
 //!   zero (mazes: one successor per state-action) and dense otherwise, behind one interface.
 //! * [`Mdp`]: transitions, a state-only reward, a discount and an initial state distribution.
-//! * [`solve`]: value iteration (Gauss-Seidel, warm-startable), Q-values, greedy and Boltzmann policies,
+//! * [`solve`](mod@solve): value iteration (Gauss-Seidel, or Jacobi with span-bound stopping; warm-startable), policy
+//!   iteration with low-rank updates for sequences of nearby rewards, Q-values, greedy and Boltzmann policies,
 //!   exact policy evaluation.
 //! * [`io`]: the JSON file format (see `docs/formats.md`).
 //!
@@ -21,6 +22,6 @@ pub use error::MdpError;
 pub use mdp::{point_mass, Mdp};
 pub use solve::{
     boltzmann_policy, greedy_policy, log_boltzmann_policy, policy_evaluation, q_values, solve, value_at_init,
-    value_iteration, value_iteration_counted, EvalMethod, Policy, PolicySolver, Solution, ViOptions, ViStats,
+    value_iteration, value_iteration_counted, EvalMethod, Policy, PolicySolver, Solution, Stopping, ViOptions, ViStats,
 };
 pub use transitions::{Row, Transitions, PROB_TOLERANCE};
