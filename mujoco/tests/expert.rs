@@ -88,6 +88,12 @@ fn train_resume_rollouts_and_bad_inputs() {
     assert_eq!(rec["complete"], true);
     assert!(rec["steps_done"].as_u64().unwrap() >= 4096);
 
+    // `expert plot` redraws the figure from curve.csv; a folder without a run is a one-line error.
+    std::fs::remove_file(out.join("curve.png")).unwrap();
+    ok(&["expert", "plot", "--run", &out_s]);
+    assert_eq!(&std::fs::read(out.join("curve.png")).unwrap()[..8], b"\x89PNG\r\n\x1a\n");
+    fails_naming(&["expert", "plot", "--run", &dir.join("nothing").display().to_string()], "--run");
+
     // --resume on the finished run: nothing to do; on a different budget: refused (cannot continue a run).
     let policy_before = std::fs::read(out.join("policy.json")).unwrap();
     ok(&[&train[..], &["--resume"]].concat());

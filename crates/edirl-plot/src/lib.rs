@@ -785,9 +785,36 @@ fn runs(n: usize, ok: impl Fn(usize) -> bool) -> Vec<std::ops::Range<usize>> {
     out
 }
 
+/// Series longer than this are drawn without point markers.
+const MAX_MARKED_POINTS: usize = 60;
+
+/// Axis tick text: integers without a trailing `.0`, large values as `250k` / `1.5M`, others with up to 3
+/// significant decimals.
+pub fn axis_tick_label(v: f64) -> String {
+    let trim = |s: String| {
+        if s.contains('.') {
+            s.trim_end_matches('0').trim_end_matches('.').to_string()
+        } else {
+            s
+        }
+    };
+    let a = v.abs();
+    if a >= 1e6 {
+        format!("{}M", trim(format!("{:.2}", v / 1e6)))
+    } else if a >= 1e4 {
+        format!("{}k", trim(format!("{:.1}", v / 1e3)))
+    } else if v == v.round() {
+        format!("{v:.0}")
+    } else if a >= 1.0 {
+        trim(format!("{v:.2}"))
+    } else {
+        trim(format!("{v:.3}"))
+    }
+}
+
 /// Write a line plot of `series` to `path` (PNG, 800x500 px).
 ///
-/// Each series is a line with circle markers through its points in the given order, a translucent band
+/// Each series is a line (with circle markers if it has at most 60 points) through its points in the given order, a translucent band
 /// `mean ± |se|` when `se` is given, and a legend entry. Points with a non-finite x or mean break the line (and
 /// the band, as do non-finite se). Axis ranges cover all finite points and band edges with a small margin; a
 /// single point or a constant series gets a range around its value; no finite data gives `[0, 1]`.
@@ -836,6 +863,8 @@ pub fn line_plot_png(
             .y_desc(y_label)
             .label_style((FONT, 13))
             .axis_desc_style((FONT, 15))
+            .x_label_formatter(&|v| axis_tick_label(*v))
+            .y_label_formatter(&|v| axis_tick_label(*v))
             .light_line_style(TRANSPARENT)
             .bold_line_style(RGBColor(225, 225, 225))
             .draw()
@@ -863,7 +892,10 @@ pub fn line_plot_png(
             for r in runs(s.x.len(), ok) {
                 let pts: Vec<(f64, f64)> = r.map(|i| (s.x[i], s.mean[i])).collect();
                 chart.draw_series(LineSeries::new(pts.clone(), colour.stroke_width(2))).map_err(draw_err)?;
-                chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 4, colour.filled()))).map_err(draw_err)?;
+                // Markers help on a few points and only clutter a dense curve.
+                if s.x.len() <= MAX_MARKED_POINTS {
+                    chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 4, colour.filled()))).map_err(draw_err)?;
+                }
             }
             // A legend entry even for a series without finite points.
             chart
@@ -877,9 +909,13 @@ pub fn line_plot_png(
                 });
         }
         if !series.is_empty() {
+            // Keep the legend off the curves' ends: bottom right when they end in the upper half (learning curves).
+            let last = series.iter().filter_map(|s| s.mean.iter().rev().find(|m| m.is_finite()).copied());
+            let (n, sum) = last.fold((0, 0.0), |(n, t), m| (n + 1, t + m));
+            let high = n > 0 && sum / n as f64 > 0.5 * (yr.0 + yr.1);
             chart
                 .configure_series_labels()
-                .position(SeriesLabelPosition::UpperRight)
+                .position(if high { SeriesLabelPosition::LowerRight } else { SeriesLabelPosition::UpperRight })
                 .label_font((FONT, 14))
                 .background_style(WHITE.mix(0.85))
                 .border_style(RGBColor(160, 160, 160))

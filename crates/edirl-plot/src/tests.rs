@@ -346,3 +346,17 @@ fn render_examples() {
         .unwrap();
     maze_png(&dir.join("odd-maze.png"), &tiny3(), &[vec![], vec![4, 4]], Some("3x3")).unwrap();
 }
+
+#[test]
+fn tick_labels_are_short() {
+    use crate::axis_tick_label as tick_label;
+    assert_eq!(tick_label(500000.0), "500k");
+    assert_eq!(tick_label(1_500_000.0), "1.5M");
+    assert_eq!(tick_label(3_000_000.0), "3M");
+    assert_eq!(tick_label(2500.0), "2500");
+    assert_eq!(tick_label(-12_500.0), "-12.5k");
+    assert_eq!(tick_label(0.0), "0");
+    assert_eq!(tick_label(0.25), "0.25");
+    assert_eq!(tick_label(2.83), "2.83");
+    assert_eq!(tick_label(0.1234), "0.123");
+}
