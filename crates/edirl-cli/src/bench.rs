@@ -13,7 +13,7 @@ use edirl_design::{score_candidates, RegretOptions};
 use edirl_envs::maze::{to_candidate_set, MazeLayout};
 use edirl_envs::random_mdp::RandomMdp;
 use edirl_envset::EnvId;
-use edirl_mdp::{point_mass, value_iteration, Transitions, ViOptions};
+use edirl_mdp::{point_mass, policy_evaluation, q_values, value_iteration, EvalMethod, Policy, Transitions, ViOptions};
 use std::hint::black_box;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -52,6 +52,25 @@ fn time<F: FnMut()>(mut f: F, target: Duration, batches: usize) -> f64 {
     v[v.len() / 2]
 }
 
+/// Exact `V*`: the greedy policy of value iteration to 1e-13, evaluated by an exact linear solve (and checked to
+/// be optimal: no action improves on it beyond rounding).
+fn exact_values(t: &Transitions, r: &[f64], gamma: f64) -> Vec<f64> {
+    let policy = edirl_mdp::solve(t, r, gamma, ViOptions::with_tol(1e-13)).policy;
+    let v = policy_evaluation(t, r, gamma, &Policy::Deterministic(policy), EvalMethod::Exact)
+        .expect("I - gamma P is invertible for gamma < 1");
+    let q = q_values(t, r, gamma, &v);
+    let na = t.n_actions();
+    for (s, row) in q.chunks_exact(na).enumerate() {
+        let m = row.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+        assert!(m - v[s] < 1e-10, "the reference values are not optimal at state {s}");
+    }
+    v
+}
+
+fn sup_error(v: &[f64], exact: &[f64]) -> f64 {
+    v.iter().zip(exact).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max)
+}
+
 fn fmt(secs: f64) -> String {
     if secs < 1e-3 {
         format!("{:.2} µs", secs * 1e6)
@@ -75,17 +94,29 @@ pub fn bench(a: BenchArgs, g: Global) -> Result<()> {
     let mut rows = Vec::new();
     let gamma = 0.9;
 
-    // 1. Value iteration on a 40-state, 4-action dense random MDP.
+    // 1. Value iteration on a 40-state, 4-action dense random MDP: the default rule (Gauss-Seidel, sup-norm change)
+    // and the span-bound rule (Jacobi), each with its measured error against the exact V*.
     let rm = RandomMdp::from_seed(40, 4, 1);
     let t40 = rm.transitions.clone();
     let r40 = rm.reward.clone();
-    for (tol, label) in [(1e-3, "tol 1e-3 (the reference's setting)"), (1e-8, "tol 1e-8")] {
+    let exact40 = exact_values(&t40, &r40, gamma);
+    // The span-bound tolerance whose guarantee gamma / (1 - gamma) * tol equals `tol`.
+    let guaranteed = |tol: f64| tol * (1.0 - gamma) / gamma;
+    let vi_rows = [
+        (ViOptions::with_tol(1e-3), "tol 1e-3 (the reference's setting)", true),
+        (ViOptions::span(1e-3), "span bounds, tol 1e-3 (the same guarantee)", true),
+        (ViOptions::span(guaranteed(1e-3)), "span bounds, tol 1.1e-4 (guaranteed error <= 1e-3)", true),
+        (ViOptions::with_tol(1e-8), "tol 1e-8", false),
+        (ViOptions::span(guaranteed(1e-8)), "span bounds, tol 1.1e-9 (guaranteed error <= 1e-8)", false),
+    ];
+    for (opts, label, reference) in vi_rows {
         let mut v = vec![0.0; 40];
-        let sweeps = value_iteration(&t40, &r40, gamma, ViOptions::with_tol(tol), &mut v).sweeps;
+        let sweeps = value_iteration(&t40, &r40, gamma, opts, &mut v).sweeps;
+        let err = sup_error(&v, &exact40);
         let secs = time(
             || {
                 let mut v = vec![0.0; 40];
-                black_box(value_iteration(&t40, &r40, gamma, ViOptions::with_tol(tol), &mut v));
+                black_box(value_iteration(&t40, &r40, gamma, opts, &mut v));
             },
             target,
             batches,
@@ -93,8 +124,8 @@ pub fn bench(a: BenchArgs, g: Global) -> Result<()> {
         rows.push(Row {
             kernel: format!("value iteration, 40-state 4-action dense random MDP, from V = 0, {label}"),
             ours: secs,
-            reference: (tol == 1e-3).then_some(20.8e-3),
-            note: format!("{sweeps} sweeps"),
+            reference: reference.then_some(20.8e-3),
+            note: format!("{sweeps} sweeps; error {err:.1e} (bound {:.1e})", opts.tol * gamma / (1.0 - gamma)),
         });
     }
 
@@ -127,10 +158,17 @@ pub fn bench(a: BenchArgs, g: Global) -> Result<()> {
     let mut rng = seed::rng(2, 0);
     let demos = expert.demonstrate(&EnvId("base".into()), &t40, &r40, gamma, &point_mass(40, 0), 3, &mut rng);
     let lik = Likelihood::new(gamma, 40, 4, &demos, |_| Ok(t40a.clone())).map_err(anyhow::Error::msg)?;
-    for (tol, label) in [(1e-3, "tol 1e-3, as the reference"), (1e-7, "tol 1e-7")] {
+    let ll_exact = lik.log_likelihood(&r40, 20.0, ViOptions::with_tol(1e-13));
+    let lik_rows = [
+        (ViOptions::with_tol(1e-3), "tol 1e-3, as the reference", true),
+        (ViOptions::span(guaranteed(1e-3)), "span bounds, tol 1.1e-4", true),
+        (ViOptions::with_tol(1e-7), "tol 1e-7", false),
+    ];
+    for (opts, label, reference) in lik_rows {
+        let err = (lik.log_likelihood(&r40, 20.0, opts) - ll_exact).abs();
         let secs = time(
             || {
-                black_box(lik.log_likelihood(&r40, 20.0, ViOptions::with_tol(tol)));
+                black_box(lik.log_likelihood(&r40, 20.0, opts));
             },
             target,
             batches,
@@ -138,8 +176,8 @@ pub fn bench(a: BenchArgs, g: Global) -> Result<()> {
         rows.push(Row {
             kernel: format!("likelihood, 3 trajectories x 10 steps, 40-state random MDP (VI from scratch, {label})"),
             ours: secs,
-            reference: (tol == 1e-3).then_some(21.1e-3),
-            note: String::new(),
+            reference: reference.then_some(21.1e-3),
+            note: format!("log-likelihood error {err:.1e} (exact {ll_exact:.4})"),
         });
     }
 
@@ -155,11 +193,28 @@ pub fn bench(a: BenchArgs, g: Global) -> Result<()> {
             reps,
         )
     });
+    // Accuracy inside the chain: the log-likelihood of every 50th kept state against an exact one (the prior's
+    // log-density is 0 inside the box).
+    let res = run_birl(&lik, &cfg, None, 3, &()).expect("valid config");
+    let chain = &res.chains[0];
+    let worst = chain
+        .samples
+        .iter()
+        .zip(&chain.log_posterior)
+        .step_by(50)
+        .map(|(r, lp)| {
+            let exact = lik.log_likelihood(r, cfg.beta, ViOptions::with_tol(1e-13));
+            ((lp - exact) / exact).abs()
+        })
+        .fold(0.0, f64::max);
     rows.push(Row {
         kernel: "BIRL, 1,000 MCMC steps, 40-state random MDP, one environment, 3 trajectories".into(),
         ours: secs,
         reference: Some(20.9),
-        note: "one chain".into(),
+        note: format!(
+            "one chain; {} policy evaluations and VI sweeps, {} accepted; log-likelihood relative error <= {worst:.0e}",
+            chain.sweeps, chain.accepted
+        ),
     });
     let tma = Arc::new(tm.clone());
     let mdemos = BoltzmannExpert { beta: 30.0, horizon: 18 }.demonstrate(
