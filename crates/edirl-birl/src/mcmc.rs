@@ -1,6 +1,6 @@
 //! Multi-environment Bayesian IRL by Metropolis-Hastings (paper Section 5.1, after Ramachandran & Amir 2007).
 //!
-//! One step: propose `r'` from a symmetric random walk, solve every distinct environment's `V*_{r'}`, and accept
+//! One step: propose `r'` from a random walk (with its Hastings correction where it is not symmetric), solve every distinct environment's `V*_{r'}`, and accept
 //! with probability `min(1, P(D|r') P(r') / (P(D|r) P(r)))`, all in log space. Stochastic environments are
 //! solved exactly by policy iteration warm-started from the current state's policy ([`PolicySolver`]: low-rank
 //! updates of a cached inverse, so a step usually costs one `O(S^2)` evaluation and one improvement check);
@@ -309,7 +309,8 @@ fn run_chain(
                 true
             } else {
                 prop.lp = cfg.prior.log_density(&prop.r);
-                if prop.lp == f64::NEG_INFINITY {
+                let log_q = cfg.proposal.log_hastings(&cur.r, &prop.r, step, bounds);
+                if prop.lp == f64::NEG_INFINITY || log_q == f64::NEG_INFINITY {
                     false
                 } else {
                     for e in 0..ne {
@@ -319,7 +320,7 @@ fn run_chain(
                     let r = std::mem::take(&mut prop.r);
                     prop.ll = evaluate_with(lik, vi, &r, cur.beta, &mut prop, &mut prop_solvers, &mut sweeps);
                     prop.r = r;
-                    let log_alpha = (prop.ll + prop.lp) - (cur.ll + cur.lp);
+                    let log_alpha = (prop.ll + prop.lp) - (cur.ll + cur.lp) + log_q;
                     let ok = !log_alpha.is_nan() && (log_alpha >= 0.0 || u.ln() < log_alpha);
                     if ok {
                         prop.beta = cur.beta;

@@ -100,12 +100,15 @@ impl Prior {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum Boundary {
-    /// Reflect into the box. Symmetric for every step size, so the Metropolis-Hastings ratio stays exact
-    /// (the default, because burn-in adaptation moves the step off the grid).
+    /// Reflect into the box (the default, because burn-in adaptation moves the step off the grid). Gaussian
+    /// moves stay symmetric; grid moves from a coordinate on the border are not, and the sampler corrects for
+    /// that with [`Proposal::log_hastings`], so the chain's target is exact.
     #[default]
     Reflect,
-    /// Clip to the box, as the paper's code does. Symmetric only while the values stay on a lattice of the step
-    /// that contains both bounds (e.g. step 0.1 on [0, 1] from the grid start, with adaptation off).
+    /// Clip to the box, as the paper's code does. Grid moves are symmetric while the values stay on a lattice of
+    /// the step that contains both bounds (e.g. step 0.1 on [0, 1] from the grid start, with adaptation off);
+    /// off the lattice, irreversible moves are rejected through [`Proposal::log_hastings`]. Gaussian moves
+    /// with clipping are not symmetric (mass piles up on the border) and are not corrected.
     Clip,
 }
 
@@ -205,6 +208,42 @@ impl Proposal {
     }
 }
 
+impl Proposal {
+    /// `log q(from | to) - log q(to | from)`, the Hastings correction of a move `from -> to` made by
+    /// [`Proposal::propose`] with `step`. Zero for symmetric cases. For grid moves in a box it counts, per moved
+    /// coordinate, the `±step` moves that reach the target from either side: reflecting at a border maps both
+    /// moves of a coordinate sitting on the border to the same point (so leaving the border is twice as likely
+    /// as returning to it), and clipping off the step's lattice makes some moves impossible to reverse
+    /// (correction `-inf`: rejected). Gaussian moves are symmetric under reflection; under clipping they are not,
+    /// and no correction is made (see [`Boundary::Clip`]).
+    pub fn log_hastings(&self, from: &[f64], to: &[f64], step: f64, bounds: Option<(f64, f64)>) -> f64 {
+        let (MoveKind::Grid, Some((lo, hi))) = (self.kind, bounds) else {
+            return 0.0;
+        };
+        let map = |y: f64| match self.boundary {
+            Boundary::Clip => y.clamp(lo, hi),
+            Boundary::Reflect => reflect(y, lo, hi),
+        };
+        // Floating-point steps do not retrace exactly (0.3 + 0.1 - 0.1 != 0.3): compare with a tolerance far
+        // below any step.
+        let tol = 1e-9 * step.abs().max(hi - lo).max(1.0);
+        let ways = |a: f64, b: f64| [step, -step].iter().filter(|&&d| (map(a + d) - b).abs() <= tol).count() as f64;
+        let mut log_ratio = 0.0;
+        for (&x, &y) in from.iter().zip(to) {
+            if x != y {
+                let (fwd, back) = (ways(x, y), ways(y, x));
+                if back == 0.0 {
+                    return f64::NEG_INFINITY;
+                }
+                if fwd > 0.0 && fwd != back {
+                    log_ratio += (back / fwd).ln();
+                }
+            }
+        }
+        log_ratio
+    }
+}
+
 /// Reflect `y` into `[lo, hi]` (repeatedly, for steps larger than the box).
 pub fn reflect(y: f64, lo: f64, hi: f64) -> f64 {
     let w = hi - lo;
@@ -238,6 +277,24 @@ mod tests {
         assert_eq!(p.log_density(&[1.1]), f64::NEG_INFINITY);
         assert!(Prior::Uniform { lo: 1.0, hi: 0.0 }.validate().is_err());
         assert!(Prior::Gaussian { mean: 0.0, sd: 0.0 }.validate().is_err());
+    }
+
+    #[test]
+    fn hastings_correction_by_hand() {
+        let g = |boundary| Proposal { kind: MoveKind::Grid, step: 0.1, move_prob: 0.15, boundary };
+        let b = Some((0.0, 1.0));
+        let r = g(Boundary::Reflect);
+        // From the border both moves land on 0.9; from 0.9 one move of two returns.
+        assert!((r.log_hastings(&[1.0], &[0.9], 0.1, b) - 0.5f64.ln()).abs() < 1e-12);
+        assert!((r.log_hastings(&[0.9], &[1.0], 0.1, b) - 2.0f64.ln()).abs() < 1e-12);
+        assert_eq!(r.log_hastings(&[0.3], &[0.4], 0.1, b), 0.0);
+        assert_eq!(r.log_hastings(&[0.3, 0.5], &[0.4, 0.5], 0.1, None), 0.0);
+        // Clip on the lattice is symmetric; off it (0.95 -> 1.0 cannot be undone) the move is rejected.
+        let c = g(Boundary::Clip);
+        assert_eq!(c.log_hastings(&[1.0], &[0.9], 0.1, b), 0.0);
+        assert_eq!(c.log_hastings(&[0.95], &[1.0], 0.1, b), f64::NEG_INFINITY);
+        let gauss = Proposal { kind: MoveKind::Gaussian, ..r };
+        assert_eq!(gauss.log_hastings(&[1.0], &[0.9], 0.1, b), 0.0);
     }
 
     proptest! {

@@ -181,21 +181,27 @@ fn stochastic_mdp_posterior_matches_exact_enumeration() {
         }
     }
     mean.iter_mut().for_each(|m| *m /= z);
-    let c = BirlConfig {
-        beta,
-        proposal: Proposal { step: 0.1, boundary: Boundary::Clip, ..Default::default() },
-        burn_in: 500,
-        steps: 25_000,
-        chains: 4,
-        adapt: false,
-        ..Default::default()
-    };
-    let res = run_birl(&lik, &c, None, 17, &()).unwrap();
-    for (s, &want) in mean.iter().enumerate() {
-        let se = res.summary.sd[s] / res.summary.ess_min.sqrt();
-        assert!(se < 0.01, "Monte Carlo error too large for a meaningful test: {se}");
-        let got = res.summary.mean[s];
-        assert!((got - want).abs() < 5.0 * se, "state {s}: MCMC mean {got} vs exact {want} (se {se})");
+    // Clip (symmetric on the lattice) and Reflect (asymmetric on the border, corrected by the Hastings term).
+    for boundary in [Boundary::Clip, Boundary::Reflect] {
+        let c = BirlConfig {
+            beta,
+            proposal: Proposal { step: 0.1, boundary, ..Default::default() },
+            burn_in: 500,
+            steps: 25_000,
+            chains: 4,
+            adapt: false,
+            ..Default::default()
+        };
+        let res = run_birl(&lik, &c, None, 17, &()).unwrap();
+        for (s, &want) in mean.iter().enumerate() {
+            let se = res.summary.sd[s] / res.summary.ess_min.sqrt();
+            assert!(se < 0.01, "Monte Carlo error too large for a meaningful test: {se}");
+            let got = res.summary.mean[s];
+            assert!(
+                (got - want).abs() < 5.0 * se,
+                "{boundary:?}, state {s}: MCMC mean {got} vs exact {want} (se {se})"
+            );
+        }
     }
     // The data must be informative, or the test would only check the prior.
     assert!((mean[2] - mean[0]).abs() > 0.1, "exact means {mean:?}");
