@@ -170,8 +170,11 @@ impl ExpertTask {
 
     /// Per-task PPO defaults (`--config` overrides fields, `--steps` the budget).
     ///
-    /// MuJoCo tasks: SB3's (`PpoConfig::default()`), except Swimmer's gamma 0.9999 (the benchmark's finding);
-    /// Walker2d has plain SB3 defaults like Hopper, HalfCheetah and Ant.
+    /// MuJoCo tasks: SB3's (`PpoConfig::default()`), except Swimmer's gamma 0.9999 (the benchmark's finding)
+    /// and Ant's, which follow the reference's Ant expert (γ .9956, λ .8, lr 2.4e-4, batch 8,192 with RLlib's
+    /// default minibatch 128 and 30 epochs) plus linear learning-rate annealing: with SB3's defaults Ant peaked
+    /// near 1,000 at 1.7M steps and collapsed to ~500 by 3M; with these it reached 2,199 (mean action, 10
+    /// episodes) at 3M (docs/benchmarks.md). Walker2d has plain SB3 defaults like Hopper and HalfCheetah.
     ///
     /// Maze: the reference's expert settings (reference notes section 4, "expert = ED's inner policy
     /// optimisation", and the expert budget of 3M steps), for the fields `PpoConfig` has: `gamma` 0.995,
@@ -185,7 +188,17 @@ impl ExpertTask {
     pub fn ppo_defaults(self) -> PpoConfig {
         match self {
             ExpertTask::Mujoco(Task::Swimmer) => PpoConfig { gamma: 0.9999, ..PpoConfig::default() },
-            ExpertTask::Mujoco(Task::Hopper | Task::HalfCheetah | Task::Ant | Task::Walker2d) => PpoConfig::default(),
+            ExpertTask::Mujoco(Task::Ant) => PpoConfig {
+                gamma: 0.9956,
+                gae_lambda: 0.8,
+                learning_rate: 2.4e-4,
+                n_steps: 8192,
+                batch_size: 128,
+                n_epochs: 30,
+                anneal_lr: true,
+                ..PpoConfig::default()
+            },
+            ExpertTask::Mujoco(Task::Hopper | Task::HalfCheetah | Task::Walker2d) => PpoConfig::default(),
             ExpertTask::Maze => PpoConfig {
                 total_timesteps: 3_000_000,
                 n_envs: 2,
