@@ -174,7 +174,9 @@ impl ExpertTask {
     /// and Ant's, which follow the reference's Ant expert (γ .9956, λ .8, lr 2.4e-4, batch 8,192 with RLlib's
     /// default minibatch 128 and 30 epochs) plus linear learning-rate annealing: with SB3's defaults Ant peaked
     /// near 1,000 at 1.7M steps and collapsed to ~500 by 3M; with these it reached 2,199 (mean action, 10
-    /// episodes) at 3M (docs/benchmarks.md). Walker2d has plain SB3 defaults like Hopper and HalfCheetah.
+    /// episodes) at 3M (docs/benchmarks.md). Hopper anneals the learning rate too (3M steps: 2,382 against 2,241
+    /// with a constant rate, which peaks early and then oscillates). Walker2d and HalfCheetah have plain SB3
+    /// defaults.
     ///
     /// Maze: the reference's expert settings (reference notes section 4, "expert = ED's inner policy
     /// optimisation", and the expert budget of 3M steps), for the fields `PpoConfig` has: `gamma` 0.995,
@@ -198,7 +200,8 @@ impl ExpertTask {
                 anneal_lr: true,
                 ..PpoConfig::default()
             },
-            ExpertTask::Mujoco(Task::Hopper | Task::HalfCheetah | Task::Walker2d) => PpoConfig::default(),
+            ExpertTask::Mujoco(Task::Hopper) => PpoConfig { anneal_lr: true, ..PpoConfig::default() },
+            ExpertTask::Mujoco(Task::HalfCheetah | Task::Walker2d) => PpoConfig::default(),
             ExpertTask::Maze => PpoConfig {
                 total_timesteps: 3_000_000,
                 n_envs: 2,
