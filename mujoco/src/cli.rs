@@ -351,6 +351,7 @@ struct TrainJob<'a> {
     seed: u64,
     resume: bool,
     max_updates: Option<usize>,
+    quiet: bool,
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -363,6 +364,7 @@ fn train(
     seed: u64,
     resume: bool,
     max_updates: Option<usize>,
+    quiet: bool,
 ) -> Result<(), String> {
     let task = ExpertTask::parse(task)?;
     // Parse the design and build one environment first, so bad input fails here and not in a factory panic.
@@ -371,21 +373,27 @@ fn train(
             let design = parse_design(t, design_spec)?;
             LearnEnv::new(t, &design, EnvOptions::default()).map_err(|e| format!("--design: {e}"))?;
             let cfg = load_config(task, config, steps)?;
-            let job = TrainJob { task, design_spec, out, cfg, seed, resume, max_updates };
+            let job = TrainJob { task, design_spec, out, cfg, seed, resume, max_updates, quiet };
             train_on(&job, LearnEnv::factory(t, design, EnvOptions::default()))
         }
         ExpertTask::Maze => {
             let design = parse_maze_design(design_spec)?;
             MazeLearnEnv::new(&design).map_err(|e| format!("--design: {e}"))?;
             let cfg = load_config(task, config, steps)?;
-            let job = TrainJob { task, design_spec, out, cfg, seed, resume, max_updates };
+            let job = TrainJob { task, design_spec, out, cfg, seed, resume, max_updates, quiet };
             train_on(&job, MazeLearnEnv::factory(design))
         }
     }
 }
 
 fn train_on<E: Env>(job: &TrainJob, make: impl Fn(usize) -> E) -> Result<(), String> {
-    let TrainJob { task, design_spec, out, ref cfg, seed, resume, max_updates } = *job;
+    let TrainJob { task, design_spec, out, ref cfg, seed, resume, max_updates, quiet } = *job;
+    // Progress and summaries on stderr, unless quiet.
+    let say = |msg: String| {
+        if !quiet {
+            eprintln!("{msg}");
+        }
+    };
     std::fs::create_dir_all(out).map_err(|e| format!("--out: {}: {e}", out.display()))?;
     let (policy_path, record_path) = (out.join("policy.json"), out.join("train.json"));
     let (ckpt_path, csv_path) = (out.join("checkpoint.json"), out.join("curve.csv"));
@@ -407,7 +415,7 @@ fn train_on<E: Env>(job: &TrainJob, make: impl Fn(usize) -> E) -> Result<(), Str
             ));
         }
         if prev["complete"] == json!(true) {
-            eprintln!("{}: run already complete; nothing to do", out.display());
+            say(format!("{}: run already complete; nothing to do", out.display()));
             return Ok(());
         }
         let ckpt = edirl_learn::Checkpoint::load_json(&ckpt_path)
@@ -425,16 +433,16 @@ fn train_on<E: Env>(job: &TrainJob, make: impl Fn(usize) -> E) -> Result<(), Str
         None => (edirl_learn::Trainer::new(make, cfg, seed, None).map_err(|e| format!("PPO: {e}"))?, None),
     };
     match exact {
-        Some(true) => eprintln!("{}: resuming exactly after {} steps", out.display(), trainer.env_steps()),
-        Some(false) => eprintln!(
+        Some(true) => say(format!("{}: resuming exactly after {} steps", out.display(), trainer.env_steps())),
+        Some(false) => say(format!(
             "{}: resuming after {} steps (this environment has no snapshots: episodes in progress restart)",
             out.display(),
             trainer.env_steps()
-        ),
+        )),
         None => {}
     }
     let total = (trainer.n_updates() * cfg.n_envs * cfg.n_steps) as u64;
-    let pb = ProgressBar::new(total);
+    let pb = if quiet { ProgressBar::hidden() } else { ProgressBar::new(total) };
     pb.set_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} steps {per_sec} eta {eta} {msg}")
             .map_err(|e| e.to_string())?,
@@ -457,20 +465,20 @@ fn train_on<E: Env>(job: &TrainJob, make: impl Fn(usize) -> E) -> Result<(), Str
     }
     pb.finish();
     if !trainer.is_done() {
-        eprintln!(
+        say(format!(
             "{}: stopped after {} of {} updates ({} steps); continue with --resume",
             out.display(),
             trainer.updates_done(),
             trainer.n_updates(),
             trainer.env_steps()
-        );
+        ));
         return Ok(());
     }
     let curve = trainer.curve();
     plot_curve(&out.join("curve.png"), &format!("{} PPO, {design_spec}", task.name()), curve)?;
     let tail = &curve[curve.len().saturating_sub(10)..];
     let mean = tail.iter().map(|p| p.episode_return).sum::<f64>() / tail.len().max(1) as f64;
-    eprintln!("{}: mean return of the last {} episodes {mean:.1}", out.display(), tail.len());
+    say(format!("{}: mean return of the last {} episodes {mean:.1}", out.display(), tail.len()));
     Ok(())
 }
 
@@ -695,9 +703,14 @@ fn write_npz(path: &Path, eps: &[Episode], obs_dim: usize, act_dim: usize) -> Re
 /// from a generator seeded with it). Errors are one line naming the flag (and file, field) at fault; the caller
 /// prints them (the binaries with exit code 2).
 pub fn run_expert(cmd: ExpertCommand, seed: u64) -> Result<(), String> {
+    run_expert_with(cmd, seed, false)
+}
+
+/// [`run_expert`], with `quiet` hiding the progress bar and the summaries on stderr (errors are still returned).
+pub fn run_expert_with(cmd: ExpertCommand, seed: u64, quiet: bool) -> Result<(), String> {
     match cmd {
         ExpertCommand::Train { task, design, out, steps, config, resume, max_updates } => {
-            train(&task, &design, &out, steps, config.as_deref(), seed, resume, max_updates)
+            train(&task, &design, &out, steps, config.as_deref(), seed, resume, max_updates, quiet)
         }
         ExpertCommand::Rollouts { policy, task, design, n, out, npz, stochastic } => {
             rollouts(&policy, &task, &design, n, &out, npz.as_deref(), stochastic, seed)

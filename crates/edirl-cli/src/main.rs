@@ -106,7 +106,7 @@ fn main() -> ExitCode {
         Cmd::Run(a) => run::run(a, g),
         Cmd::Bench(a) => bench::bench(a, g),
         #[cfg(feature = "mujoco")]
-        Cmd::Expert(c) => edirl_mujoco::cli::run_expert(c, g.seed).map_err(anyhow::Error::msg),
+        Cmd::Expert(c) => edirl_mujoco::cli::run_expert_with(c, g.seed, g.quiet).map_err(anyhow::Error::msg),
         #[cfg(not(feature = "mujoco"))]
         Cmd::Expert { .. } => Err(anyhow::anyhow!(
             "expert: this edirl was built without MuJoCo; run `bash scripts/setup-mujoco.sh`, then \

@@ -50,7 +50,8 @@ mod with_mujoco {
             a.extend(extra.iter().map(|s| s.to_string()));
             ok(&a.iter().map(String::as_str).collect::<Vec<_>>())
         };
-        run(args(&whole_s), &[]);
+        let said = run(args(&whole_s), &["--quiet"]);
+        assert!(said.is_empty(), "--quiet still printed: {said}");
         run(args(&sliced_s), &["--max-updates", "1"]);
         let rec: Value = serde_json::from_slice(&read(&sliced.join("train.json"))).unwrap();
         assert_eq!((rec["complete"].as_bool(), rec["steps_done"].as_u64()), (Some(false), Some(1000)));
