@@ -120,8 +120,40 @@ pub fn load_model_from(
     path: &std::path::Path,
     design: &Design,
 ) -> Result<mujoco_rs::prelude::MjModel, String> {
+    install_warning_handler();
     let mut model = mujoco_rs::prelude::MjModel::from_xml(path)
         .map_err(|e| format!("{}: cannot load model: {e:?}", path.display()))?;
     design.apply(task, &mut model)?;
     Ok(model)
+}
+
+/// MuJoCo's default warning handler prints each warning and appends it to `MUJOCO_LOG.TXT` in the working
+/// directory, so every `edirl expert` run left that file behind. This one drops the known-harmless deprecation
+/// notice for `settotalmass` (gymnasium's half_cheetah.xml uses the attribute; MuJoCo 3.17 still honours it) and
+/// prints any other warning as one line on stderr. Installed once, before the first model is compiled.
+pub(crate) fn install_warning_handler() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        // SAFETY: MuJoCo reads this hook when it emits a warning; it is written once, before any model is
+        // compiled by this crate, and the handler is a plain `extern "C"` function that never unwinds.
+        unsafe { mujoco_rs::mujoco_c::mju_user_warning = Some(on_mujoco_warning) };
+    });
+}
+
+unsafe extern "C" fn on_mujoco_warning(msg: *const std::os::raw::c_char) {
+    use std::io::Write;
+    let text = if msg.is_null() {
+        String::new()
+    } else {
+        // SAFETY: MuJoCo passes a NUL-terminated message that lives for the duration of the call.
+        unsafe { std::ffi::CStr::from_ptr(msg) }.to_string_lossy().into_owned()
+    };
+    if !is_ignored_warning(&text) {
+        let _ =
+            writeln!(std::io::stderr(), "MuJoCo warning: {}", text.split_whitespace().collect::<Vec<_>>().join(" "));
+    }
+}
+
+fn is_ignored_warning(text: &str) -> bool {
+    text.contains("'settotalmass' is deprecated")
 }

@@ -316,6 +316,7 @@ pub fn mjcf(design: &MazeDesign) -> String {
 /// Compiles a design's model (validating it first); a disabled design gets ctrlrange and gear zeroed.
 pub fn load_maze_model(design: &MazeDesign) -> Result<MjModel, String> {
     design.validate().map_err(|(f, m)| format!("design {}: {f}: {m}", design.params_id))?;
+    crate::install_warning_handler();
     let mut model = MjModel::from_xml_string(&mjcf(design))
         .map_err(|e| format!("design {}: cannot load the maze model: {e:?}", design.params_id))?;
     if design.disabled {

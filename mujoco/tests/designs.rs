@@ -194,3 +194,14 @@ fn bad_designs_give_clear_errors() {
         parse_design_str(Task::Hopper, r#"{"0": {"gravity": null, "mass_02": null, "disabled": false}}"#, "F").unwrap();
     assert_eq!(ok[0].design, Design::base());
 }
+
+/// Loading half_cheetah.xml (which uses the deprecated `settotalmass`) leaves no MUJOCO_LOG.TXT behind: the
+/// crate's warning handler replaces MuJoCo's default one, which appends to that file in the working directory.
+#[test]
+fn loading_models_writes_no_mujoco_log() {
+    let log = std::env::current_dir().unwrap().join("MUJOCO_LOG.TXT");
+    let _ = std::fs::remove_file(&log);
+    let env = MujocoEnv::new(Task::HalfCheetah, &Design::base(), EnvOptions::default()).unwrap();
+    drop(env);
+    assert!(!log.exists(), "{} was written", log.display());
+}
