@@ -170,7 +170,8 @@ impl ExpertTask {
 
     /// Per-task PPO defaults (`--config` overrides fields, `--steps` the budget).
     ///
-    /// MuJoCo tasks: SB3's (`PpoConfig::default()`), except Swimmer's gamma 0.9999 (the benchmark's finding)
+    /// MuJoCo tasks: SB3's (`PpoConfig::default()`), except Swimmer's gamma 0.9999 with reward normalisation
+    /// (the RL Zoo's gamma; normalising the reward lifted 2M steps from 145 to 154 with the mean action)
     /// and Ant's, which follow the reference's Ant expert (γ .9956, λ .8, lr 2.4e-4, batch 8,192 with RLlib's
     /// default minibatch 128 and 30 epochs) plus linear learning-rate annealing: with SB3's defaults Ant peaked
     /// near 1,000 at 1.7M steps and collapsed to ~500 by 3M; with these it reached 2,199 (mean action, 10
@@ -189,7 +190,9 @@ impl ExpertTask {
     /// SB3's 0.5 (the notes do not say).
     pub fn ppo_defaults(self) -> PpoConfig {
         match self {
-            ExpertTask::Mujoco(Task::Swimmer) => PpoConfig { gamma: 0.9999, ..PpoConfig::default() },
+            ExpertTask::Mujoco(Task::Swimmer) => {
+                PpoConfig { gamma: 0.9999, normalize_reward: true, ..PpoConfig::default() }
+            }
             ExpertTask::Mujoco(Task::Ant) => PpoConfig {
                 gamma: 0.9956,
                 gae_lambda: 0.8,
