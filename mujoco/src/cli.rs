@@ -280,11 +280,9 @@ fn load_config(task: ExpertTask, path: Option<&Path>, steps: Option<u64>) -> Res
     Ok(cfg)
 }
 
-/// Writes `bytes` to `path` via a temporary file in the same folder and a rename.
+/// Writes `bytes` to `path` via a temporary file in the same folder and a rename (edirl-mdp's writer).
 fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), String> {
-    let tmp = path.with_extension(format!("{}.tmp", path.extension().and_then(|e| e.to_str()).unwrap_or("")));
-    std::fs::write(&tmp, bytes).map_err(|e| format!("{}: {e}", tmp.display()))?;
-    std::fs::rename(&tmp, path).map_err(|e| format!("{}: {e}", path.display()))
+    edirl_mdp::io::write_atomic(path, bytes).map_err(|e| e.to_string())
 }
 
 fn train_record(task: ExpertTask, design: &str, cfg: &PpoConfig, seed: u64, steps_done: u64, complete: bool) -> Value {
@@ -487,9 +485,7 @@ fn train_on<E: Env>(job: &TrainJob, make: impl Fn(usize) -> E) -> Result<(), Str
 
 /// The learning curve as CSV, atomically.
 fn write_curve(path: &Path, curve: &[CurvePoint]) -> Result<(), String> {
-    let tmp = path.with_extension("csv.tmp");
-    edirl_learn::write_curve_csv(&tmp, curve).map_err(|e| format!("{}: {e}", tmp.display()))?;
-    std::fs::rename(&tmp, path).map_err(|e| format!("{}: {e}", path.display()))
+    write_atomic(path, edirl_learn::curve_csv(curve).as_bytes())
 }
 
 struct Episode {

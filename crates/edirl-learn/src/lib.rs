@@ -12,6 +12,6 @@ pub mod ppo;
 pub use env::{ActionSpace, Env, PointReach, PointReachDesign, SlotSnapshot, Step, VecEnv, VecEnvSnapshot};
 pub use nn::{Activation, Adam, Mlp, NnError, Tape};
 pub use ppo::{
-    train, train_from, write_curve_csv, Checkpoint, CurvePoint, GaussianPolicy, PpoConfig, PpoError, RunningMeanStd,
-    TrainOutput, Trainer, UpdateInfo, CHECKPOINT_VERSION,
+    curve_csv, train, train_from, write_curve_csv, Checkpoint, CurvePoint, GaussianPolicy, PpoConfig, PpoError,
+    RunningMeanStd, TrainOutput, Trainer, UpdateInfo, CHECKPOINT_VERSION,
 };

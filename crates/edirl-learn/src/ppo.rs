@@ -15,7 +15,6 @@
 //!   (divide by the running std of the discounted return).
 //! - Optional linear learning-rate annealing to zero and early stopping on an approximate KL.
 
-use std::io::Write;
 use std::path::Path;
 
 use edirl_birl::Progress;
@@ -107,6 +106,8 @@ pub enum PpoError {
     Nn(#[from] NnError),
     #[error("I/O error: {0}")]
     Io(#[from] std::io::Error),
+    #[error(transparent)]
+    File(#[from] edirl_mdp::io::FileError),
 }
 
 /// Running mean and (population) variance per feature, merged batch by batch with Chan et al.'s formula.
@@ -386,14 +387,18 @@ pub struct CurvePoint {
     pub episode_length: usize,
 }
 
-/// Writes `env_steps,episode_return,episode_length` rows with a header.
-pub fn write_curve_csv(path: impl AsRef<Path>, curve: &[CurvePoint]) -> std::io::Result<()> {
-    let mut w = std::io::BufWriter::new(std::fs::File::create(path)?);
-    writeln!(w, "env_steps,episode_return,episode_length")?;
+/// The learning curve as CSV text: `env_steps,episode_return,episode_length` rows with a header.
+pub fn curve_csv(curve: &[CurvePoint]) -> String {
+    let mut s = String::from("env_steps,episode_return,episode_length\n");
     for p in curve {
-        writeln!(w, "{},{},{}", p.env_steps, p.episode_return, p.episode_length)?;
+        s.push_str(&format!("{},{},{}\n", p.env_steps, p.episode_return, p.episode_length));
     }
-    w.flush()
+    s
+}
+
+/// Writes [`curve_csv`] to `path`.
+pub fn write_curve_csv(path: impl AsRef<Path>, curve: &[CurvePoint]) -> std::io::Result<()> {
+    std::fs::write(path, curve_csv(curve))
 }
 
 /// Diagnostics of one PPO update, passed to the `on_update` callback.
@@ -467,10 +472,7 @@ pub struct Checkpoint {
 impl Checkpoint {
     /// Writes the checkpoint as JSON through a temporary file and a rename, so a crash never leaves half a file.
     pub fn save_json(&self, path: impl AsRef<Path>) -> Result<(), PpoError> {
-        let path = path.as_ref();
-        let tmp = path.with_extension("json.tmp");
-        std::fs::write(&tmp, serde_json::to_vec(self).map_err(NnError::from)?)?;
-        std::fs::rename(&tmp, path)?;
+        edirl_mdp::io::write_atomic(path.as_ref(), &serde_json::to_vec(self).map_err(NnError::from)?)?;
         Ok(())
     }
 
