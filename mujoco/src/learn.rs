@@ -114,14 +114,13 @@ impl Env for LearnEnv {
     fn design(&self) -> Design {
         self.env.design().clone()
     }
-    /// Rebuilds the model at once (the state is reset with seed 0; call [`Env::reset`] to start an episode).
-    ///
-    /// # Panics
-    /// If the design cannot be applied to the task's model.
-    fn set_design(&mut self, design: Design) {
+    /// Rebuilds the model at once (the state is reset with seed 0; call [`Env::reset`] to start an episode). A
+    /// design that cannot be applied to the task's model is an error and leaves the environment unchanged.
+    fn set_design(&mut self, design: Design) -> Result<(), String> {
         let task = self.env.task();
         let opts = self.env.options().clone();
-        *self = LearnEnv::with_bounds(task, &design, opts, self.bounds).unwrap_or_else(|e| panic!("{task:?}: {e}"));
+        *self = LearnEnv::with_bounds(task, &design, opts, self.bounds).map_err(|e| format!("{task:?}: {e}"))?;
+        Ok(())
     }
     /// [`MujocoEnv::snapshot`]: exact (the action box is fixed by the design).
     fn snapshot(&self) -> Option<serde_json::Value> {
@@ -249,12 +248,10 @@ impl Env for MazeLearnEnv {
     fn design(&self) -> crate::pointmaze::MazeDesign {
         self.env.design().clone()
     }
-    /// Rebuilds the model at once.
-    ///
-    /// # Panics
-    /// If the design cannot be compiled.
-    fn set_design(&mut self, design: crate::pointmaze::MazeDesign) {
-        *self = MazeLearnEnv::new(&design).unwrap_or_else(|e| panic!("point-mass maze: {e}"));
+    /// Rebuilds the model at once; a design that cannot be compiled is an error and leaves the maze unchanged.
+    fn set_design(&mut self, design: crate::pointmaze::MazeDesign) -> Result<(), String> {
+        *self = MazeLearnEnv::new(&design).map_err(|e| format!("point-mass maze: {e}"))?;
+        Ok(())
     }
     /// [`crate::pointmaze::PointMaze::snapshot`]: exact.
     fn snapshot(&self) -> Option<serde_json::Value> {

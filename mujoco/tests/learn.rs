@@ -119,7 +119,7 @@ fn designs_round_trip_and_apply() {
     // A disabled leg shows in the design-derived box but not in the base one.
     let legs = Design { disabled_legs: vec![2], ..Design::base() };
     let mut env = LearnEnv::new(Task::Ant, &Design::base(), EnvOptions::default()).unwrap();
-    env.set_design(legs.clone());
+    env.set_design(legs.clone()).unwrap();
     assert_eq!(env.design(), legs);
     let ActionSpace::Box { low, high } = env.action_space() else { panic!() };
     assert_eq!((low[2], high[2], low[3], high[3], low[0], high[0]), (0.0, 0.0, 0.0, 0.0, -1.0, 1.0));
@@ -127,7 +127,7 @@ fn designs_round_trip_and_apply() {
     assert_eq!(base.action_space(), ActionSpace::Box { low: vec![-1.0; 8], high: vec![1.0; 8] });
     // Gravity from a design is in effect after set_design.
     let mut h = LearnEnv::new(Task::Hopper, &Design::base(), EnvOptions::default()).unwrap();
-    h.set_design(Design { gravity: Some(-3.0), ..Design::base() });
+    h.set_design(Design { gravity: Some(-3.0), ..Design::base() }).unwrap();
     assert_eq!(h.inner().model().opt().gravity[2], -3.0);
     assert!(serde_json::from_str::<Design>(r#"{"mass": 1}"#).is_err());
 }

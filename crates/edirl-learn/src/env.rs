@@ -61,8 +61,9 @@ pub trait Env: Send {
     /// Advances one step. Continuous actions arrive already clipped by the caller if it wants clipping.
     fn step(&mut self, action: &[f32]) -> Step;
     fn design(&self) -> Self::Design;
-    /// Changes the design; it is guaranteed to be in effect from the next [`Env::reset`].
-    fn set_design(&mut self, design: Self::Design);
+    /// Changes the design; it is guaranteed to be in effect from the next [`Env::reset`]. A design that cannot be
+    /// applied (e.g. one naming a body the model lacks) is an error and leaves the environment as it was.
+    fn set_design(&mut self, design: Self::Design) -> Result<(), String>;
 
     /// The complete simulation state that [`Env::step`] depends on (positions, velocities, step counter, solver
     /// warm starts, episode randomness), for checkpoints that resume *exactly*: after
@@ -385,8 +386,15 @@ impl Env for PointReach {
     fn design(&self) -> PointReachDesign {
         self.design
     }
-    fn set_design(&mut self, design: PointReachDesign) {
+    fn set_design(&mut self, design: PointReachDesign) -> Result<(), String> {
+        if !(design.mass.is_finite() && design.mass > 0.0) {
+            return Err(format!("PointReach design: mass is {}; it must be finite and > 0", design.mass));
+        }
+        if !(design.damping.is_finite() && design.target.iter().all(|t| t.is_finite())) {
+            return Err("PointReach design: damping and target must be finite".into());
+        }
         self.design = design;
+        Ok(())
     }
     fn snapshot(&self) -> Option<serde_json::Value> {
         Some(serde_json::json!({"pos": self.pos, "vel": self.vel, "t": self.t}))
@@ -468,7 +476,9 @@ mod tests {
         assert!((s.reward - want).abs() < 1e-5, "{} vs {want}", s.reward);
         let d = PointReachDesign { target: [-1.0, 1.0], mass: 2.0, damping: 0.0 };
         let json = serde_json::to_string(&d).unwrap();
-        env.set_design(serde_json::from_str(&json).unwrap());
+        env.set_design(serde_json::from_str(&json).unwrap()).unwrap();
+        assert!(env.set_design(PointReachDesign { mass: 0.0, ..d }).is_err());
+        assert_eq!(env.design(), d, "a refused design leaves the environment as it was");
         assert_eq!(env.design(), d);
         let o = env.reset(1);
         assert!((o[4] - (-1.0 - o[0])).abs() < 1e-6);

@@ -8,6 +8,7 @@
 pub mod env;
 pub mod nn;
 pub mod ppo;
+pub mod rollout;
 
 pub use env::{ActionSpace, Env, PointReach, PointReachDesign, SlotSnapshot, Step, VecEnv, VecEnvSnapshot};
 pub use nn::{Activation, Adam, Mlp, NnError, Tape};
@@ -15,3 +16,4 @@ pub use ppo::{
     curve_csv, train, train_from, write_curve_csv, Checkpoint, CurvePoint, GaussianPolicy, PpoConfig, PpoError,
     RunningMeanStd, TrainOutput, Trainer, UpdateInfo, CHECKPOINT_VERSION,
 };
+pub use rollout::{EnvReward, RewardFn, Rollout};

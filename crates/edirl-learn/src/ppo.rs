@@ -26,6 +26,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::env::{ActionSpace, Env, VecEnv, VecEnvSnapshot};
 use crate::nn::{Activation, Adam, Init, Mlp, NnError, Tape};
+use crate::rollout::{RewardFn, Rollout};
 
 /// PPO hyperparameters. Defaults follow SB3 (`n_steps` 2048, batch 64, 10 epochs, γ 0.99, λ 0.95, clip 0.2,
 /// lr 3e-4, `[64, 64]` tanh, max grad norm 0.5, vf_coef 0.5, no entropy bonus, constant learning rate).
@@ -512,14 +513,83 @@ pub struct Trainer<E: Env> {
 }
 
 fn check_config(cfg: &PpoConfig) -> Result<(), PpoError> {
-    let buffer = cfg.n_envs * cfg.n_steps;
-    if cfg.n_envs == 0 || cfg.n_steps == 0 || cfg.batch_size == 0 || cfg.batch_size > buffer {
-        return Err(PpoError::Config(format!(
-            "need 0 < batch_size ({}) <= n_envs * n_steps ({buffer})",
-            cfg.batch_size
-        )));
+    cfg.validate().map_err(PpoError::Config)
+}
+
+impl PpoConfig {
+    /// Checks every field; the message names the first bad field and its valid range.
+    pub fn validate(&self) -> Result<(), String> {
+        // Upper bounds keep allocations sane (a rollout holds n_envs * n_steps transitions).
+        const MAX_BUFFER: usize = 1 << 26;
+        let c = self;
+        let bad =
+            |field: &str, v: &dyn std::fmt::Display, range: &str| Err(format!("{field} is {v}; it must be {range}"));
+        if c.total_timesteps == 0 {
+            return bad("total_timesteps", &0, "at least 1");
+        }
+        if c.n_envs == 0 || c.n_envs > 4096 {
+            return bad("n_envs", &c.n_envs, "in 1..=4096");
+        }
+        if c.n_steps == 0 || c.n_steps > MAX_BUFFER {
+            return bad("n_steps", &c.n_steps, &format!("in 1..={MAX_BUFFER}"));
+        }
+        let buffer = c.n_envs.checked_mul(c.n_steps).filter(|&b| b <= MAX_BUFFER);
+        let Some(buffer) = buffer else {
+            return Err(format!("n_envs * n_steps is over {MAX_BUFFER} transitions per update"));
+        };
+        if c.batch_size == 0 || c.batch_size > buffer {
+            return bad("batch_size", &c.batch_size, &format!("in 1..=n_envs * n_steps ({buffer})"));
+        }
+        if c.n_epochs == 0 || c.n_epochs > 10_000 {
+            return bad("n_epochs", &c.n_epochs, "in 1..=10000");
+        }
+        let unit = |field: &str, v: f64| {
+            if (0.0..=1.0).contains(&v) {
+                Ok(())
+            } else {
+                bad(field, &v, "in [0, 1]")
+            }
+        };
+        unit("gamma", c.gamma)?;
+        unit("gae_lambda", c.gae_lambda)?;
+        let positive = |field: &str, v: f32| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                bad(field, &v, "finite and > 0")
+            }
+        };
+        let non_negative = |field: &str, v: f32| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                bad(field, &v, "finite and >= 0")
+            }
+        };
+        positive("clip_range", c.clip_range)?;
+        if let Some(v) = c.clip_range_vf {
+            positive("clip_range_vf", v)?;
+        }
+        non_negative("ent_coef", c.ent_coef)?;
+        non_negative("vf_coef", c.vf_coef)?;
+        if let Some(v) = c.max_grad_norm {
+            positive("max_grad_norm", v)?;
+        }
+        positive("learning_rate", c.learning_rate)?;
+        positive("adam_eps", c.adam_eps)?;
+        if c.hidden.iter().any(|&h| h == 0 || h > 65_536) || c.hidden.len() > 64 {
+            return Err(format!("hidden is {:?}; every layer size must be in 1..=65536 (at most 64 layers)", c.hidden));
+        }
+        if !(c.log_std_init.is_finite() && c.log_std_init.abs() <= 20.0) {
+            return bad("log_std_init", &c.log_std_init, "finite, in [-20, 20]");
+        }
+        positive("clip_obs", c.clip_obs)?;
+        positive("clip_reward", c.clip_reward)?;
+        if let Some(v) = c.target_kl {
+            positive("target_kl", v)?;
+        }
+        Ok(())
     }
-    Ok(())
 }
 
 fn is_permutation(v: &[usize], n: usize) -> bool {
@@ -697,37 +767,55 @@ impl<E: Env> Trainer<E> {
         TrainOutput { policy: self.policy, value: self.value, curve: self.curve }
     }
 
-    /// One PPO update: a rollout of `n_steps` per copy, then `n_epochs` of minibatch optimisation.
+    /// One PPO update on the environment's rewards: [`Trainer::collect`] then [`Trainer::optimise`].
     pub fn update<P: Progress + ?Sized>(&mut self, progress: &P) -> UpdateInfo {
+        let rollout = self.collect(progress);
+        self.optimise(&rollout, None)
+    }
+
+    /// One PPO update on a learned reward: [`Trainer::collect`], `reward` relabels the rollout, then
+    /// [`Trainer::optimise`] on the relabelled rewards. The learning curve keeps the environment's true returns.
+    pub fn update_with<P: Progress + ?Sized>(&mut self, progress: &P, reward: &mut dyn RewardFn) -> UpdateInfo {
+        let rollout = self.collect(progress);
+        let mut rewards = vec![0.0f32; rollout.len()];
+        reward.relabel(&rollout, &mut rewards);
+        self.optimise(&rollout, Some(&rewards))
+    }
+
+    /// The rollout half of an update: `n_steps` steps of every copy with actions sampled from the current policy.
+    /// Updates the observation normaliser and appends finished episodes (true returns) to the learning curve.
+    pub fn collect<P: Progress + ?Sized>(&mut self, progress: &P) -> Rollout {
         let cfg = &self.cfg;
         let (n_envs, n_steps) = (cfg.n_envs, cfg.n_steps);
         let buffer = n_envs * n_steps;
         let (obs_dim, a_dim) = (self.venv.obs_dim(), self.action_space.dim());
-        let (policy, value, adam) = (&mut self.policy, &mut self.value, &mut self.adam);
-        let (n_pi, n_v) = (policy.mean.num_params(), value.num_params());
-        let n_params = n_pi + a_dim + n_v;
-        let update = self.updates_done + 1;
-        if cfg.anneal_lr {
-            adam.lr = cfg.learning_rate * (1.0 - (update - 1) as f32 / self.n_updates as f32);
-        }
-
-        // Rollout storage, env-major: index e * n_steps + t.
-        let mut b_obs = vec![0.0f32; buffer * obs_dim];
-        let mut b_act = vec![0.0f32; buffer * a_dim];
-        let mut b_logp = vec![0.0f32; buffer];
-        let mut b_val = vec![0.0f32; buffer];
-        let mut b_rew = vec![0.0f32; buffer];
-        let mut b_next_val = vec![0.0f32; buffer];
-        let mut b_term = vec![false; buffer];
-        let mut b_end = vec![false; buffer];
-        let (mut b_adv, mut b_ret) = (vec![0.0f32; buffer], vec![0.0f32; buffer]);
-
-        // ---- Rollout ----
+        let (policy, value) = (&mut self.policy, &self.value);
+        let mut r = Rollout {
+            n_envs,
+            n_steps,
+            obs_dim,
+            act_dim: a_dim,
+            obs: vec![0.0; buffer * obs_dim],
+            next_obs: vec![0.0; buffer * obs_dim],
+            actions: vec![0.0; buffer * a_dim],
+            log_probs: vec![0.0; buffer],
+            rewards: vec![0.0; buffer],
+            terminated: vec![false; buffer],
+            truncated: vec![false; buffer],
+            norm_obs: vec![0.0; buffer * obs_dim],
+            values: vec![0.0; buffer],
+            next_values: vec![0.0; buffer],
+            finished: Vec::new(),
+            rollout_seconds: 0.0,
+        };
         let rollout_start = std::time::Instant::now();
-        let mut finished = Vec::new();
         for t in 0..n_steps {
             if let Some(rms) = &mut policy.obs_norm {
                 rms.update(self.venv.obs());
+            }
+            for e in 0..n_envs {
+                let i = e * n_steps + t;
+                r.obs[i * obs_dim..(i + 1) * obs_dim].copy_from_slice(&self.venv.obs()[e * obs_dim..(e + 1) * obs_dim]);
             }
             let obs = policy.normalize_obs(self.venv.obs());
             let mu = policy.mean.predict(&obs, n_envs);
@@ -744,33 +832,24 @@ impl<E: Env> Trainer<E> {
             self.env_steps += n_envs as u64;
             progress.inc(n_envs as u64);
 
-            if cfg.normalize_reward {
-                for (r, &rew) in self.running_ret.iter_mut().zip(&step.rewards) {
-                    *r = *r * cfg.gamma + rew;
-                }
-                self.ret_rms.update(&self.running_ret.iter().map(|&r| r as f32).collect::<Vec<_>>());
-            }
-            let reward_scale = if cfg.normalize_reward { 1.0 / (self.ret_rms.var[0] + 1e-8).sqrt() } else { 1.0 };
-
             for e in 0..n_envs {
                 let i = e * n_steps + t;
-                b_obs[i * obs_dim..(i + 1) * obs_dim].copy_from_slice(&obs[e * obs_dim..(e + 1) * obs_dim]);
-                b_act[i * a_dim..(i + 1) * a_dim].copy_from_slice(&actions[e * a_dim..(e + 1) * a_dim]);
-                let row = e * a_dim..(e + 1) * a_dim;
-                b_logp[i] = gaussian_log_prob(&actions[row.clone()], &mu[row], &policy.log_std);
-                b_val[i] = v[e];
-                let r = step.rewards[e] * reward_scale;
-                b_rew[i] =
-                    if cfg.normalize_reward { (r as f32).clamp(-cfg.clip_reward, cfg.clip_reward) } else { r as f32 };
-                b_term[i] = step.terminated[e];
-                b_end[i] = step.terminated[e] || step.truncated[e];
-                b_next_val[i] = 0.0;
+                let (orow, arow) = (e * obs_dim..(e + 1) * obs_dim, e * a_dim..(e + 1) * a_dim);
+                r.norm_obs[i * obs_dim..(i + 1) * obs_dim].copy_from_slice(&obs[orow.clone()]);
+                r.actions[i * a_dim..(i + 1) * a_dim].copy_from_slice(&actions[arow.clone()]);
+                r.log_probs[i] = gaussian_log_prob(&actions[arow.clone()], &mu[arow], &policy.log_std);
+                r.values[i] = v[e];
+                r.rewards[i] = step.rewards[e];
+                r.terminated[i] = step.terminated[e];
+                r.truncated[i] = step.truncated[e];
+                let reached = match &step.final_obs[e] {
+                    Some(last) => last.as_slice(),
+                    None => &step.obs[orow],
+                };
+                r.next_obs[i * obs_dim..(i + 1) * obs_dim].copy_from_slice(reached);
                 if step.truncated[e] {
                     let last = step.final_obs[e].as_ref().expect("truncated step without final obs");
-                    b_next_val[i] = value.predict(&policy.normalize_obs(last), 1)[0];
-                }
-                if b_end[i] {
-                    self.running_ret[e] = 0.0;
+                    r.next_values[i] = value.predict(&policy.normalize_obs(last), 1)[0];
                 }
                 if let Some(ep) = step.episodes[e] {
                     self.curve.push(CurvePoint {
@@ -778,7 +857,7 @@ impl<E: Env> Trainer<E> {
                         episode_return: ep.ret,
                         episode_length: ep.len,
                     });
-                    finished.push(ep.ret);
+                    r.finished.push(ep.ret);
                 }
             }
         }
@@ -787,16 +866,70 @@ impl<E: Env> Trainer<E> {
         for (e, &last) in last_v.iter().enumerate() {
             for t in 0..n_steps {
                 let i = e * n_steps + t;
-                if !b_end[i] {
-                    b_next_val[i] = if t + 1 < n_steps { b_val[i + 1] } else { last };
+                if !r.ended(i) {
+                    r.next_values[i] = if t + 1 < n_steps { r.values[i + 1] } else { last };
                 }
             }
+        }
+        r.rollout_seconds = rollout_start.elapsed().as_secs_f64();
+        r
+    }
+
+    /// The optimisation half of an update: GAE on `rewards` (one per transition of `rollout`, env-major; `None`:
+    /// the environment's), then `n_epochs` of minibatch PPO. `rollout` must come from this trainer's last
+    /// [`Trainer::collect`] (its log-probabilities and values belong to the current networks).
+    pub fn optimise(&mut self, rollout: &Rollout, rewards: Option<&[f32]>) -> UpdateInfo {
+        let cfg = &self.cfg;
+        let (n_envs, n_steps) = (cfg.n_envs, cfg.n_steps);
+        let buffer = n_envs * n_steps;
+        let (obs_dim, a_dim) = (self.venv.obs_dim(), self.action_space.dim());
+        assert_eq!(rollout.len(), buffer, "optimise: the rollout is not this trainer's");
+        if let Some(rw) = rewards {
+            assert_eq!(rw.len(), buffer, "optimise: one reward per transition");
+        }
+        let (policy, value, adam) = (&mut self.policy, &mut self.value, &mut self.adam);
+        let (n_pi, n_v) = (policy.mean.num_params(), value.num_params());
+        let n_params = n_pi + a_dim + n_v;
+        let update = self.updates_done + 1;
+        if cfg.anneal_lr {
+            adam.lr = cfg.learning_rate * (1.0 - (update - 1) as f32 / self.n_updates as f32);
+        }
+        let (b_obs, b_act, b_logp, b_val) = (&rollout.norm_obs, &rollout.actions, &rollout.log_probs, &rollout.values);
+
+        // Rewards as PPO sees them: optionally scaled by the running std of the discounted return (in time order,
+        // as SB3's VecNormalize does while stepping).
+        let mut b_rew = vec![0.0f32; buffer];
+        for t in 0..n_steps {
+            let raw = |e: usize| match rewards {
+                Some(rw) => rw[e * n_steps + t] as f64,
+                None => rollout.rewards[e * n_steps + t],
+            };
+            if cfg.normalize_reward {
+                for (e, r) in self.running_ret.iter_mut().enumerate() {
+                    *r = *r * cfg.gamma + raw(e);
+                }
+                self.ret_rms.update(&self.running_ret.iter().map(|&r| r as f32).collect::<Vec<_>>());
+            }
+            let reward_scale = if cfg.normalize_reward { 1.0 / (self.ret_rms.var[0] + 1e-8).sqrt() } else { 1.0 };
+            for e in 0..n_envs {
+                let i = e * n_steps + t;
+                let r = raw(e) * reward_scale;
+                b_rew[i] =
+                    if cfg.normalize_reward { (r as f32).clamp(-cfg.clip_reward, cfg.clip_reward) } else { r as f32 };
+                if rollout.ended(i) {
+                    self.running_ret[e] = 0.0;
+                }
+            }
+        }
+        let (mut b_adv, mut b_ret) = (vec![0.0f32; buffer], vec![0.0f32; buffer]);
+        let b_end: Vec<bool> = (0..buffer).map(|i| rollout.ended(i)).collect();
+        for e in 0..n_envs {
             let seg = e * n_steps..(e + 1) * n_steps;
             let (adv, ret) = gae(
                 &b_rew[seg.clone()],
                 &b_val[seg.clone()],
-                &b_next_val[seg.clone()],
-                &b_term[seg.clone()],
+                &rollout.next_values[seg.clone()],
+                &rollout.terminated[seg.clone()],
                 &b_end[seg.clone()],
                 cfg.gamma as f32,
                 cfg.gae_lambda as f32,
@@ -807,7 +940,6 @@ impl<E: Env> Trainer<E> {
 
         // ---- Optimisation ----
         let optimise_start = std::time::Instant::now();
-        let rollout_seconds = (optimise_start - rollout_start).as_secs_f64();
         let mb = cfg.batch_size;
         let (mut tape_pi, mut tape_v) = (Tape::default(), Tape::default());
         let mut m_obs = vec![0.0f32; mb * obs_dim];
@@ -894,12 +1026,13 @@ impl<E: Env> Trainer<E> {
             entropy,
             approx_kl: (sum_kl / nm) as f32,
             clip_frac: (sum_cf / nm) as f32,
-            explained_variance: explained_variance(&b_val, &b_ret),
+            explained_variance: explained_variance(b_val, &b_ret),
             std_mean: policy.log_std.iter().map(|l| l.exp()).sum::<f32>() / a_dim as f32,
             epochs_done,
-            rollout_seconds,
+            rollout_seconds: rollout.rollout_seconds,
             optimise_seconds: optimise_start.elapsed().as_secs_f64(),
-            mean_episode_return: (!finished.is_empty()).then(|| finished.iter().sum::<f64>() / finished.len() as f64),
+            mean_episode_return: (!rollout.finished.is_empty())
+                .then(|| rollout.finished.iter().sum::<f64>() / rollout.finished.len() as f64),
         }
     }
 }
@@ -1264,7 +1397,7 @@ mod tests {
             fn design(&self) -> PointReachDesign {
                 self.0.design()
             }
-            fn set_design(&mut self, d: PointReachDesign) {
+            fn set_design(&mut self, d: PointReachDesign) -> Result<(), String> {
                 self.0.set_design(d)
             }
         }
@@ -1309,5 +1442,29 @@ mod tests {
     fn rejects_bad_configs() {
         let cfg = PpoConfig { n_steps: 16, batch_size: 64, ..PpoConfig::default() };
         assert!(matches!(train(|_| PointReach::default(), &cfg, 0, &(), |_| {}), Err(PpoError::Config(_))));
+        let d = PpoConfig::default;
+        let cases: Vec<(PpoConfig, &str)> = vec![
+            (PpoConfig { hidden: vec![0], ..d() }, "hidden"),
+            (PpoConfig { hidden: vec![64, 0], ..d() }, "hidden"),
+            (PpoConfig { total_timesteps: 0, ..d() }, "total_timesteps"),
+            (PpoConfig { n_envs: 0, ..d() }, "n_envs"),
+            (PpoConfig { n_envs: usize::MAX, ..d() }, "n_envs"),
+            (PpoConfig { n_envs: 4096, n_steps: 1 << 25, ..d() }, "n_envs * n_steps"),
+            (PpoConfig { batch_size: 0, ..d() }, "batch_size"),
+            (PpoConfig { n_epochs: 0, ..d() }, "n_epochs"),
+            (PpoConfig { gamma: 1.5, ..d() }, "gamma"),
+            (PpoConfig { gae_lambda: f64::NAN, ..d() }, "gae_lambda"),
+            (PpoConfig { learning_rate: 0.0, ..d() }, "learning_rate"),
+            (PpoConfig { learning_rate: f32::INFINITY, ..d() }, "learning_rate"),
+            (PpoConfig { clip_range: -0.1, ..d() }, "clip_range"),
+            (PpoConfig { ent_coef: f32::NAN, ..d() }, "ent_coef"),
+            (PpoConfig { max_grad_norm: Some(0.0), ..d() }, "max_grad_norm"),
+            (PpoConfig { target_kl: Some(-1.0), ..d() }, "target_kl"),
+        ];
+        for (cfg, field) in cases {
+            let err = cfg.validate().expect_err(field);
+            assert!(err.starts_with(field), "{field}: {err}");
+        }
+        assert!(PpoConfig::default().validate().is_ok());
     }
 }
