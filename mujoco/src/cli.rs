@@ -63,7 +63,7 @@ use crate::learn::{LearnEnv, MazeLearnEnv};
 use crate::pointmaze::{parse_maze_designs, MazeDesign};
 use crate::{Design, EnvOptions, Task};
 use clap::Subcommand;
-use edirl_learn::{ActionSpace, CurvePoint, Env, GaussianPolicy, PpoConfig};
+use edirl_learn::{trajectory, trajectory::Trajectory, ActionSpace, CurvePoint, Env, GaussianPolicy, PpoConfig};
 use indicatif::{ProgressBar, ProgressStyle};
 use rand_chacha::ChaCha8Rng;
 use serde_json::{json, Value};
@@ -488,13 +488,6 @@ fn write_curve(path: &Path, curve: &[CurvePoint]) -> Result<(), String> {
     write_atomic(path, edirl_learn::curve_csv(curve).as_bytes())
 }
 
-struct Episode {
-    obs: Vec<Vec<f32>>,
-    acts: Vec<Vec<f32>>,
-    rewards: Vec<f64>,
-    terminated: bool,
-}
-
 /// The arguments of `expert rollouts` once parsed (all but the environment).
 struct RolloutJob<'a> {
     task: ExpertTask,
@@ -561,15 +554,16 @@ fn rollouts_on<E: Env>(job: &RolloutJob, env: &mut E) -> Result<(), String> {
         ));
     }
     let mut rng = seeded_rng(seed);
-    let mut w =
-        std::io::BufWriter::new(std::fs::File::create(out).map_err(|e| format!("--out: {}: {e}", out.display()))?);
     let mut episodes = Vec::with_capacity(n);
     for i in 0..n {
-        let mut ep = Episode {
+        let mut ep = Trajectory {
+            task: task.name().to_string(),
+            design: design_spec.to_string(),
             obs: vec![env.reset(seed.wrapping_add(i as u64))],
             acts: vec![],
             rewards: vec![],
             terminated: false,
+            ret: 0.0,
         };
         loop {
             let o = ep.obs.last().unwrap();
@@ -584,15 +578,12 @@ fn rollouts_on<E: Env>(job: &RolloutJob, env: &mut E) -> Result<(), String> {
                 break;
             }
         }
-        let line = json!({"task": task.name(), "design": design_spec, "obs": ep.obs, "acts": ep.acts,
-                          "rewards": ep.rewards, "terminated": ep.terminated,
-                          "return": ep.rewards.iter().sum::<f64>()});
-        writeln!(w, "{line}").map_err(|e| format!("--out: {}: {e}", out.display()))?;
+        ep.ret = ep.rewards.iter().sum();
         episodes.push(ep);
     }
-    w.flush().map_err(|e| format!("--out: {}: {e}", out.display()))?;
+    trajectory::write_jsonl(out, &episodes).map_err(|e| format!("--out: {e}"))?;
     if let Some(npz) = npz {
-        write_npz(npz, &episodes, env.obs_dim(), space.dim()).map_err(|e| format!("--npz: {}: {e}", npz.display()))?;
+        trajectory::write_npz(npz, &episodes).map_err(|e| format!("--npz: {}: {e}", npz.display()))?;
     }
     Ok(())
 }
@@ -600,101 +591,6 @@ fn rollouts_on<E: Env>(job: &RolloutJob, env: &mut E) -> Result<(), String> {
 fn seeded_rng(seed: u64) -> ChaCha8Rng {
     use rand::SeedableRng;
     ChaCha8Rng::seed_from_u64(seed)
-}
-
-/// One `.npy` file (format 1.0): magic, header padded to a multiple of 64 bytes, then C-order data.
-fn npy(descr: &str, shape: &[usize], data: &[u8]) -> Vec<u8> {
-    let shape_s = match shape {
-        [n] => format!("({n},)"),
-        _ => format!("({})", shape.iter().map(|d| d.to_string()).collect::<Vec<_>>().join(", ")),
-    };
-    let mut header = format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape_s}, }}");
-    let total = 10 + header.len() + 1;
-    header.push_str(&" ".repeat(total.div_ceil(64) * 64 - total));
-    header.push('\n');
-    let mut out = b"\x93NUMPY\x01\x00".to_vec();
-    out.extend_from_slice(&(header.len() as u16).to_le_bytes());
-    out.extend_from_slice(header.as_bytes());
-    out.extend_from_slice(data);
-    out
-}
-
-fn crc32(data: &[u8]) -> u32 {
-    let mut crc = !0u32;
-    for &b in data {
-        crc ^= b as u32;
-        for _ in 0..8 {
-            crc = if crc & 1 != 0 { (crc >> 1) ^ 0xEDB8_8320 } else { crc >> 1 };
-        }
-    }
-    !crc
-}
-
-/// A zip archive with stored (uncompressed) entries, as `np.savez` reads it.
-fn zip_stored(entries: &[(String, Vec<u8>)]) -> Vec<u8> {
-    let (mut out, mut central) = (Vec::new(), Vec::new());
-    for (name, data) in entries {
-        let (crc, size, offset) = (crc32(data), data.len() as u32, out.len() as u32);
-        let common = |v: &mut Vec<u8>| {
-            v.extend_from_slice(&20u16.to_le_bytes()); // version needed
-            v.extend_from_slice(&0u16.to_le_bytes()); // flags
-            v.extend_from_slice(&0u16.to_le_bytes()); // method: stored
-            v.extend_from_slice(&0u16.to_le_bytes()); // time
-            v.extend_from_slice(&0x21u16.to_le_bytes()); // date 1980-01-01
-            v.extend_from_slice(&crc.to_le_bytes());
-            v.extend_from_slice(&size.to_le_bytes());
-            v.extend_from_slice(&size.to_le_bytes());
-            v.extend_from_slice(&(name.len() as u16).to_le_bytes());
-            v.extend_from_slice(&0u16.to_le_bytes()); // extra length
-        };
-        out.extend_from_slice(&0x0403_4b50u32.to_le_bytes());
-        common(&mut out);
-        out.extend_from_slice(name.as_bytes());
-        out.extend_from_slice(data);
-        central.extend_from_slice(&0x0201_4b50u32.to_le_bytes());
-        central.extend_from_slice(&20u16.to_le_bytes()); // version made by
-        common(&mut central);
-        central.extend_from_slice(&[0u8; 6]); // comment len, disk, internal attrs
-        central.extend_from_slice(&0u32.to_le_bytes()); // external attrs
-        central.extend_from_slice(&offset.to_le_bytes());
-        central.extend_from_slice(name.as_bytes());
-    }
-    let cd_offset = out.len() as u32;
-    out.extend_from_slice(&central);
-    out.extend_from_slice(&0x0605_4b50u32.to_le_bytes());
-    out.extend_from_slice(&[0u8; 4]);
-    out.extend_from_slice(&(entries.len() as u16).to_le_bytes());
-    out.extend_from_slice(&(entries.len() as u16).to_le_bytes());
-    out.extend_from_slice(&(central.len() as u32).to_le_bytes());
-    out.extend_from_slice(&cd_offset.to_le_bytes());
-    out.extend_from_slice(&0u16.to_le_bytes());
-    out
-}
-
-fn write_npz(path: &Path, eps: &[Episode], obs_dim: usize, act_dim: usize) -> Result<(), String> {
-    let f32s = |rows: &mut dyn Iterator<Item = &f32>| rows.flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
-    let n_obs: usize = eps.iter().map(|e| e.obs.len()).sum();
-    let n_act: usize = eps.iter().map(|e| e.acts.len()).sum();
-    let obs = f32s(&mut eps.iter().flat_map(|e| e.obs.iter().flatten()));
-    let acts = f32s(&mut eps.iter().flat_map(|e| e.acts.iter().flatten()));
-    let rews: Vec<u8> = eps.iter().flat_map(|e| e.rewards.iter()).flat_map(|r| r.to_le_bytes()).collect();
-    let terminal: Vec<u8> = eps.iter().map(|e| e.terminated as u8).collect();
-    let mut cum = 0i64;
-    let indices: Vec<u8> = eps[..eps.len().saturating_sub(1)]
-        .iter()
-        .flat_map(|e| {
-            cum += e.acts.len() as i64;
-            cum.to_le_bytes()
-        })
-        .collect();
-    let entries = vec![
-        ("obs.npy".to_string(), npy("<f4", &[n_obs, obs_dim], &obs)),
-        ("acts.npy".to_string(), npy("<f4", &[n_act, act_dim], &acts)),
-        ("rews.npy".to_string(), npy("<f8", &[n_act], &rews)),
-        ("terminal.npy".to_string(), npy("|b1", &[eps.len()], &terminal)),
-        ("indices.npy".to_string(), npy("<i8", &[eps.len().saturating_sub(1)], &indices)),
-    ];
-    write_atomic(path, &zip_stored(&entries))
 }
 
 /// Runs one `expert` subcommand with `seed` (the caller's global `--seed`: for `train` the seed of PPO's

@@ -9,6 +9,7 @@ pub mod env;
 pub mod nn;
 pub mod ppo;
 pub mod rollout;
+pub mod trajectory;
 
 pub use env::{ActionSpace, Env, PointReach, PointReachDesign, SlotSnapshot, Step, VecEnv, VecEnvSnapshot};
 pub use nn::{Activation, Adam, Mlp, NnError, Tape};
@@ -17,3 +18,4 @@ pub use ppo::{
     RunningMeanStd, TrainOutput, Trainer, UpdateInfo, CHECKPOINT_VERSION,
 };
 pub use rollout::{EnvReward, RewardFn, Rollout};
+pub use trajectory::Trajectory;

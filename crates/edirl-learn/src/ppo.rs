@@ -207,6 +207,20 @@ impl GaussianPolicy {
         a
     }
 
+    /// `log pi(a | s)` for a batch of raw observations `[n, obs_dim]` and (unclipped or clipped) actions
+    /// `[n, action_dim]`, as the discriminator of adversarial IRL needs it for expert and replayed rows.
+    pub fn log_prob(&self, obs: &[f32], actions: &[f32]) -> Vec<f32> {
+        let (n, a_dim) = (obs.len() / self.obs_dim(), self.action_dim());
+        assert_eq!(actions.len(), n * a_dim, "log_prob: actions are not [n, {a_dim}]");
+        let mu = self.mean.predict(&self.normalize_obs(obs), n);
+        (0..n)
+            .map(|i| {
+                let row = i * a_dim..(i + 1) * a_dim;
+                gaussian_log_prob(&actions[row.clone()], &mu[row], &self.log_std)
+            })
+            .collect()
+    }
+
     fn validate(&self) -> Result<(), NnError> {
         let a_dim = self.action_space.dim();
         if self.mean.output_size() != a_dim || self.log_std.len() != a_dim {

@@ -1,0 +1,16 @@
+//! Adversarial inverse reinforcement learning for continuous control, the reward learner of ED-AIRL (paper §5.2,
+//! Algorithm 4, Appendix D):
+//!
+//! - [`discriminator`]: state-only AIRL's `f = g(s) + γ h(s') − h(s)` and GAIL's `d(s, a)`, the logistic loss
+//!   and its closed-form gradients;
+//! - [`airl`]: AIRL-ME, one shared `g`, one shaping `h_k` and one PPO generator per design (AIRL = one design;
+//!   GAIL = the unshaped discriminator), with replay, snapshots and exact checkpoints;
+//! - [`reward`]: the learned reward (the mean of the last snapshots of `g`) and its use as a policy's reward.
+
+pub mod airl;
+pub mod discriminator;
+pub mod reward;
+
+pub use airl::{stats_csv, AirlCheckpoint, AirlConfig, AirlMe, ExpertData, InputMode, IterStats, RewardMode};
+pub use discriminator::{DiscBatch, DiscStats, Discriminator, InputNorm, Kind};
+pub use reward::{LearnedReward, LearnedRewardFn, RewardScale};
