@@ -213,8 +213,8 @@ pub struct IterStats {
     pub env_steps: u64,
     /// Discriminator statistics of the last step, before its update.
     pub disc: DiscStats,
-    /// Mean true return of the episodes the generators finished this iteration (all designs; NaN if none).
-    pub true_return: f64,
+    /// Mean true return of the episodes the generators finished this iteration (all designs; None if none did).
+    pub true_return: Option<f64>,
     /// Mean generator reward of this iteration's rollouts.
     pub generator_reward: f64,
     pub rollout_seconds: f64,
@@ -235,7 +235,7 @@ impl IterStats {
             d.accuracy,
             d.expert_d,
             d.generator_d,
-            self.true_return,
+            self.true_return.map_or(String::new(), |r| r.to_string()),
             self.generator_reward,
             self.rollout_seconds,
             self.disc_seconds,
@@ -515,11 +515,7 @@ impl<E: Env> AirlMe<E> {
             iteration: self.iteration,
             env_steps: self.env_steps(),
             disc: last,
-            true_return: if finished.is_empty() {
-                f64::NAN
-            } else {
-                finished.iter().sum::<f64>() / finished.len() as f64
-            },
+            true_return: (!finished.is_empty()).then(|| finished.iter().sum::<f64>() / finished.len() as f64),
             generator_reward: results.iter().map(|(m, _)| m).sum::<f64>() / results.len() as f64,
             rollout_seconds,
             disc_seconds,

@@ -9,6 +9,7 @@
 
 pub mod airl;
 pub mod discriminator;
+pub mod evaluate;
 pub mod reward;
 
 pub use airl::{stats_csv, AirlCheckpoint, AirlConfig, AirlMe, ExpertData, InputMode, IterStats, RewardMode};

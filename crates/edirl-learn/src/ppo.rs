@@ -798,6 +798,7 @@ impl<E: Env> Trainer<E> {
 
     /// The rollout half of an update: `n_steps` steps of every copy with actions sampled from the current policy.
     /// Updates the observation normaliser and appends finished episodes (true returns) to the learning curve.
+    #[allow(clippy::needless_range_loop)] // e indexes several parallel per-copy arrays
     pub fn collect<P: Progress + ?Sized>(&mut self, progress: &P) -> Rollout {
         let cfg = &self.cfg;
         let (n_envs, n_steps) = (cfg.n_envs, cfg.n_steps);

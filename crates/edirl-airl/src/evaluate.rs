@@ -1,0 +1,114 @@
+//! Scoring a learned reward the paper's way (§6.2, App. D): a **fresh** policy optimised on the learned reward in
+//! a design, then its **true** return; the normalised score `100 (R − R_random) / (R_expert − R_random)`. Judging
+//! a reward by its own values is no evidence (imitation #435); only the true return of a policy trained on it is.
+
+use edirl_learn::{Env, GaussianPolicy, PpoConfig, RewardFn, Trainer, Trajectory};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+/// The true return of a policy trained on a learned reward.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Evaluation {
+    /// Mean true return of the last (at most) 100 training episodes of the stochastic policy (the authors' rule).
+    pub train_return: f64,
+    /// Mean true return of `episodes` deterministic (mean-action) rollouts of the final policy.
+    pub rollout_return: f64,
+    pub env_steps: u64,
+}
+
+/// Trains a fresh PPO (`cfg`, `seed`) on copies from `make` with rewards from `reward`, then rolls out the mean
+/// action for `episodes` episodes (reset seeds `seed + i`).
+pub fn evaluate_reward<E: Env>(
+    make: impl Fn(usize) -> E,
+    cfg: &PpoConfig,
+    reward: &mut dyn RewardFn,
+    seed: u64,
+    episodes: usize,
+) -> Result<(Evaluation, GaussianPolicy), String> {
+    let mut t = Trainer::new(&make, cfg, seed, None).map_err(|e| e.to_string())?;
+    while !t.is_done() {
+        t.update_with(&(), reward);
+    }
+    let curve = t.curve();
+    let tail = &curve[curve.len().saturating_sub(100)..];
+    let train_return =
+        if tail.is_empty() { f64::NAN } else { tail.iter().map(|p| p.episode_return).sum::<f64>() / tail.len() as f64 };
+    let policy = t.policy().clone();
+    let mut env = make(0);
+    let rets: Vec<f64> = rollouts(&mut env, &policy, episodes, seed, "", "").iter().map(|t| t.ret).collect();
+    let rollout_return = rets.iter().sum::<f64>() / rets.len().max(1) as f64;
+    Ok((Evaluation { train_return, rollout_return, env_steps: t.env_steps() }, policy))
+}
+
+/// `n` episodes of the policy's mean action (clipped to the action box), episode `i` reset with `seed + i`.
+pub fn rollouts<E: Env>(
+    env: &mut E,
+    policy: &GaussianPolicy,
+    n: usize,
+    seed: u64,
+    task: &str,
+    design: &str,
+) -> Vec<Trajectory> {
+    let space = env.action_space();
+    (0..n)
+        .map(|i| {
+            let mut t = Trajectory {
+                task: task.into(),
+                design: design.into(),
+                obs: vec![env.reset(seed.wrapping_add(i as u64))],
+                acts: vec![],
+                rewards: vec![],
+                terminated: false,
+                ret: 0.0,
+            };
+            loop {
+                let mut a = policy.act::<ChaCha8Rng>(t.obs.last().unwrap(), None);
+                space.clip(&mut a);
+                let s = env.step(&a);
+                t.acts.push(a);
+                t.obs.push(s.obs);
+                t.rewards.push(s.reward);
+                if s.terminated || s.truncated {
+                    t.terminated = s.terminated;
+                    break;
+                }
+            }
+            t.ret = t.rewards.iter().sum();
+            t
+        })
+        .collect()
+}
+
+/// The paper's normalised score: 100 at the expert's level, 0 at the untrained policy's.
+pub fn normalised_score(ret: f64, random: f64, expert: f64) -> f64 {
+    100.0 * (ret - random) / (expert - random)
+}
+
+/// The `q`-quantile (linear interpolation between order statistics, numpy's default) of `values`.
+pub fn quantile(values: &[f64], q: f64) -> f64 {
+    let mut v: Vec<f64> = values.to_vec();
+    v.sort_by(|a, b| a.total_cmp(b));
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    let pos = q.clamp(0.0, 1.0) * (v.len() - 1) as f64;
+    let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);
+    v[lo] + (v[hi] - v[lo]) * (pos - lo as f64)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn score_and_quantiles_by_hand() {
+        assert_eq!(normalised_score(2.0, 1.0, 3.0), 50.0);
+        assert_eq!(normalised_score(0.0, 1.0, 3.0), -50.0);
+        let v = [4.0, 1.0, 3.0, 2.0];
+        assert_eq!(quantile(&v, 0.0), 1.0);
+        assert_eq!(quantile(&v, 1.0), 4.0);
+        assert!((quantile(&v, 0.25) - 1.75).abs() < 1e-12);
+        assert!((quantile(&v, 0.5) - 2.5).abs() < 1e-12);
+        assert!(quantile(&[], 0.5).is_nan());
+    }
+}
