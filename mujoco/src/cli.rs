@@ -56,7 +56,6 @@
 //! `rews` `<f8 [sum(len)]`, `terminal` `|b1 [n]`, `indices` `<i8 [n-1]` (cumulative sums of the episode lengths
 //! `len(acts)` except the last). `infos` is omitted (it would be a pickled object array).
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use crate::learn::{LearnEnv, MazeLearnEnv};
@@ -225,6 +224,10 @@ impl ExpertTask {
 }
 
 /// A MuJoCo design: `base` or `FILE:ID` (split at the last ':').
+pub(crate) fn parse_design_spec(task: Task, spec: &str) -> Result<Design, String> {
+    parse_design(task, spec)
+}
+
 fn parse_design(task: Task, spec: &str) -> Result<Design, String> {
     if spec == "base" {
         return Ok(Design::base());
@@ -239,6 +242,10 @@ fn parse_design(task: Task, spec: &str) -> Result<Design, String> {
 }
 
 /// A maze design: `base` (no walls, enabled, id 0: the same maze as `maze/demo.json:0`) or `FILE:ID`.
+pub(crate) fn parse_maze_design_spec(spec: &str) -> Result<MazeDesign, String> {
+    parse_maze_design(spec)
+}
+
 fn parse_maze_design(spec: &str) -> Result<MazeDesign, String> {
     if spec == "base" {
         return Ok(MazeDesign::base(0));

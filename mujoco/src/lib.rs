@@ -10,6 +10,7 @@
 //!
 //! Needs MuJoCo 3.17.0 exactly (mujoco-rs 7.0.0 checks it at run time): run `scripts/setup-mujoco.sh` first.
 
+pub mod airl_cli;
 pub mod cli;
 pub mod design;
 pub mod env;

@@ -73,6 +73,27 @@ enum Cmd {
         #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
         args: Vec<String>,
     },
+    /// Adversarial IRL (state-only AIRL; AIRL-ME with several designs' demonstrations) on the continuous tasks:
+    /// a learned reward from `expert rollouts` demonstrations. Needs the `mujoco` feature.
+    #[cfg(feature = "mujoco")]
+    #[command(subcommand)]
+    Airl(edirl_mujoco::airl_cli::AdversarialCommand),
+    /// GAIL (the unshaped discriminator) on the continuous tasks, the imitation baseline. Needs `mujoco`.
+    #[cfg(feature = "mujoco")]
+    #[command(subcommand)]
+    Gail(edirl_mujoco::airl_cli::AdversarialCommand),
+    /// Adversarial IRL on the continuous tasks (needs MuJoCo: this build has it switched off).
+    #[cfg(not(feature = "mujoco"))]
+    Airl {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
+        args: Vec<String>,
+    },
+    /// GAIL on the continuous tasks (needs MuJoCo: this build has it switched off).
+    #[cfg(not(feature = "mujoco"))]
+    Gail {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
+        args: Vec<String>,
+    },
 }
 
 fn main() -> ExitCode {
@@ -107,11 +128,18 @@ fn main() -> ExitCode {
         Cmd::Bench(a) => bench::bench(a, g),
         #[cfg(feature = "mujoco")]
         Cmd::Expert(c) => edirl_mujoco::cli::run_expert_with(c, g.seed, g.quiet).map_err(anyhow::Error::msg),
+        #[cfg(feature = "mujoco")]
+        Cmd::Airl(c) => edirl_mujoco::airl_cli::run_adversarial(c, edirl_mujoco::airl_cli::Kind::Airl, g.seed, g.quiet)
+            .map_err(anyhow::Error::msg),
+        #[cfg(feature = "mujoco")]
+        Cmd::Gail(c) => edirl_mujoco::airl_cli::run_adversarial(c, edirl_mujoco::airl_cli::Kind::Gail, g.seed, g.quiet)
+            .map_err(anyhow::Error::msg),
         #[cfg(not(feature = "mujoco"))]
-        Cmd::Expert { .. } => Err(anyhow::anyhow!(
-            "expert: this edirl was built without MuJoCo; run `bash scripts/setup-mujoco.sh`, then \
-             `cargo run --release -p edirl-cli --features mujoco -- expert ...`"
-        )),
+        Cmd::Expert { .. } => Err(no_mujoco("expert")),
+        #[cfg(not(feature = "mujoco"))]
+        Cmd::Airl { .. } => Err(no_mujoco("airl")),
+        #[cfg(not(feature = "mujoco"))]
+        Cmd::Gail { .. } => Err(no_mujoco("gail")),
     };
     match res {
         Ok(()) => ExitCode::SUCCESS,
@@ -120,6 +148,14 @@ fn main() -> ExitCode {
             ExitCode::from(2)
         }
     }
+}
+
+#[cfg(not(feature = "mujoco"))]
+fn no_mujoco(cmd: &str) -> anyhow::Error {
+    anyhow::anyhow!(
+        "{cmd}: this edirl was built without MuJoCo; run `bash scripts/setup-mujoco.sh`, then \
+         `cargo run --release -p edirl-cli --features mujoco -- {cmd} ...`"
+    )
 }
 
 /// Print a value as pretty JSON on stdout.

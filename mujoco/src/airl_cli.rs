@@ -1,0 +1,427 @@
+//! `edirl airl train` / `edirl gail train`: adversarial IRL on the continuous tasks from `edirl expert rollouts`
+//! demonstrations. One demonstration file per design (the design is read from the file's lines); one file is AIRL,
+//! several are AIRL-ME (one shared reward g, one shaping h and one PPO generator per design).
+//!
+//! Writes to `--out`: `reward.json` (the learned reward: the mean of the last snapshots of g, with its input
+//! transform; AIRL only), `disc.csv` (per iteration: discriminator loss, accuracy, mean D on expert and generator
+//! rows, the generators' true return, the mean generator reward, and the seconds spent in rollouts, the
+//! discriminator and PPO), `policy-K.json` (design K's generator), `checkpoint.json` (the complete state:
+//! `edirl_airl::AirlCheckpoint`) and `run.json` (task, designs, demonstration files, config, seed, iterations
+//! done, complete). All rewritten atomically after every iteration; `--resume` continues bitwise.
+
+use std::path::{Path, PathBuf};
+
+use clap::Subcommand;
+pub use edirl_airl::Kind;
+use edirl_airl::{AirlCheckpoint, AirlConfig, AirlMe, ExpertData, RewardMode};
+use edirl_learn::{trajectory, Env, PpoConfig, Trajectory};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde_json::{json, Value};
+
+use crate::cli::{parse_design_spec, ExpertTask};
+use crate::learn::{LearnEnv, MazeLearnEnv};
+use crate::{EnvOptions, Task};
+
+/// The `airl` and `gail` subcommands.
+#[derive(Debug, Clone, Subcommand)]
+pub enum AdversarialCommand {
+    /// Trains AIRL (one --demos file) or AIRL-ME (several, one per design) and writes the learned reward.
+    Train(TrainArgs),
+}
+
+/// Arguments of `airl train` / `gail train`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct TrainArgs {
+    /// maze | hopper | halfcheetah | swimmer | ant | walker
+    #[arg(long)]
+    pub task: String,
+    /// A demonstrations file written by `edirl expert rollouts` (JSON Lines); repeat for AIRL-ME, one file per
+    /// design. The design is read from the file (every line must name the same task and design).
+    #[arg(long = "demos", required = true)]
+    pub demos: Vec<PathBuf>,
+    /// Use only the first K demonstrations of each file.
+    #[arg(long)]
+    pub max_demos: Option<usize>,
+    /// The run folder (created if missing).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Iterations (overrides the preset's).
+    #[arg(long)]
+    pub iterations: Option<usize>,
+    /// JSON object of AirlConfig fields overriding the per-task preset (`ppo` may be a partial object of PpoConfig
+    /// fields); unknown fields are refused.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// The generators' reward: paper (f - log pi, the default), shaped (f), authors (running-normalised g).
+    #[arg(long)]
+    pub reward_mode: Option<String>,
+    /// Continue an interrupted run in --out exactly; a finished identical run is left alone.
+    #[arg(long)]
+    pub resume: bool,
+    /// Stop after this many iterations in this invocation (continue with --resume).
+    #[arg(long)]
+    pub max_iterations: Option<usize>,
+}
+
+/// Per-task AIRL presets after the authors' code (`../shared/docs/reference-airl.md` §1): γ_D, the discriminator
+/// batch B, discriminator steps, replay, snapshots, iterations and the generator PPO, as far as `PpoConfig` has
+/// them. Deviations: replay is capped at 20 rollouts (the authors keep up to 300 batches of 8,400 steps; here the
+/// replay lives in the checkpoint), and batches are `n_envs x n_steps` with partial episodes bootstrapped.
+pub fn airl_preset(task: ExpertTask) -> AirlConfig {
+    let base = AirlConfig::default();
+    let ppo = PpoConfig::default();
+    match task {
+        ExpertTask::Maze => AirlConfig {
+            gamma: 0.995,
+            disc_batch: 128,
+            disc_steps: 8,
+            replay_batches: 5,
+            snapshots: 3,
+            iterations: 35,
+            ppo: PpoConfig {
+                n_envs: 2,
+                n_steps: 20_500,
+                batch_size: 4_100,
+                n_epochs: 20,
+                gamma: 0.995,
+                gae_lambda: 0.99,
+                learning_rate: 2e-4,
+                clip_range: 0.1,
+                vf_coef: 0.05,
+                max_grad_norm: Some(0.8),
+                ent_coef: 0.005,
+                normalize_obs: false,
+                ..ppo
+            },
+            ..base
+        },
+        ExpertTask::Mujoco(Task::Hopper | Task::Walker2d) => AirlConfig {
+            gamma: 0.995,
+            disc_batch: 2048,
+            disc_steps: 16,
+            replay_batches: 20,
+            snapshots: 10,
+            iterations: 120,
+            ppo: PpoConfig {
+                n_envs: 2,
+                n_steps: 4096,
+                batch_size: 512,
+                n_epochs: 20,
+                gamma: 0.99,
+                gae_lambda: 0.99,
+                learning_rate: 5.8e-4,
+                clip_range: 0.1,
+                vf_coef: 0.203,
+                max_grad_norm: Some(0.9),
+                ent_coef: 0.006,
+                ..ppo
+            },
+            ..base
+        },
+        ExpertTask::Mujoco(Task::HalfCheetah) => AirlConfig {
+            gamma: 0.99,
+            disc_batch: 2048,
+            disc_steps: 16,
+            replay_batches: 5,
+            snapshots: 10,
+            iterations: 220,
+            ppo: PpoConfig {
+                n_envs: 2,
+                n_steps: 21_504,
+                batch_size: 4096,
+                n_epochs: 20,
+                gamma: 0.99,
+                gae_lambda: 0.96,
+                learning_rate: 5e-4,
+                clip_range: 0.1,
+                vf_coef: 0.1,
+                ent_coef: 0.007,
+                ..ppo
+            },
+            ..base
+        },
+        ExpertTask::Mujoco(Task::Swimmer) => AirlConfig {
+            gamma: 0.999,
+            disc_batch: 2048,
+            disc_steps: 16,
+            replay_batches: 2,
+            snapshots: 3,
+            iterations: 55,
+            ppo: PpoConfig {
+                n_envs: 2,
+                n_steps: 5120,
+                batch_size: 4096,
+                n_epochs: 5,
+                gamma: 0.999,
+                gae_lambda: 0.95,
+                learning_rate: 1.34e-3,
+                clip_range: 0.1,
+                vf_coef: 0.62,
+                max_grad_norm: Some(2.0),
+                ent_coef: 0.006,
+                ..ppo
+            },
+            ..base
+        },
+        ExpertTask::Mujoco(Task::Ant) => AirlConfig {
+            gamma: 0.9956,
+            disc_batch: 2048,
+            disc_steps: 16,
+            replay_batches: 5,
+            snapshots: 10,
+            iterations: 220,
+            ppo: PpoConfig {
+                n_envs: 2,
+                n_steps: 8192,
+                batch_size: 512,
+                n_epochs: 32,
+                gamma: 0.996,
+                gae_lambda: 0.90,
+                learning_rate: 1.8e-4,
+                clip_range: 0.154,
+                vf_coef: 0.091,
+                ent_coef: 0.001,
+                ..ppo
+            },
+            ..base
+        },
+    }
+}
+
+/// Merges a JSON object of overrides into `base`'s JSON (one level deep for objects such as `ppo`), refusing
+/// unknown fields with their path.
+fn merge(base: &mut Value, over: &Value, path: &str) -> Result<(), String> {
+    let (Value::Object(b), Value::Object(o)) = (base, over) else {
+        return Err(format!("{path}: expected a JSON object"));
+    };
+    for (k, v) in o {
+        let here = if path.is_empty() { k.clone() } else { format!("{path}.{k}") };
+        match b.get_mut(k) {
+            None => return Err(format!("unknown field {here:?}")),
+            Some(slot @ Value::Object(_)) if v.is_object() => merge(slot, v, &here)?,
+            Some(slot) => *slot = v.clone(),
+        }
+    }
+    Ok(())
+}
+
+fn load_config(task: ExpertTask, kind: Kind, a: &TrainArgs) -> Result<AirlConfig, String> {
+    let mut cfg = AirlConfig { kind, ..airl_preset(task) };
+    if let Some(path) = &a.config {
+        let text = edirl_mdp::io::read_text(path).map_err(|e| format!("--config: {e}"))?;
+        let over: Value = serde_json::from_str(&text).map_err(|e| format!("--config: {}: {e}", path.display()))?;
+        let mut base = serde_json::to_value(&cfg).map_err(|e| e.to_string())?;
+        merge(&mut base, &over, "").map_err(|e| format!("--config: {}: {e}", path.display()))?;
+        cfg = serde_json::from_value(base).map_err(|e| format!("--config: {}: {e}", path.display()))?;
+    }
+    if let Some(n) = a.iterations {
+        cfg.iterations = n;
+    }
+    if let Some(m) = &a.reward_mode {
+        cfg.reward_mode = match m.as_str() {
+            "paper" => RewardMode::Paper,
+            "shaped" => RewardMode::Shaped,
+            "authors" => RewardMode::Authors,
+            _ => return Err(format!("--reward-mode: {m:?} (expected paper, shaped or authors)")),
+        };
+    }
+    cfg.validate().map_err(|e| match &a.config {
+        Some(p) => format!("--config: {}: {e}", p.display()),
+        None => e,
+    })?;
+    Ok(cfg)
+}
+
+/// Reads the demonstration files: per file its design and trajectories (the first `max_demos`).
+fn load_demos(task: ExpertTask, a: &TrainArgs) -> Result<Vec<(String, Vec<Trajectory>)>, String> {
+    if a.max_demos == Some(0) {
+        return Err("--max-demos: 0; it must be at least 1".into());
+    }
+    let mut out = Vec::new();
+    for path in &a.demos {
+        let mut t = trajectory::read_jsonl(path).map_err(|e| format!("--demos: {e}"))?;
+        let design = t[0].design.clone();
+        if let Some(k) = t.iter().position(|x| x.task != task.name() || x.design != design) {
+            return Err(format!(
+                "--demos: {}: line {}: task/design {:?}/{:?}, the file starts with {:?}/{design:?} and --task is {}",
+                path.display(),
+                k + 1,
+                t[k].task,
+                t[k].design,
+                t[0].task,
+                task.name()
+            ));
+        }
+        if let Some(k) = a.max_demos {
+            t.truncate(k);
+        }
+        out.push((design, t));
+    }
+    Ok(out)
+}
+
+/// Runs `airl train` (`kind` Airl) or `gail train` (`kind` Gail).
+pub fn run_adversarial(cmd: AdversarialCommand, kind: Kind, seed: u64, quiet: bool) -> Result<(), String> {
+    let AdversarialCommand::Train(a) = cmd;
+    let task = ExpertTask::parse(&a.task)?;
+    let cfg = load_config(task, kind, &a)?;
+    let demos = load_demos(task, &a)?;
+    match task {
+        ExpertTask::Mujoco(t) => {
+            let mut designs = Vec::new();
+            for (spec, _) in &demos {
+                let d = parse_design_spec(t, spec).map_err(|e| format!("--demos: design {spec:?}: {e}"))?;
+                LearnEnv::new(t, &d, EnvOptions::default()).map_err(|e| format!("--demos: design {spec:?}: {e}"))?;
+                designs.push(d);
+            }
+            let make =
+                move |k: usize, _i: usize| LearnEnv::new(t, &designs[k], EnvOptions::default()).expect("checked above");
+            train_on(task, &a, cfg, &demos, make, seed, quiet)
+        }
+        ExpertTask::Maze => {
+            let mut designs = Vec::new();
+            for (spec, _) in &demos {
+                let d =
+                    crate::cli::parse_maze_design_spec(spec).map_err(|e| format!("--demos: design {spec:?}: {e}"))?;
+                MazeLearnEnv::new(&d).map_err(|e| format!("--demos: design {spec:?}: {e}"))?;
+                designs.push(d);
+            }
+            let make = move |k: usize, _i: usize| MazeLearnEnv::new(&designs[k]).expect("checked above");
+            train_on(task, &a, cfg, &demos, make, seed, quiet)
+        }
+    }
+}
+
+fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), String> {
+    edirl_mdp::io::write_atomic(path, bytes).map_err(|e| e.to_string())
+}
+
+fn train_on<E: Env>(
+    task: ExpertTask,
+    a: &TrainArgs,
+    cfg: AirlConfig,
+    demos: &[(String, Vec<Trajectory>)],
+    make: impl Fn(usize, usize) -> E + Clone,
+    seed: u64,
+    quiet: bool,
+) -> Result<(), String> {
+    let out = &a.out;
+    let say = |msg: String| {
+        if !quiet {
+            eprintln!("{msg}");
+        }
+    };
+    std::fs::create_dir_all(out).map_err(|e| format!("--out: {}: {e}", out.display()))?;
+    let designs: Vec<String> = demos.iter().map(|(d, _)| d.clone()).collect();
+    let experts: Vec<ExpertData> = demos
+        .iter()
+        .map(|(d, t)| ExpertData::from_trajectories(t).map_err(|e| format!("--demos: design {d:?}: {e}")))
+        .collect::<Result<_, _>>()?;
+    let n_demos: Vec<usize> = demos.iter().map(|(_, t)| t.len()).collect();
+    let method = match (cfg.kind, demos.len()) {
+        (Kind::Gail, _) => "gail",
+        (Kind::Airl, 1) => "airl",
+        (Kind::Airl, _) => "airl-me",
+    };
+    // What identifies the run (the demonstrations by content, so a changed file is noticed on --resume).
+    let demo_hashes: Vec<String> = demos.iter().map(|(_, t)| content_hash(&trajectory::to_jsonl(t))).collect();
+    let record = |done: usize, complete: bool| {
+        json!({"task": task.name(), "method": method, "designs": designs, "demonstrations": n_demos,
+               "demonstrations_sha": demo_hashes, "reward_mode": cfg.reward_mode, "config": cfg, "seed": seed,
+               "iterations_done": done, "complete": complete})
+    };
+    let (record_path, ckpt_path) = (out.join("run.json"), out.join("checkpoint.json"));
+    let mut resumed = None;
+    if a.resume && record_path.exists() {
+        let prev: Value = edirl_mdp::io::read_json(&record_path).map_err(|e| format!("--resume: {e}"))?;
+        let mut same = prev.clone();
+        same["iterations_done"] = json!(cfg.iterations);
+        same["complete"] = json!(true);
+        if same != record(cfg.iterations, true) {
+            return Err(format!(
+                "--resume: {}: holds a run with another task, demonstrations, config or seed; use another --out",
+                out.display()
+            ));
+        }
+        if prev["complete"] == json!(true) {
+            say(format!("{}: run already complete; nothing to do", out.display()));
+            return Ok(());
+        }
+        let ckpt: AirlCheckpoint = edirl_mdp::io::read_json(&ckpt_path).map_err(|e| format!("--resume: {e}"))?;
+        resumed = Some(ckpt);
+    } else if !a.resume && record_path.exists() {
+        return Err(format!("--out: {} holds a run already; pass --resume or use another folder", out.display()));
+    }
+    let mut run = match resumed {
+        Some(c) => {
+            let r = AirlMe::resume(c, experts, make).map_err(|e| format!("--resume: {e}"))?;
+            say(format!("{}: resuming exactly after iteration {}", out.display(), r.iteration()));
+            r
+        }
+        None => AirlMe::new(&cfg, experts, make, seed)?,
+    };
+    let steps_per_iter = (cfg.ppo.n_envs * cfg.ppo.n_steps * demos.len()) as u64;
+    let pb = if quiet { ProgressBar::hidden() } else { ProgressBar::new(steps_per_iter * cfg.iterations as u64) };
+    pb.set_style(
+        ProgressStyle::with_template("{bar:30} it {msg} {pos}/{len} steps {per_sec} eta {eta}")
+            .map_err(|e| e.to_string())?,
+    );
+    pb.set_position(run.env_steps());
+    let inc = |n: u64| pb.inc(n);
+    let mut here = 0;
+    while !run.is_done() && a.max_iterations.is_none_or(|m| here < m) {
+        let st = run.iterate(&inc);
+        here += 1;
+        pb.set_message(format!(
+            "{}/{} | disc acc {:.2} | true return {}",
+            st.iteration,
+            cfg.iterations,
+            st.disc.accuracy,
+            st.true_return.map_or("-".into(), |r| format!("{r:.2}"))
+        ));
+        write_atomic(&ckpt_path, &serde_json::to_vec(&run.checkpoint()).map_err(|e| e.to_string())?)?;
+        write_atomic(&out.join("disc.csv"), edirl_airl::stats_csv(run.stats()).as_bytes())?;
+        for (k, p) in run.policies().iter().enumerate() {
+            write_atomic(&out.join(format!("policy-{k}.json")), &serde_json::to_vec(p).map_err(|e| e.to_string())?)?;
+        }
+        if let Some(r) = run.learned_reward(task.name(), &designs) {
+            r.save_json(&out.join("reward.json"))?;
+        }
+        let rec = record(run.iteration(), run.is_done());
+        write_atomic(&record_path, &serde_json::to_vec_pretty(&rec).expect("records serialise"))?;
+    }
+    pb.finish_and_clear();
+    let last = run.stats().last().copied();
+    if let Some(st) = last {
+        say(format!(
+            "{}: {method} iteration {}/{}: discriminator loss {:.3}, accuracy {:.2}, D expert {:.2} / generator {:.2}, \
+             true return {} ({} env steps; rollouts {:.1} s, discriminator {:.1} s, PPO {:.1} s this iteration)",
+            out.display(),
+            st.iteration,
+            cfg.iterations,
+            st.disc.loss,
+            st.disc.accuracy,
+            st.disc.expert_d,
+            st.disc.generator_d,
+            st.true_return.map_or("-".into(), |r| format!("{r:.2}")),
+            st.env_steps,
+            st.rollout_seconds,
+            st.disc_seconds,
+            st.ppo_seconds
+        ));
+    }
+    if !run.is_done() {
+        say(format!("{}: stopped; continue with --resume", out.display()));
+    }
+    Ok(())
+}
+
+/// A short content hash (FNV-1a, 64 bit) for run records: not cryptographic, only to notice a changed input.
+fn content_hash(text: &str) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in text.bytes() {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    format!("{h:016x}")
+}
