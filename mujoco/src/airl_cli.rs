@@ -61,6 +61,10 @@ pub struct TrainArgs {
     /// Stop after this many iterations in this invocation (continue with --resume).
     #[arg(long)]
     pub max_iterations: Option<usize>,
+    /// Hopper, Walker2d, Ant: no early termination when the robot falls (fixed 1000-step horizons; variable
+    /// horizons bias adversarial IRL). The paper kept gymnasium's default (terminate).
+    #[arg(long)]
+    pub fixed_horizon: bool,
 }
 
 /// Per-task AIRL presets after the authors' code (`../shared/docs/reference-airl.md` §1): γ_D, the discriminator
@@ -328,6 +332,7 @@ fn train_on<E: Env>(
     let record = |done: usize, complete: bool| {
         json!({"task": task.name(), "method": method, "designs": designs, "demonstrations": n_demos,
                "demonstrations_sha": demo_hashes, "reward_mode": cfg.reward_mode, "config": cfg, "seed": seed,
+               "fixed_horizon": a.fixed_horizon,
                "iterations_done": done, "complete": complete})
     };
     let (record_path, ckpt_path) = (out.join("run.json"), out.join("checkpoint.json"));

@@ -135,6 +135,32 @@ pub enum ExpertCommand {
         #[arg(long)]
         stochastic: bool,
     },
+    /// An expert for every design of one or more design files, its demonstrations, and every design's random
+    /// and expert levels (the first and the last PPO update's mean training return, the paper's normalisation).
+    /// Writes DIR/experts/<set>-<id>/ (as `train`), DIR/demos/<set>-<id>.jsonl and DIR/levels.json
+    /// (`{"SET:ID": {"random": R, "expert": R}}`, the format `edirl evaluate --levels` reads). Disabled designs
+    /// get no expert (no action has an effect there): their demonstrations are rollouts of the first expert.
+    /// Resumable: rerun with the same arguments and finished experts are left alone.
+    All {
+        /// As for `train`.
+        #[arg(long)]
+        task: String,
+        /// A design file (e.g. reference-env-sets/maze/demo.json). Repeatable.
+        #[arg(long = "set", required = true)]
+        sets: Vec<PathBuf>,
+        /// The output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Environment steps per expert (overrides `total_timesteps` of the config).
+        #[arg(long)]
+        steps: Option<u64>,
+        /// As for `train`.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Demonstrations per design.
+        #[arg(short = 'n', long = "episodes", default_value_t = 50)]
+        n: usize,
+    },
 }
 
 /// What `--task` names: one of the MuJoCo [`Task`]s or the continuous point-mass maze.
@@ -618,12 +644,111 @@ pub fn run_expert_with(cmd: ExpertCommand, seed: u64, quiet: bool) -> Result<(),
             rollouts(&policy, &task, &design, n, &out, npz.as_deref(), stochastic, seed)
         }
         ExpertCommand::Plot { run } => replot(&run),
+        ExpertCommand::All { task, sets, out, steps, config, n } => {
+            all_designs(&task, &sets, &out, steps, config.as_deref(), n, seed, quiet)
+        }
     }
+}
+
+/// `expert all`: see [`ExpertCommand::All`].
+#[allow(clippy::too_many_arguments)]
+fn all_designs(
+    task_name: &str,
+    sets: &[PathBuf],
+    out: &Path,
+    steps: Option<u64>,
+    config: Option<&Path>,
+    n: usize,
+    seed: u64,
+    quiet: bool,
+) -> Result<(), String> {
+    let task = ExpertTask::parse(task_name)?;
+    if n == 0 {
+        return Err("--episodes: 0; it must be at least 1".into());
+    }
+    // (spec, folder name, disabled) for every design of every set.
+    let mut designs = Vec::new();
+    for set in sets {
+        let stem = set.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        let keyed: Vec<(String, bool)> = match task {
+            ExpertTask::Mujoco(t) => t
+                .parse_designs(set)
+                .map_err(|e| format!("--set: {e}"))?
+                .into_iter()
+                .map(|d| (d.key, d.design.disabled))
+                .collect(),
+            ExpertTask::Maze => parse_maze_designs(set)
+                .map_err(|e| format!("--set: {e}"))?
+                .into_iter()
+                .map(|(k, d)| (k, d.disabled))
+                .collect(),
+        };
+        for (key, disabled) in keyed {
+            designs.push((format!("{}:{key}", set.display()), format!("{stem}-{key}"), disabled));
+        }
+    }
+    let (experts, demos) = (out.join("experts"), out.join("demos"));
+    std::fs::create_dir_all(&demos).map_err(|e| format!("--out: {}: {e}", demos.display()))?;
+    let mut levels = serde_json::Map::new();
+    let mut first_policy: Option<PathBuf> = None;
+    let total = designs.iter().filter(|d| !d.2).count();
+    for (done, (spec, name, _)) in designs.iter().filter(|d| !d.2).enumerate() {
+        if !quiet {
+            eprintln!("expert {}/{total}: {spec}", done + 1);
+        }
+        let dir = experts.join(name);
+        train(task_name, spec, &dir, steps, config, seed, true, None, true)?;
+        let policy = dir.join("policy.json");
+        rollouts(&policy, task_name, spec, n, &demos.join(format!("{name}.jsonl")), None, false, seed)?;
+        let curve = edirl_mdp::io::read_text(&dir.join("curve.csv")).map_err(|e| e.to_string())?;
+        let rec: Value = edirl_mdp::io::read_json(&dir.join("train.json")).map_err(|e| e.to_string())?;
+        let batch = rec["config"]["n_envs"].as_u64().unwrap_or(1) * rec["config"]["n_steps"].as_u64().unwrap_or(1);
+        let (random, expert) = first_last_update_returns(&curve, batch)
+            .ok_or_else(|| format!("{}: no finished episode in the first or last update", dir.display()))?;
+        levels.insert(spec.clone(), json!({"random": random, "expert": expert}));
+        first_policy.get_or_insert(policy);
+    }
+    let policy = first_policy.ok_or("--set: every design is disabled: no expert to train")?;
+    for (spec, name, _) in designs.iter().filter(|d| d.2) {
+        rollouts(&policy, task_name, spec, n, &demos.join(format!("{name}.jsonl")), None, false, seed)?;
+    }
+    write_atomic(&out.join("levels.json"), &serde_json::to_vec_pretty(&Value::Object(levels)).expect("serialises"))?;
+    if !quiet {
+        eprintln!("{}: {total} experts, demonstrations for {} designs, levels.json", out.display(), designs.len());
+    }
+    Ok(())
+}
+
+/// Mean return of the episodes that ended during the first and during the last update (`batch` steps each) of a
+/// `curve.csv`.
+fn first_last_update_returns(csv: &str, batch: u64) -> Option<(f64, f64)> {
+    let rows: Vec<(u64, f64)> = csv
+        .lines()
+        .skip(1)
+        .filter_map(|l| {
+            let mut it = l.split(',');
+            Some((it.next()?.parse().ok()?, it.next()?.parse().ok()?))
+        })
+        .collect();
+    let last_step = rows.last()?.0;
+    let end = last_step.div_ceil(batch) * batch;
+    let mean = |v: Vec<f64>| (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
+    let first = mean(rows.iter().filter(|r| r.0 <= batch).map(|r| r.1).collect())?;
+    let last = mean(rows.iter().filter(|r| r.0 > end.saturating_sub(batch)).map(|r| r.1).collect())?;
+    Some((first, last))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn first_and_last_update_returns_by_hand() {
+        let csv = "env_steps,episode_return,episode_length\n50,1,50\n100,3,50\n150,10,50\n250,20,50\n300,30,50\n";
+        // Batches of 100 steps: update 1 ends episodes at 50 and 100, update 3 (201..=300) at 250 and 300.
+        assert_eq!(first_last_update_returns(csv, 100), Some((2.0, 25.0)));
+        assert_eq!(first_last_update_returns("env_steps,episode_return,episode_length\n", 100), None);
+    }
 
     #[test]
     fn binned_curve_by_hand() {

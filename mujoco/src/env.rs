@@ -45,11 +45,20 @@ pub struct EnvOptions {
     /// Walker2d only: the reference's (gym v3, and gymnasium v2-v4) model `assets/walker2d.xml`, right foot
     /// friction 0.9, instead of v5's `walker2d_v5.xml` (both feet 1.9). Same bodies, geoms and designs.
     pub reference_walker_model: bool,
+    /// Hopper, Walker2d, Ant: end the episode when the robot is no longer healthy (gymnasium's default). False
+    /// gives fixed-horizon episodes (the healthy reward is still paid only while healthy), since variable
+    /// horizons bias adversarial IRL (Kostrikov et al. 2019; imitation refuses them).
+    pub terminate_when_unhealthy: bool,
 }
 
 impl Default for EnvOptions {
     fn default() -> Self {
-        EnvOptions { max_steps: 1000, reference_swimmer_obs: false, reference_walker_model: false }
+        EnvOptions {
+            max_steps: 1000,
+            reference_swimmer_obs: false,
+            reference_walker_model: false,
+            terminate_when_unhealthy: true,
+        }
     }
 }
 
@@ -297,6 +306,7 @@ impl MujocoEnv {
             obs[0] /= 10.0;
             obs[1] /= 4.0;
         }
+        let terminated = terminated && self.opts.terminate_when_unhealthy;
         let truncated = self.steps >= self.opts.max_steps;
         Step { obs, reward, terminated, truncated, x_velocity }
     }

@@ -14,6 +14,7 @@ pub mod airl_cli;
 pub mod cli;
 pub mod design;
 pub mod env;
+pub mod eval_cli;
 pub mod learn;
 pub mod pointmaze;
 mod rng;

@@ -231,3 +231,36 @@ fn walker_conventions() {
     }
     assert!(end.is_some(), "constant torques topple the walker");
 }
+
+/// With `terminate_when_unhealthy` off, Hopper, Walker2d and Ant run to the time limit although they fall (fixed
+/// horizons for adversarial IRL); with the default they terminate at the same step as before, and the rewards of
+/// the steps both runs share are identical.
+#[test]
+fn fixed_horizon_option_removes_early_termination() {
+    for task in [Task::Hopper, Task::Walker2d, Task::Ant] {
+        let run = |terminate: bool| {
+            let opts = EnvOptions { max_steps: 300, terminate_when_unhealthy: terminate, ..Default::default() };
+            let mut env = MujocoEnv::new(task, &Design::base(), opts).unwrap();
+            env.reset(3);
+            let n_act = env.action_dim();
+            let mut rewards = Vec::new();
+            loop {
+                // Full torque on every actuator: the robot falls over well within 300 steps.
+                let s = env.step(&vec![1.0; n_act]);
+                rewards.push(s.reward);
+                if s.terminated || s.truncated {
+                    return (rewards, s.terminated);
+                }
+            }
+        };
+        let (early, terminated) = run(true);
+        let (fixed, fixed_terminated) = run(false);
+        assert!(terminated && early.len() < 300, "{task:?} did not fall: {} steps", early.len());
+        assert!(
+            !fixed_terminated && fixed.len() == 300,
+            "{task:?}: {} steps, terminated {fixed_terminated}",
+            fixed.len()
+        );
+        assert_eq!(&fixed[..early.len()], &early[..], "{task:?}: shared steps differ");
+    }
+}

@@ -8,10 +8,12 @@
 //! - [`reward`]: the learned reward (the mean of the last snapshots of `g`) and its use as a policy's reward.
 
 pub mod airl;
+pub mod bc;
 pub mod discriminator;
 pub mod evaluate;
 pub mod reward;
 
 pub use airl::{stats_csv, AirlCheckpoint, AirlConfig, AirlMe, ExpertData, InputMode, IterStats, RewardMode};
+pub use bc::{behavioural_cloning, BcConfig, BcOutput};
 pub use discriminator::{DiscBatch, DiscStats, Discriminator, InputNorm, Kind};
 pub use reward::{LearnedReward, LearnedRewardFn, RewardScale};

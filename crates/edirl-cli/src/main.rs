@@ -82,6 +82,26 @@ enum Cmd {
     #[cfg(feature = "mujoco")]
     #[command(subcommand)]
     Gail(edirl_mujoco::airl_cli::AdversarialCommand),
+    /// Scores a learned reward (a fresh PPO on it in every design, then its true return) or deploys a policy
+    /// (GAIL, BC) in every design; normalised scores against per-design levels. Needs the `mujoco` feature.
+    #[cfg(feature = "mujoco")]
+    Evaluate(edirl_mujoco::eval_cli::EvaluateArgs),
+    /// Behavioural cloning on the continuous tasks, the imitation baseline. Needs the `mujoco` feature.
+    #[cfg(feature = "mujoco")]
+    #[command(subcommand)]
+    Bc(edirl_mujoco::eval_cli::BcCommand),
+    /// Scores learned rewards and policies on the continuous tasks (needs MuJoCo: switched off in this build).
+    #[cfg(not(feature = "mujoco"))]
+    Evaluate {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
+        args: Vec<String>,
+    },
+    /// Behavioural cloning on the continuous tasks (needs MuJoCo: this build has it switched off).
+    #[cfg(not(feature = "mujoco"))]
+    Bc {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
+        args: Vec<String>,
+    },
     /// Adversarial IRL on the continuous tasks (needs MuJoCo: this build has it switched off).
     #[cfg(not(feature = "mujoco"))]
     Airl {
@@ -134,6 +154,14 @@ fn main() -> ExitCode {
         #[cfg(feature = "mujoco")]
         Cmd::Gail(c) => edirl_mujoco::airl_cli::run_adversarial(c, edirl_mujoco::airl_cli::Kind::Gail, g.seed, g.quiet)
             .map_err(anyhow::Error::msg),
+        #[cfg(feature = "mujoco")]
+        Cmd::Evaluate(a) => edirl_mujoco::eval_cli::run_evaluate(a, g.seed, g.quiet).map_err(anyhow::Error::msg),
+        #[cfg(feature = "mujoco")]
+        Cmd::Bc(c) => edirl_mujoco::eval_cli::run_bc(c, g.seed, g.quiet).map_err(anyhow::Error::msg),
+        #[cfg(not(feature = "mujoco"))]
+        Cmd::Evaluate { .. } => Err(no_mujoco("evaluate")),
+        #[cfg(not(feature = "mujoco"))]
+        Cmd::Bc { .. } => Err(no_mujoco("bc")),
         #[cfg(not(feature = "mujoco"))]
         Cmd::Expert { .. } => Err(no_mujoco("expert")),
         #[cfg(not(feature = "mujoco"))]

@@ -1,0 +1,168 @@
+//! `edirl airl train` / `edirl gail train` through the binary: with the `mujoco` feature, a tiny AIRL run on the
+//! point-mass maze from demonstrations of an (untrained) policy, interrupted and resumed bitwise, AIRL-ME over two
+//! designs, GAIL, and bad input answered with one line and exit 2; without the feature, a one-line error.
+//! `scripts/test.sh` runs this file with `--features mujoco`.
+
+use std::process::{Command, Output};
+
+fn edirl(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_edirl")).args(args).output().expect("run edirl")
+}
+
+#[cfg(not(feature = "mujoco"))]
+#[test]
+fn airl_without_mujoco_says_how_to_get_it() {
+    for cmd in ["airl", "gail"] {
+        let o = edirl(&[cmd, "train", "--task", "maze", "--demos", "d.jsonl", "--out", "x"]);
+        assert_eq!(o.status.code(), Some(2));
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+        assert!(err.contains("built without MuJoCo") && err.contains("--features mujoco"), "{err}");
+    }
+}
+
+#[cfg(feature = "mujoco")]
+mod with_mujoco {
+    use super::edirl;
+    use serde_json::Value;
+    use std::path::Path;
+
+    fn ok(args: &[&str]) -> String {
+        let o = edirl(args);
+        assert!(o.status.success(), "edirl {args:?}: {}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    }
+
+    fn fails(args: &[&str], want: &str) {
+        let o = edirl(args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "edirl {args:?}: {err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+        assert!(err.contains(want) && !err.contains("panicked"), "want {want:?} in: {err}");
+    }
+
+    fn read(p: &Path) -> Vec<u8> {
+        std::fs::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+    }
+
+    /// A tiny policy and its demonstrations in `design` (the sets' files are not needed for `base`).
+    fn demos(dir: &Path, design: &str, name: &str) -> String {
+        let pol = dir.join("expert");
+        if !pol.join("policy.json").exists() {
+            let cfg = dir.join("ppo.json");
+            std::fs::write(&cfg, r#"{"n_steps": 500, "batch_size": 250, "n_epochs": 1}"#).unwrap();
+            let (c, o) = (cfg.display().to_string(), pol.display().to_string());
+            ok(&[
+                "--quiet", "expert", "train", "--task", "maze", "--design", "base", "--steps", "1000", "--config", &c,
+                "--out", &o,
+            ]);
+        }
+        let out = dir.join(name).display().to_string();
+        let p = pol.join("policy.json").display().to_string();
+        ok(&["expert", "rollouts", "--policy", &p, "--task", "maze", "--design", design, "-n", "2", "--out", &out]);
+        out
+    }
+
+    #[test]
+    fn maze_airl_trains_resumes_exactly_and_refuses_bad_input() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = demos(dir.path(), "base", "base.jsonl");
+        // Three iterations of 2 x 300 steps, small discriminator batches.
+        let cfg = dir.path().join("airl.json");
+        std::fs::write(
+            &cfg,
+            r#"{"iterations": 3, "disc_batch": 64, "disc_steps": 2, "ppo": {"n_steps": 300, "batch_size": 150, "n_epochs": 1}}"#,
+        )
+        .unwrap();
+        let c = cfg.display().to_string();
+        let (whole, sliced) = (dir.path().join("whole"), dir.path().join("sliced"));
+        let (w, s) = (whole.display().to_string(), sliced.display().to_string());
+        let said = ok(&[
+            "--seed", "3", "--quiet", "airl", "train", "--task", "maze", "--demos", &d, "--config", &c, "--out", &w,
+        ]);
+        assert!(said.is_empty(), "--quiet printed: {said}");
+        ok(&[
+            "--seed",
+            "3",
+            "airl",
+            "train",
+            "--task",
+            "maze",
+            "--demos",
+            &d,
+            "--config",
+            &c,
+            "--out",
+            &s,
+            "--max-iterations",
+            "1",
+        ]);
+        let rec: Value = serde_json::from_slice(&read(&sliced.join("run.json"))).unwrap();
+        assert_eq!((rec["complete"].as_bool(), rec["iterations_done"].as_u64()), (Some(false), Some(1)));
+        assert_eq!(rec["method"], "airl");
+        assert_eq!(rec["reward_mode"], "paper");
+        let said = ok(&[
+            "--seed", "3", "airl", "train", "--task", "maze", "--demos", &d, "--config", &c, "--out", &s, "--resume",
+        ]);
+        assert!(said.contains("resuming exactly after iteration 1"), "{said}");
+        assert!(read(&whole.join("reward.json")) == read(&sliced.join("reward.json")), "resume is not exact");
+        assert!(read(&whole.join("policy-0.json")) == read(&sliced.join("policy-0.json")));
+        let csv = String::from_utf8(read(&whole.join("disc.csv"))).unwrap();
+        assert_eq!(csv.lines().count(), 4, "{csv}");
+        assert!(csv.starts_with("iteration,env_steps,disc_loss,disc_accuracy,expert_d,generator_d,true_return"));
+        let reward: Value = serde_json::from_slice(&read(&whole.join("reward.json"))).unwrap();
+        assert_eq!(reward["snapshots"].as_array().unwrap().len(), 3, "maze preset: the last 3 snapshots");
+
+        // A resume with another seed or config is refused; a new run in a used folder too.
+        fails(
+            &["--seed", "4", "airl", "train", "--task", "maze", "--demos", &d, "--config", &c, "--out", &s, "--resume"],
+            "another",
+        );
+        fails(
+            &["--seed", "3", "airl", "train", "--task", "maze", "--demos", &d, "--config", &c, "--out", &s],
+            "--resume",
+        );
+
+        // AIRL-ME over two designs of the published set, and GAIL.
+        let sets = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/reference-env-sets/maze/demo.json");
+        if sets.exists() {
+            let d3 = demos(dir.path(), &format!("{}:3", sets.display()), "three.jsonl");
+            let me = dir.path().join("me").display().to_string();
+            ok(&[
+                "--quiet", "airl", "train", "--task", "maze", "--demos", &d, "--demos", &d3, "--config", &c, "--out",
+                &me,
+            ]);
+            let rec: Value = serde_json::from_slice(&read(&dir.path().join("me/run.json"))).unwrap();
+            assert_eq!(rec["method"], "airl-me");
+            assert!(dir.path().join("me/policy-1.json").exists());
+        }
+        let gail = dir.path().join("gail").display().to_string();
+        ok(&["--quiet", "gail", "train", "--task", "maze", "--demos", &d, "--config", &c, "--out", &gail]);
+        assert!(!dir.path().join("gail/reward.json").exists(), "GAIL has no state-only reward");
+
+        // Bad input: one line naming the flag or field, exit 2.
+        let o = dir.path().join("bad").display().to_string();
+        fails(&["airl", "train", "--task", "walrus", "--demos", &d, "--out", &o], "--task");
+        fails(&["airl", "train", "--task", "hopper", "--demos", &d, "--out", &o], "--demos");
+        fails(&["airl", "train", "--task", "maze", "--demos", "/nonexistent.jsonl", "--out", &o], "nonexistent");
+        fails(&["airl", "train", "--task", "maze", "--demos", &d, "--out", &o, "--max-demos", "0"], "--max-demos");
+        fails(&["airl", "train", "--task", "maze", "--demos", &d, "--out", &o, "--iterations", "0"], "iterations");
+        fails(&["airl", "train", "--task", "maze", "--demos", &d, "--out", &o, "--reward-mode", "x"], "--reward-mode");
+        let bad = dir.path().join("bad.json");
+        for (text, want) in [
+            (r#"{"disc_batch": 0}"#, "disc_batch"),
+            (r#"{"ppo": {"hidden": [0]}}"#, "ppo.hidden"),
+            (r#"{"ppo": {"nope": 1}}"#, "ppo.nope"),
+            (r#"{"gamma": -1}"#, "gamma"),
+            (r#"[1]"#, "object"),
+        ] {
+            std::fs::write(&bad, text).unwrap();
+            let b = bad.display().to_string();
+            fails(&["airl", "train", "--task", "maze", "--demos", &d, "--out", &o, "--config", &b], want);
+        }
+        fails(&["gail", "train", "--task", "maze", "--demos", &d, "--out", &o, "--reward-mode", "authors"], "authors");
+        let broken = dir.path().join("broken.jsonl");
+        std::fs::write(&broken, "{\"task\": \"maze\"}\n").unwrap();
+        fails(&["airl", "train", "--task", "maze", "--demos", &broken.display().to_string(), "--out", &o], "line 1");
+    }
+}
