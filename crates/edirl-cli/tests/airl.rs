@@ -165,4 +165,116 @@ mod with_mujoco {
         std::fs::write(&broken, "{\"task\": \"maze\"}\n").unwrap();
         fails(&["airl", "train", "--task", "maze", "--demos", &broken.display().to_string(), "--out", &o], "line 1");
     }
+
+    /// `expert all` on a two-design set (one disabled), `evaluate` of a learned reward and of a deployed policy
+    /// with the levels it wrote, `bc train`; bad input refused.
+    #[test]
+    fn maze_experts_levels_evaluation_and_bc() {
+        let dir = tempfile::tempdir().unwrap();
+        let set = dir.path().join("tiny.json");
+        std::fs::write(&set, r#"{"0": {"params_id": 0}, "1": {"params_id": 1, "disabled": true}}"#).unwrap();
+        let cfg = dir.path().join("ppo.json");
+        std::fs::write(&cfg, r#"{"n_steps": 500, "batch_size": 250, "n_epochs": 1}"#).unwrap();
+        let (s, c) = (set.display().to_string(), cfg.display().to_string());
+        let all = dir.path().join("all");
+        let a = all.display().to_string();
+        let args = [
+            "--quiet", "expert", "all", "--task", "maze", "--set", &s, "--out", &a, "--steps", "2000", "--config", &c,
+            "-n", "2",
+        ];
+        ok(&args);
+        let levels: Value = serde_json::from_slice(&read(&all.join("levels.json"))).unwrap();
+        let key = format!("{s}:0");
+        assert!(levels[&key]["random"].is_f64() && levels[&key]["expert"].is_f64(), "{levels}");
+        assert!(levels.get(format!("{s}:1")).is_none(), "a disabled design has no levels");
+        let demos1 = String::from_utf8(read(&all.join("demos/tiny-1.jsonl"))).unwrap();
+        assert_eq!(demos1.lines().count(), 2, "the disabled design still gets demonstrations");
+        let before = read(&all.join("experts/tiny-0/policy.json"));
+        ok(&args);
+        assert!(before == read(&all.join("experts/tiny-0/policy.json")), "a rerun retrains a finished expert");
+
+        // BC on the demonstrations, deployed with the levels; a learned reward scored by a fresh PPO.
+        let d0 = all.join("demos/tiny-0.jsonl").display().to_string();
+        let bc = dir.path().join("bc.json").display().to_string();
+        ok(&["--quiet", "bc", "train", "--task", "maze", "--demos", &d0, "--out", &bc]);
+        let lv = all.join("levels.json").display().to_string();
+        let ev = dir.path().join("ev-bc");
+        let e = ev.display().to_string();
+        ok(&[
+            "--quiet",
+            "evaluate",
+            "--task",
+            "maze",
+            "--policy",
+            &bc,
+            "--set",
+            &s,
+            "--levels",
+            &lv,
+            "--episodes",
+            "2",
+            "--out",
+            &e,
+        ]);
+        let out: Value = serde_json::from_slice(&read(&ev.join("evaluation.json"))).unwrap();
+        let rows = out["designs"].as_array().unwrap();
+        assert_eq!(rows.len(), 1, "only the enabled design is scored: {out}");
+        assert!(rows[0]["score"].is_f64() && rows[0]["train_return"].is_null());
+        assert!(out["sets"]["tiny"]["mean"].is_f64());
+        assert!(String::from_utf8(read(&ev.join("evaluation.md"))).unwrap().contains("| tiny |"));
+
+        let airl_cfg = dir.path().join("airl.json");
+        std::fs::write(&airl_cfg, r#"{"iterations": 2, "disc_batch": 64, "disc_steps": 2, "ppo": {"n_steps": 300, "batch_size": 150, "n_epochs": 1}}"#).unwrap();
+        let run = dir.path().join("airl").display().to_string();
+        ok(&[
+            "--quiet",
+            "airl",
+            "train",
+            "--task",
+            "maze",
+            "--demos",
+            &d0,
+            "--config",
+            &airl_cfg.display().to_string(),
+            "--out",
+            &run,
+        ]);
+        let reward = dir.path().join("airl/reward.json").display().to_string();
+        let ev2 = dir.path().join("ev-airl");
+        let e2 = ev2.display().to_string();
+        ok(&[
+            "--quiet",
+            "evaluate",
+            "--task",
+            "maze",
+            "--reward",
+            &reward,
+            "--design",
+            "base",
+            "--steps",
+            "1200",
+            "--episodes",
+            "1",
+            "--out",
+            &e2,
+        ]);
+        let out: Value = serde_json::from_slice(&read(&ev2.join("evaluation.json"))).unwrap();
+        assert!(out["designs"][0]["train_return"].is_f64(), "{out}");
+        assert_eq!(out["ppo"]["total_timesteps"], 1200);
+
+        let o = dir.path().join("bad").display().to_string();
+        fails(&["evaluate", "--task", "maze", "--design", "base", "--out", &o], "--reward");
+        fails(&["evaluate", "--task", "maze", "--policy", &bc, "--out", &o], "--set");
+        fails(
+            &["evaluate", "--task", "maze", "--policy", &bc, "--design", "base", "--episodes", "0", "--out", &o],
+            "--episodes",
+        );
+        fails(
+            &["evaluate", "--task", "maze", "--policy", &bc, "--design", "base", "--levels", &s, "--out", &o],
+            "--levels",
+        );
+        fails(&["evaluate", "--task", "maze", "--reward", &bc, "--design", "base", "--out", &o], "--reward");
+        fails(&["bc", "train", "--task", "hopper", "--demos", &d0, "--out", &o], "--demos");
+        fails(&["expert", "all", "--task", "maze", "--set", &s, "--out", &o, "-n", "0"], "--episodes");
+    }
 }
