@@ -4,11 +4,11 @@ use crate::progress::Bar;
 use crate::{print_json, Global};
 use anyhow::{anyhow, bail, Result};
 use clap::{Args, Subcommand};
-use edirl_birl::trajectory::read_trajectories;
+use edirl_birl::trajectory::parse_trajectories;
 use edirl_envs::maze::{load_maze, MazeLayout};
 use edirl_envset::{load_env_set, EnvId};
 use edirl_mdp::io::load_mdp;
-use edirl_session::{read_settings, Session, Source};
+use edirl_session::{read_capped, read_settings, Session, SessionError, Source};
 use std::path::PathBuf;
 
 #[derive(Subcommand)]
@@ -17,7 +17,8 @@ pub enum SessionCmd {
     New(NewArgs),
     /// Infer the reward from every demonstration so far and propose the next environment.
     Propose(DirArg),
-    /// Record a demonstration (JSON Lines trajectory file, one or more lines).
+    /// Record demonstrations (JSON Lines trajectory file, one or more lines): all of them, or none if any
+    /// line is invalid.
     Observe(ObserveArgs),
     /// Rounds so far, the current proposal and posterior summary (writes the heatmap for mazes).
     Status(DirArg),
@@ -70,7 +71,8 @@ pub struct ObserveArgs {
 #[derive(Args)]
 pub struct ServeArgs {
     pub dir: PathBuf,
-    /// Address to listen on (loopback by default).
+    /// Address to listen on (loopback by default; any other address is reachable from other machines, and the
+    /// server has no authentication: a warning is printed).
     #[arg(long, default_value = "127.0.0.1:8080")]
     pub bind: String,
 }
@@ -111,9 +113,23 @@ pub fn session(a: SessionArgs, g: Global) -> Result<()> {
         SessionCmd::Propose(d) => {
             let s = Session::open(&d.dir)?;
             let b = &s.config.birl;
-            let bar = Bar::new((b.chains * (b.burn_in + b.steps)) as u64, "MCMC", g.quiet || g.json);
-            let p = s.propose(&bar)?;
-            bar.finish();
+            // Demonstrations recorded meanwhile (e.g. by `edirl serve` on the same folder) supersede a run:
+            // start again with them, a few times at most.
+            let mut attempt = 0;
+            let p = loop {
+                let bar = Bar::new((b.chains * (b.burn_in + b.steps)) as u64, "MCMC", g.quiet || g.json);
+                let res = s.propose(&bar);
+                bar.finish();
+                match res {
+                    Err(SessionError::Superseded) if attempt < 3 => {
+                        attempt += 1;
+                        if !g.quiet {
+                            eprintln!("new demonstrations arrived during inference; starting again with them");
+                        }
+                    }
+                    other => break other?,
+                }
+            };
             if g.json {
                 return print_json(&p);
             }
@@ -129,19 +145,35 @@ pub fn session(a: SessionArgs, g: Global) -> Result<()> {
         SessionCmd::Observe(o) => {
             let s = Session::open(&o.dir)?;
             let path = o.trajectory.clone().unwrap_or_else(|| PathBuf::from("(simulated)"));
-            let trajs = if o.simulate { vec![s.simulate()?] } else { read_trajectories(&path)? };
+            // The file is read and parsed once; the session validates every line before recording any.
+            let (trajs, lines) = if o.simulate {
+                (vec![s.simulate()?], vec![1])
+            } else {
+                let text = read_capped(&path)?;
+                let lines: Vec<usize> =
+                    text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()).map(|(i, _)| i + 1).collect();
+                (parse_trajectories(&path, &text)?, lines)
+            };
             if trajs.is_empty() {
                 bail!("{}: no trajectory in the file", path.display());
             }
-            let mut out = Vec::new();
-            for (i, mut t) in trajs.into_iter().enumerate() {
-                if let Some(e) = &o.env {
-                    t.env = EnvId(e.clone());
+            let items = trajs
+                .into_iter()
+                .map(|mut t| {
+                    if let Some(e) = &o.env {
+                        t.env = EnvId(e.clone());
+                    }
+                    (t, None)
+                })
+                .collect();
+            let source = if o.simulate { Source::Simulated } else { Source::File };
+            let out = s.observe_all(items, source).map_err(|e| match e {
+                SessionError::Demo { index, message } => {
+                    let line = lines.get(index).copied().unwrap_or(index + 1);
+                    anyhow!("{}: line {line}: {message} (nothing was recorded)", path.display())
                 }
-                let source = if o.simulate { Source::Simulated } else { Source::File };
-                let r = s.observe(t, None, source).map_err(|e| anyhow!("{}: line {}: {e}", path.display(), i + 1))?;
-                out.push(r);
-            }
+                e => e.into(),
+            })?;
             if g.json {
                 return print_json(&out);
             }
@@ -206,6 +238,10 @@ pub fn serve(a: ServeArgs, g: Global) -> Result<()> {
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().worker_threads(2).build()?;
     let quiet = g.quiet;
     rt.block_on(edirl_server::serve(s, &a.bind, |addr| {
+        // Shown even with --quiet: it is about who can reach the server.
+        if let Some(w) = edirl_server::bind_warning(addr) {
+            eprintln!("edirl: {w}");
+        }
         if !quiet {
             println!("serving {} on http://{addr}/ (Ctrl-C to stop)", a.dir.display());
         }

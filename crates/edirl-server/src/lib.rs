@@ -8,23 +8,33 @@
 //! API (JSON; errors are `{"error": "..."}` with a 4xx/5xx status):
 //! * `GET /api/state`: the session, the proposal, the posterior, the history, the background job.
 //! * `POST /api/demonstrations` `{"id"?, "env", "steps": [[s, a], ...], "end"}`: record a demonstration (202).
-//! * `POST /api/simulate`: ask the simulated expert for a demonstration in the proposed maze (202).
-//! * `POST /api/propose`: (re)start inference and design if anything is pending (202).
+//! * `POST /api/simulate` `{}`: ask the simulated expert for a demonstration in the proposed maze (202).
+//! * `POST /api/propose` `{}`: (re)start inference and design if anything is pending (202).
 //! * `GET /api/figures/{proposal,posterior-mean,posterior-sd}.png`.
 //!
 //! Requests are size-limited, every state, action and environment id is checked by the session, and files are
 //! only read from a fixed whitelist inside the session folder. Handlers never panic on input.
+//!
+//! Other web pages must not drive the server through the visitor's browser (see [`Access`]): every request
+//! must name the server itself in `Host` (against DNS rebinding), and a state-changing request (any method but
+//! GET and HEAD) is refused if it comes from another origin (`Origin`, `Sec-Fetch-Site`) or is not JSON
+//! (`Content-Type: application/json`, which a cross-site form cannot send and a cross-site script can only
+//! send after a CORS preflight the server never answers). Every response carries a Content-Security-Policy
+//! ([`CSP`]), `X-Frame-Options: DENY`, `X-Content-Type-Options: nosniff` and `Referrer-Policy: no-referrer`.
 
-use axum::extract::rejection::JsonRejection;
-use axum::extract::{DefaultBodyLimit, Path as UrlPath, State};
-use axum::http::{header, StatusCode};
+use axum::body::Bytes;
+use axum::extract::rejection::{BytesRejection, JsonRejection};
+use axum::extract::{DefaultBodyLimit, Path as UrlPath, Request, State};
+use axum::http::{header, HeaderMap, HeaderValue, Method, StatusCode};
+use axum::middleware::Next;
 use axum::response::{Html, IntoResponse, Response};
 use axum::routing::{get, post};
 use axum::{Json, Router};
 use edirl_birl::{PosteriorSummary, Trajectory};
 use edirl_envset::EnvId;
-use edirl_session::{Session, Source};
+use edirl_session::{Session, SessionError, Source};
 use serde::{Deserialize, Serialize};
+use std::net::{IpAddr, SocketAddr};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 
@@ -36,6 +46,156 @@ pub const MAX_STEPS: usize = 1_000;
 const INDEX: &str = include_str!("../web/index.html");
 const APP_JS: &str = include_str!("../web/app.js");
 const STYLE: &str = include_str!("../web/style.css");
+
+/// The Content-Security-Policy of every response: the page loads its script, style sheet and figures from the
+/// server itself and nothing else (the `data:` image is its empty favicon); no inline script or style, no
+/// framing, no form submission, no plugins.
+pub const CSP: &str = "default-src 'none'; script-src 'self'; style-src 'self'; img-src 'self' data:; \
+                       connect-src 'self'; base-uri 'none'; form-action 'none'; frame-ancestors 'none'";
+
+/// Which requests the server accepts: the `Host` values that name the address it is bound to.
+///
+/// Always the bound address itself (`127.0.0.1:PORT`, `[::1]:PORT`, `192.168.1.5:PORT`) and the host name
+/// given to `--bind` (`localhost:8080`); for a loopback or wildcard address also `localhost:PORT`,
+/// `127.0.0.1:PORT` and `[::1]:PORT`; for a wildcard address (`0.0.0.0`, `::`) any IP literal with the port,
+/// since the machine's own addresses are not known in advance. A DNS-rebinding page reaches the server under
+/// its own host name, never under an IP literal, so none of these can be an attacker's.
+#[derive(Debug, Clone)]
+pub struct Access {
+    port: u16,
+    /// Lowercase host names and IP literals (IPv6 in brackets), without the port.
+    names: Vec<String>,
+    any_ip: bool,
+}
+
+/// An IP address as it appears in a `Host` header (IPv6 in brackets).
+fn ip_literal(ip: IpAddr) -> String {
+    match ip {
+        IpAddr::V4(v4) => v4.to_string(),
+        IpAddr::V6(v6) => format!("[{v6}]"),
+    }
+}
+
+/// Split `host[:port]` (IPv6 in brackets); no port means 80. `None` if malformed.
+fn split_host(h: &str) -> Option<(String, u16)> {
+    let h = h.trim().to_ascii_lowercase();
+    let (name, port) = if h.starts_with('[') {
+        let end = h.find(']')?;
+        let rest = &h[end + 1..];
+        let port = match rest.strip_prefix(':') {
+            Some(p) => p.parse().ok()?,
+            None if rest.is_empty() => 80,
+            None => return None,
+        };
+        (h[..=end].to_string(), port)
+    } else {
+        match h.rsplit_once(':') {
+            Some((n, p)) => (n.to_string(), p.parse().ok()?),
+            None => (h.clone(), 80),
+        }
+    };
+    (!name.is_empty()).then_some((name, port))
+}
+
+impl Access {
+    /// Access for a server listening on `addr`, started with `--bind bind`.
+    pub fn new(addr: SocketAddr, bind: &str) -> Access {
+        let ip = addr.ip();
+        let mut names = vec![ip_literal(ip)];
+        if ip.is_loopback() || ip.is_unspecified() {
+            names.extend(["localhost", "127.0.0.1", "[::1]"].map(String::from));
+        }
+        if let Some((name, _)) = split_host(bind) {
+            if name.parse::<IpAddr>().is_err() && !name.starts_with('[') {
+                names.push(name);
+            }
+        }
+        Access { port: addr.port(), names, any_ip: ip.is_unspecified() }
+    }
+
+    /// Whether a `Host` header value names this server.
+    pub fn host_ok(&self, host: &str) -> bool {
+        let Some((name, port)) = split_host(host) else { return false };
+        if port != self.port {
+            return false;
+        }
+        let bare = name.trim_start_matches('[').trim_end_matches(']');
+        self.names.contains(&name) || (self.any_ip && bare.parse::<IpAddr>().is_ok())
+    }
+
+    /// Check a request: `Err` with the status and message to refuse it with.
+    fn check(&self, method: &Method, headers: &HeaderMap, uri_host: Option<&str>) -> Result<(), ApiError> {
+        let forbid = |m: String| ApiError(StatusCode::FORBIDDEN, m);
+        let host = match headers.get(header::HOST) {
+            Some(h) => h.to_str().map_err(|_| forbid("Host: not text".into()))?,
+            None => uri_host.ok_or_else(|| forbid("Host: missing".into()))?,
+        };
+        if !self.host_ok(host) {
+            return Err(forbid(format!(
+                "Host `{host}` does not name this server (use http://127.0.0.1:{}/ or the --bind address)",
+                self.port
+            )));
+        }
+        if matches!(*method, Method::GET | Method::HEAD) {
+            return Ok(());
+        }
+        // State-changing requests: from this very origin only.
+        if let Some(origin) = headers.get(header::ORIGIN) {
+            let same = origin.to_str().is_ok_and(|o| o.eq_ignore_ascii_case(&format!("http://{host}")));
+            if !same {
+                return Err(forbid(format!(
+                    "Origin `{}` is not this server: requests from other web pages are refused",
+                    origin.to_str().unwrap_or("?")
+                )));
+            }
+        }
+        if let Some(site) = headers.get("sec-fetch-site") {
+            if !matches!(site.to_str(), Ok("same-origin") | Ok("none")) {
+                return Err(forbid("Sec-Fetch-Site: requests from other web pages are refused".into()));
+            }
+        }
+        let json = headers
+            .get(header::CONTENT_TYPE)
+            .and_then(|c| c.to_str().ok())
+            .and_then(|c| c.split(';').next())
+            .is_some_and(|m| m.trim().eq_ignore_ascii_case("application/json"));
+        if !json {
+            return Err(ApiError(
+                StatusCode::UNSUPPORTED_MEDIA_TYPE,
+                format!("{method} requests need `Content-Type: application/json`"),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The middleware: refuse what [`Access::check`] refuses, and add the security headers to every response.
+async fn guard(State(access): State<Arc<Access>>, req: Request, next: Next) -> Response {
+    let uri_host = req.uri().authority().map(|a| a.as_str().to_string());
+    let mut resp = match access.check(req.method(), req.headers(), uri_host.as_deref()) {
+        Ok(()) => next.run(req).await,
+        Err(e) => e.into_response(),
+    };
+    let h = resp.headers_mut();
+    h.insert(header::CONTENT_SECURITY_POLICY, HeaderValue::from_static(CSP));
+    h.insert(header::X_FRAME_OPTIONS, HeaderValue::from_static("DENY"));
+    h.insert(header::X_CONTENT_TYPE_OPTIONS, HeaderValue::from_static("nosniff"));
+    h.insert(header::REFERRER_POLICY, HeaderValue::from_static("no-referrer"));
+    // Other sites may not embed the state or the figures either (no-cors image or script loads).
+    h.insert("cross-origin-resource-policy", HeaderValue::from_static("same-origin"));
+    resp
+}
+
+/// A one-line warning when `addr` is reachable from other machines (not loopback): the server has no
+/// authentication, so anyone who can connect can record demonstrations and start jobs.
+pub fn bind_warning(addr: SocketAddr) -> Option<String> {
+    (!addr.ip().is_loopback()).then(|| {
+        format!(
+            "warning: listening on {addr}, which other machines can reach; anyone who can connect can record \
+             demonstrations and start jobs (there is no authentication); bind to 127.0.0.1 unless that is intended"
+        )
+    })
+}
 
 /// The background job (inference and design).
 #[derive(Debug, Clone, Serialize, Default)]
@@ -76,6 +236,9 @@ impl AppState {
 }
 
 /// Start inference and design in the background unless already running. Returns whether it started.
+///
+/// The session is locked only while it is read and written, so demonstrations are recorded while the job
+/// runs; a run they supersede writes nothing ([`SessionError::Superseded`]) and starts again with them.
 pub fn start_job(st: &Arc<AppState>) -> bool {
     {
         let Ok(mut j) = st.job.lock() else { return false };
@@ -84,31 +247,36 @@ pub fn start_job(st: &Arc<AppState>) -> bool {
         }
         *j = Job { state: "running", message: "inference and design".into(), progress: 0.0 };
     }
-    st.done.store(0, Ordering::Relaxed);
     let st2 = st.clone();
     std::thread::spawn(move || {
         let progress = |n: u64| {
             st2.done.fetch_add(n, Ordering::Relaxed);
         };
-        let res = st2.session.propose(&progress);
+        let res = loop {
+            st2.done.store(0, Ordering::Relaxed);
+            match st2.session.propose(&progress) {
+                Err(SessionError::Superseded) => continue,
+                other => break other,
+            }
+        };
+        let ok = res.is_ok();
         if let Ok(mut j) = st2.job.lock() {
             *j = match res {
                 Ok(p) => Job { state: "idle", message: format!("proposed round {}", p.round), progress: 1.0 },
                 Err(e) => Job { state: "failed", message: e.to_string(), progress: 0.0 },
             };
         }
-        // Demonstrations may have arrived while we ran: go again if so.
-        if let Ok(s) = st2.session.status() {
-            if s.stale {
-                start_job(&st2);
-            }
+        // Demonstrations that arrived after the last run read the session, while the job was still marked
+        // running (so they did not start one): go again. Not after a failure, which would only repeat.
+        if ok && st2.session.status().is_ok_and(|s| s.stale) {
+            start_job(&st2);
         }
     });
     true
 }
 
-/// The app's routes.
-pub fn router(st: Arc<AppState>) -> Router {
+/// The app's routes, behind the [`Access`] checks and the security headers.
+pub fn router(st: Arc<AppState>, access: Access) -> Router {
     Router::new()
         .route("/", get(|| async { Html(INDEX) }))
         .route("/app.js", get(|| async { ([(header::CONTENT_TYPE, "text/javascript; charset=utf-8")], APP_JS) }))
@@ -118,7 +286,9 @@ pub fn router(st: Arc<AppState>) -> Router {
         .route("/api/simulate", post(simulate))
         .route("/api/propose", post(propose))
         .route("/api/figures/{name}", get(figure))
+        .fallback(|| async { ApiError(StatusCode::NOT_FOUND, "no such page".into()) })
         .layer(DefaultBodyLimit::max(MAX_BODY))
+        .layer(axum::middleware::from_fn_with_state(Arc::new(access), guard))
         .with_state(st)
 }
 
@@ -211,9 +381,9 @@ fn posterior_view(s: &Session, p: &PosteriorSummary) -> PosteriorView {
 
 fn view(st: &AppState) -> Result<StateView, ApiError> {
     let s = &st.session;
-    let status = s.status().map_err(internal)?;
-    let history = s.history().map_err(internal)?;
-    let demos = s.demos().map_err(internal)?;
+    let snap = s.snapshot().map_err(internal)?;
+    let status = snap.status();
+    let (history, demos) = (&snap.history, &snap.demos);
     let mut rounds = Vec::new();
     for (k, h) in history.iter().enumerate() {
         let p = &h.proposal;
@@ -286,9 +456,7 @@ async fn demonstrate(
     body: Result<Json<DemoRequest>, JsonRejection>,
 ) -> Result<(StatusCode, Json<Accepted>), ApiError> {
     let Json(req) = body.map_err(|e| match e {
-        JsonRejection::BytesRejection(_) => {
-            ApiError(StatusCode::PAYLOAD_TOO_LARGE, format!("request larger than {MAX_BODY} bytes"))
-        }
+        JsonRejection::BytesRejection(_) => too_large(),
         other => bad(other.body_text()),
     })?;
     if req.steps.is_empty() || req.steps.len() > MAX_STEPS {
@@ -306,7 +474,27 @@ async fn demonstrate(
     Ok(accepted(&st, o))
 }
 
-async fn simulate(State(st): State<Arc<AppState>>) -> Result<(StatusCode, Json<Accepted>), ApiError> {
+fn too_large() -> ApiError {
+    ApiError(StatusCode::PAYLOAD_TOO_LARGE, format!("request larger than {MAX_BODY} bytes"))
+}
+
+/// The body of a request without parameters: empty or `{}`.
+fn no_params(body: Result<Bytes, BytesRejection>) -> Result<(), ApiError> {
+    let body = body.map_err(|_| too_large())?;
+    if body.iter().all(u8::is_ascii_whitespace) {
+        return Ok(());
+    }
+    match serde_json::from_slice::<serde_json::Value>(&body) {
+        Ok(serde_json::Value::Object(m)) if m.is_empty() => Ok(()),
+        _ => Err(bad("this request takes no parameters: send `{}`")),
+    }
+}
+
+async fn simulate(
+    State(st): State<Arc<AppState>>,
+    body: Result<Bytes, BytesRejection>,
+) -> Result<(StatusCode, Json<Accepted>), ApiError> {
+    no_params(body)?;
     let st2 = st.clone();
     let o = tokio::task::spawn_blocking(move || {
         let t = st2.session.simulate()?;
@@ -329,9 +517,13 @@ fn accepted(st: &Arc<AppState>, o: edirl_session::Observed) -> (StatusCode, Json
     )
 }
 
-async fn propose(State(st): State<Arc<AppState>>) -> (StatusCode, Json<Job>) {
+async fn propose(
+    State(st): State<Arc<AppState>>,
+    body: Result<Bytes, BytesRejection>,
+) -> Result<(StatusCode, Json<Job>), ApiError> {
+    no_params(body)?;
     start_job(&st);
-    (StatusCode::ACCEPTED, Json(st.job()))
+    Ok((StatusCode::ACCEPTED, Json(st.job())))
 }
 
 /// Figures served from the session folder: a fixed whitelist, nothing else.
@@ -351,15 +543,17 @@ async fn figure(State(st): State<Arc<AppState>>, UrlPath(name): UrlPath<String>)
 }
 
 /// Serve `session` on `bind` until interrupted (Ctrl-C; other signals end the process at once, which is safe
-/// because every session write is atomic). Starts inference and design at once if needed.
+/// because every session write is atomic). Starts inference and design at once if needed. `on_ready` gets the
+/// bound address (print [`bind_warning`] there).
 pub async fn serve(session: Session, bind: &str, on_ready: impl FnOnce(std::net::SocketAddr)) -> std::io::Result<()> {
     let st = AppState::new(session);
     if st.session.status().map(|s| s.proposal.is_none() || s.stale).unwrap_or(true) {
         start_job(&st);
     }
     let listener = tokio::net::TcpListener::bind(bind).await?;
-    on_ready(listener.local_addr()?);
-    axum::serve(listener, router(st))
+    let addr = listener.local_addr()?;
+    on_ready(addr);
+    axum::serve(listener, router(st, Access::new(addr, bind)))
         .with_graceful_shutdown(async {
             let _ = tokio::signal::ctrl_c().await;
         })

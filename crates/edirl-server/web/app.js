@@ -521,7 +521,7 @@
     busy = true;
     renderPlay();
     try {
-      const r = await api('POST', '/api/simulate');
+      const r = await api('POST', '/api/simulate', {});
       clearError();
       flash = r.duplicate
         ? `The simulated expert's demonstration was already recorded (round ${r.round}).`
@@ -538,7 +538,7 @@
 
   async function repropose() {
     try {
-      const j = await api('POST', '/api/propose');
+      const j = await api('POST', '/api/propose', {});
       clearError();
       if (state && j) state.job = j;
       flash = '';

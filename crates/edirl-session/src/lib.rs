@@ -16,7 +16,11 @@
 //! Files: `session.json` (settings), `demos.jsonl`, `history.jsonl` (one line per proposal), `proposal.json`,
 //! `posterior.json`, and for mazes `proposal.png`, `posterior-mean.png`, `posterior-sd.png`. Every write is
 //! atomic (temporary file + rename) and done under an exclusive lock on `.lock`, so the command line and the web
-//! server can share a folder. A corrupted or hand-edited file gives an error naming the file and the field.
+//! server can share a folder. The lock is held only while files are read or written, never through inference
+//! and design: `propose` reads a snapshot, computes without the lock, and writes its result only if the
+//! demonstrations and the history are still those it started from (else [`SessionError::Superseded`]). A
+//! corrupted or hand-edited file gives an error naming the file and the field; files larger than
+//! [`MAX_FILE_BYTES`] are refused.
 
 use edirl_birl::likelihood::Likelihood;
 use edirl_birl::mcmc::run_birl;
@@ -25,9 +29,12 @@ use edirl_design::{Chooser, EnvironmentChooser, EviOptions, SetChooser};
 use edirl_envs::maze::{Cell, MazeLayout};
 use edirl_envset::{load_env_set, save_env_set, EnvId, EnvironmentSet};
 use edirl_experiments::maze::{parse_maze_id, DesignMode, MazeChooser, MazeConfig};
-use edirl_mdp::io::{load_mdp, parse_json, read_json, read_text, write_atomic, write_json_atomic, FileError, MdpFile};
+use edirl_mdp::io::{load_mdp, parse_json, write_atomic, write_json_atomic, FileError, MdpFile};
 use edirl_mdp::{Mdp, Transitions};
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -40,6 +47,35 @@ pub const MDP_FILE: &str = "mdp.json";
 pub const ENV_SET_FILE: &str = "env_set.json";
 const LOCK_FILE: &str = ".lock";
 
+/// Largest file a session reads (its own files, settings and trajectory files): 256 MiB. Larger files (or
+/// endless ones such as `/dev/zero`) are refused with an error that states the limit instead of filling memory.
+pub const MAX_FILE_BYTES: u64 = 256 * 1024 * 1024;
+
+/// Read a text file of at most [`MAX_FILE_BYTES`] bytes.
+pub fn read_capped(path: &Path) -> std::result::Result<String, FileError> {
+    read_capped_with(path, MAX_FILE_BYTES)
+}
+
+fn read_capped_with(path: &Path, cap: u64) -> std::result::Result<String, FileError> {
+    let too_big = || FileError::new(path, format!("larger than the {} MiB limit for input files", cap >> 20));
+    let f = std::fs::File::open(path).map_err(|e| FileError::new(path, format!("cannot read: {e}")))?;
+    // Regular files: refuse by size at once. Devices and pipes report no useful size, hence the bounded read.
+    if f.metadata().is_ok_and(|m| m.is_file() && m.len() > cap) {
+        return Err(too_big());
+    }
+    let mut bytes = Vec::new();
+    f.take(cap + 1).read_to_end(&mut bytes).map_err(|e| FileError::new(path, format!("cannot read: {e}")))?;
+    if bytes.len() as u64 > cap {
+        return Err(too_big());
+    }
+    String::from_utf8(bytes).map_err(|e| FileError::new(path, format!("cannot read: not UTF-8 text ({e})")))
+}
+
+/// Read and parse a JSON file of at most [`MAX_FILE_BYTES`] bytes.
+pub fn read_json_capped<T: DeserializeOwned>(path: &Path) -> std::result::Result<T, FileError> {
+    parse_json(path, &read_capped(path)?)
+}
+
 /// Why a session step failed.
 #[derive(Debug, thiserror::Error)]
 pub enum SessionError {
@@ -47,6 +83,13 @@ pub enum SessionError {
     File(#[from] FileError),
     #[error("{0}")]
     Invalid(String),
+    /// Demonstration `index` (0-based) of a batch given to [`Session::observe_all`] is invalid.
+    #[error("demonstration {}: {message}", index + 1)]
+    Demo { index: usize, message: String },
+    /// Demonstrations arrived (or another process proposed) while `propose` was computing: nothing was
+    /// written; run `propose` again to include them.
+    #[error("new demonstrations arrived during inference; nothing was written, propose again to include them")]
+    Superseded,
 }
 
 type Result<T> = std::result::Result<T, SessionError>;
@@ -213,11 +256,37 @@ pub struct Status {
     pub stale: bool,
 }
 
+/// The session's files at one moment (see [`Session::snapshot`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Snapshot {
+    pub demos: Vec<DemoRecord>,
+    pub history: Vec<HistoryEntry>,
+    pub proposal: Option<Proposal>,
+    pub posterior: Option<PosteriorSummary>,
+}
+
+impl Snapshot {
+    /// The [`Status`] this snapshot shows.
+    pub fn status(&self) -> Status {
+        let n = self.demos.len();
+        Status {
+            rounds: self.history.len(),
+            n_demos: n,
+            proposal: self.proposal.clone(),
+            posterior: self.posterior.clone(),
+            stale: self.proposal.as_ref().map_or(n > 0, |p| p.n_demos != n),
+        }
+    }
+}
+
 /// The environment set behind a session.
 enum World {
     Maze { base: MazeLayout, reward: Vec<f64>, slip: f64, gamma: f64 },
     Files { mdp: Mdp, set: EnvironmentSet },
 }
+
+/// Transition functions already resolved, by environment id (validation resolves each id once).
+type Resolved = HashMap<EnvId, Arc<Transitions>>;
 
 /// An open session folder.
 pub struct Session {
@@ -326,7 +395,7 @@ impl Session {
         if !cfg_path.exists() {
             return Err(FileError::new(&cfg_path, "no session here (create one with `edirl session new`)").into());
         }
-        let config: SessionConfig = read_json(&cfg_path)?;
+        let config: SessionConfig = read_json_capped(&cfg_path)?;
         config.birl.validate().map_err(|e| FileError::new(&cfg_path, format!("birl.{e}")))?;
         if config.design_samples == 0 {
             return Err(FileError::new(&cfg_path, "design_samples: need at least one").into());
@@ -429,13 +498,17 @@ impl Session {
         Ok(f)
     }
 
-    /// Every recorded demonstration.
+    /// Every recorded demonstration (read once, each line validated; linear in the file's size).
     pub fn demos(&self) -> Result<Vec<DemoRecord>> {
+        self.demos_with(&mut HashMap::new())
+    }
+
+    fn demos_with(&self, cache: &mut Resolved) -> Result<Vec<DemoRecord>> {
         let p = file(&self.dir, DEMOS_FILE);
         if !p.exists() {
             return Ok(Vec::new());
         }
-        let text = read_text(&p)?;
+        let text = read_capped(&p)?;
         let mut out = Vec::new();
         for (i, line) in text.lines().enumerate() {
             if line.trim().is_empty() {
@@ -443,7 +516,7 @@ impl Session {
             }
             let r: DemoRecord =
                 parse_json(&p, line).map_err(|e| FileError::new(&p, format!("line {}: {}", i + 1, e.message)))?;
-            self.check(&r.trajectory).map_err(|e| FileError::new(&p, format!("line {}: {e}", i + 1)))?;
+            self.check_with(&r.trajectory, cache).map_err(|e| FileError::new(&p, format!("line {}: {e}", i + 1)))?;
             out.push(r);
         }
         Ok(out)
@@ -455,7 +528,7 @@ impl Session {
         if !p.exists() {
             return Ok(None);
         }
-        Ok(Some(read_json(&p)?))
+        Ok(Some(read_json_capped(&p)?))
     }
 
     /// Every proposal so far, with the posterior it was designed with.
@@ -464,7 +537,7 @@ impl Session {
         if !p.exists() {
             return Ok(Vec::new());
         }
-        let text = read_text(&p)?;
+        let text = read_capped(&p)?;
         let mut out = Vec::new();
         for (i, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
             let h: HistoryEntry =
@@ -480,14 +553,43 @@ impl Session {
         if !p.exists() {
             return Ok(None);
         }
-        Ok(Some(read_json(&p)?))
+        Ok(Some(read_json_capped(&p)?))
     }
 
-    /// Check a trajectory: states and actions in range, a known environment, and every step possible under that
-    /// environment's dynamics (the next recorded state has positive probability).
+    /// Check a trajectory: states and actions in range, a start where an episode can start (the maze's start
+    /// state; a state of positive initial probability in `mdp.json`), a known environment, and every step
+    /// possible under that environment's dynamics (the next recorded state has positive probability).
     pub fn check(&self, t: &Trajectory) -> std::result::Result<(), String> {
+        self.check_with(t, &mut HashMap::new())
+    }
+
+    /// [`Session::check`], resolving each environment id once per `cache`.
+    fn check_with(&self, t: &Trajectory, cache: &mut Resolved) -> std::result::Result<(), String> {
         t.validate(self.n_states(), self.n_actions())?;
-        let tr = self.resolve(&t.env).map_err(|e| format!("env: {e}"))?;
+        if let Some(&(s0, _)) = t.steps.first() {
+            match &self.world {
+                World::Maze { base, .. } if s0 != base.start_state() => {
+                    return Err(format!(
+                        "steps[0]: the demonstration starts in state {s0}, not at the maze's start state {}",
+                        base.start_state()
+                    ));
+                }
+                World::Files { mdp, .. } if mdp.initial[s0] <= 0.0 => {
+                    return Err(format!(
+                        "steps[0]: the demonstration starts in state {s0}, which has initial probability 0 in {MDP_FILE}"
+                    ));
+                }
+                _ => {}
+            }
+        }
+        let tr = match cache.get(&t.env) {
+            Some(tr) => tr.clone(),
+            None => {
+                let tr = self.resolve(&t.env).map_err(|e| format!("env: {e}"))?;
+                cache.insert(t.env.clone(), tr.clone());
+                tr
+            }
+        };
         let next_states: Vec<usize> = t.steps.iter().skip(1).map(|s| s.0).chain(t.end).collect();
         for (i, (&(s, a), &n)) in t.steps.iter().zip(&next_states).enumerate() {
             if !tr.row(s, a).entries().iter().any(|&(j, p)| j == n && p > 0.0) {
@@ -503,33 +605,66 @@ impl Session {
     /// Record a demonstration (see the module docs). `id` makes re-submission idempotent; by default the
     /// content hash.
     pub fn observe(&self, t: Trajectory, id: Option<String>, source: Source) -> Result<Observed> {
-        self.check(&t).map_err(invalid)?;
-        if t.steps.is_empty() {
-            return Err(invalid("steps: a demonstration needs at least one step"));
+        match self.observe_all(vec![(t, id)], source) {
+            Ok(mut v) => Ok(v.remove(0)),
+            Err(SessionError::Demo { message, .. }) => Err(invalid(message)),
+            Err(e) => Err(e),
         }
-        let id = id.unwrap_or_else(|| content_id(&t));
-        if id.is_empty() || id.len() > 128 || !id.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_') {
-            return Err(invalid("id: 1-128 characters from [A-Za-z0-9_-]"));
+    }
+
+    /// Record several demonstrations, all or nothing: every one is validated first (an invalid one gives
+    /// [`SessionError::Demo`] with its index and nothing is recorded), then the new ones are written in one
+    /// atomic write. Linear in the size of the batch and of `demos.jsonl`. Repeated ids (already recorded, or
+    /// earlier in the batch) are reported as duplicates and recorded once.
+    pub fn observe_all(&self, items: Vec<(Trajectory, Option<String>)>, source: Source) -> Result<Vec<Observed>> {
+        // Validation needs only the (immutable) environment set: done before taking the lock.
+        let mut cache = HashMap::new();
+        let mut checked = Vec::with_capacity(items.len());
+        for (index, (t, id)) in items.into_iter().enumerate() {
+            let demo_err = |message: String| SessionError::Demo { index, message };
+            if t.steps.is_empty() {
+                return Err(demo_err("steps: a demonstration needs at least one step".into()));
+            }
+            self.check_with(&t, &mut cache).map_err(demo_err)?;
+            let id = id.unwrap_or_else(|| content_id(&t));
+            if id.is_empty() || id.len() > 128 || !id.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+            {
+                return Err(demo_err("id: 1-128 characters from [A-Za-z0-9_-]".into()));
+            }
+            checked.push((t, id));
         }
         let _lock = self.lock()?;
-        let mut demos = self.demos()?;
-        if let Some(r) = demos.iter().find(|r| r.id == id) {
-            return Ok(Observed { record: r.clone(), duplicate: true });
-        }
-        // The latest proposal made in this environment (a walk may arrive in an older maze after a new
-        // proposal); else the current round.
+        let mut demos = self.demos_with(&mut cache)?;
         let history = self.history()?;
-        let round =
-            history.iter().rev().find(|h| h.proposal.env == t.env).map(|h| h.proposal.round).unwrap_or(history.len());
-        let record = DemoRecord { id, round, source, trajectory: t };
-        demos.push(record.clone());
-        let mut text = String::new();
-        for d in &demos {
-            text.push_str(&serde_json::to_string(d).expect("records serialise"));
-            text.push('\n');
+        // The latest proposal made in each environment (a walk may arrive in an older maze after a new
+        // proposal); else the current round.
+        let mut round_of: HashMap<&EnvId, usize> = HashMap::new();
+        for h in &history {
+            round_of.insert(&h.proposal.env, h.proposal.round);
         }
-        write_atomic(&file(&self.dir, DEMOS_FILE), text.as_bytes())?;
-        Ok(Observed { record, duplicate: false })
+        let mut index_of: HashMap<String, usize> = demos.iter().enumerate().map(|(i, d)| (d.id.clone(), i)).collect();
+        let n_before = demos.len();
+        let mut out = Vec::with_capacity(checked.len());
+        for (t, id) in checked {
+            if let Some(&i) = index_of.get(&id) {
+                out.push(Observed { record: demos[i].clone(), duplicate: true });
+                continue;
+            }
+            let round = round_of.get(&t.env).copied().unwrap_or(history.len());
+            let record = DemoRecord { id: id.clone(), round, source, trajectory: t };
+            index_of.insert(id, demos.len());
+            demos.push(record.clone());
+            out.push(Observed { record, duplicate: false });
+        }
+        if demos.len() > n_before {
+            let mut text = String::new();
+            for d in &demos {
+                text.push_str(&serde_json::to_string(d).expect("records serialise"));
+                text.push('\n');
+            }
+            write_atomic(&file(&self.dir, DEMOS_FILE), text.as_bytes())?;
+        }
+        Ok(out)
     }
 
     /// A demonstration by the simulated Boltzmann expert in the current proposal (or the base environment).
@@ -556,15 +691,22 @@ impl Session {
     }
 
     /// Inference on every demonstration, then design (see the module docs). Idempotent.
+    ///
+    /// The session lock is held only while reading the snapshot it starts from and while writing the result,
+    /// so demonstrations can be recorded meanwhile. If any were (or another process wrote a proposal for other
+    /// demonstrations), nothing is written and the result is [`SessionError::Superseded`]: a stale proposal
+    /// never overwrites newer state.
     pub fn propose(&self, progress: &dyn Progress) -> Result<Proposal> {
-        let _lock = self.lock()?;
-        let demos = self.demos()?;
-        if let Some(p) = self.proposal()? {
-            if p.n_demos == demos.len() {
-                return Ok(p);
+        let (demos, history) = {
+            let _lock = self.lock()?;
+            let demos = self.demos()?;
+            if let Some(p) = self.proposal()? {
+                if p.n_demos == demos.len() {
+                    return Ok(p);
+                }
             }
-        }
-        let history = self.history()?;
+            (demos, self.history()?)
+        };
         let round = history.len() + 1;
         let n = demos.len();
         let (ns, na) = (self.n_states(), self.n_actions());
@@ -611,6 +753,21 @@ impl Session {
             n_demos: n,
             maze: maze.as_ref().map(|m| m.to_text().lines().map(str::to_string).collect()),
         };
+        let _lock = self.lock()?;
+        // The revision check: the demonstrations (by id, in order) and the history must be those we started
+        // from. Demonstrations are only ever appended, so equal ids mean equal content.
+        let now = self.demos()?;
+        let same_demos = now.len() == demos.len() && now.iter().zip(&demos).all(|(a, b)| a.id == b.id);
+        if !same_demos {
+            return Err(SessionError::Superseded);
+        }
+        if self.history()?.len() != history.len() {
+            // Another process proposed for these same demonstrations meanwhile (the result is deterministic).
+            return match self.proposal()? {
+                Some(p) if p.n_demos == n => Ok(p),
+                _ => Err(SessionError::Superseded),
+            };
+        }
         // Figures first, then the posterior, history and proposal: an interruption anywhere leaves a state that
         // the next `propose` recomputes identically.
         if let (Some(m), Some(base)) = (&maze, self.maze()) {
@@ -646,11 +803,18 @@ impl Session {
 
     /// Rounds so far and the current posterior summary.
     pub fn status(&self) -> Result<Status> {
-        let demos = self.demos()?;
-        let proposal = self.proposal()?;
-        let posterior = self.posterior()?;
-        let stale = proposal.as_ref().map_or(!demos.is_empty(), |p| p.n_demos != demos.len());
-        Ok(Status { rounds: self.history()?.len(), n_demos: demos.len(), proposal, posterior, stale })
+        Ok(self.snapshot()?.status())
+    }
+
+    /// Every session file, read together under the lock (a consistent view while other processes write).
+    pub fn snapshot(&self) -> Result<Snapshot> {
+        let _lock = self.lock()?;
+        Ok(Snapshot {
+            demos: self.demos()?,
+            history: self.history()?,
+            proposal: self.proposal()?,
+            posterior: self.posterior()?,
+        })
     }
 
     /// The scaled posterior mean as drawn in the heatmaps (mazes; NaN on walls).
@@ -688,7 +852,7 @@ pub fn write_posterior_figures(
 /// Read the settings of a new session: defaults, overridden by a JSON file if given.
 pub fn read_settings(path: Option<&Path>) -> Result<SessionSettings> {
     Ok(match path {
-        Some(p) => read_json(p)?,
+        Some(p) => read_json_capped(p)?,
         None => SessionSettings::default(),
     })
 }
@@ -764,6 +928,121 @@ mod tests {
         assert!(e.contains("session.json"), "{e}");
     }
 
+    fn stay(env: &str, start: usize, n: usize) -> Trajectory {
+        Trajectory { env: EnvId(env.into()), steps: vec![(start, 0); n], end: Some(start) }
+    }
+
+    #[test]
+    fn observe_all_is_all_or_nothing() {
+        let dir = tempfile::tempdir().unwrap();
+        let s = Session::create_maze(dir.path(), &MazeLayout::original(), 1.0, -1.0, 0.0, small(), 3).unwrap();
+        let start = MazeLayout::original().start_state();
+        let good = vec![(stay("base", start, 1), None), (stay("base", start, 2), None)];
+        let mut batch = good.clone();
+        batch.push((stay("base", start + 1, 1), None)); // not at the start state
+        batch.push((stay("base", start, 3), None));
+        match s.observe_all(batch, Source::File) {
+            Err(SessionError::Demo { index: 2, message }) => assert!(message.contains("start state"), "{message}"),
+            other => panic!("expected demonstration 3 to be refused, got {other:?}"),
+        }
+        assert!(s.demos().unwrap().is_empty(), "nothing is recorded when one demonstration is bad");
+        // Good ones, with a repeat inside the batch and one already recorded: each recorded once.
+        s.observe(stay("base", start, 1), None, Source::Human).unwrap();
+        let mut batch = good;
+        batch.push((stay("base", start, 2), None));
+        let out = s.observe_all(batch, Source::File).unwrap();
+        assert_eq!(out.iter().map(|o| o.duplicate).collect::<Vec<_>>(), [true, false, true]);
+        assert_eq!(s.demos().unwrap().len(), 2);
+    }
+
+    #[test]
+    fn demonstrations_start_at_the_start_state() {
+        let dir = tempfile::tempdir().unwrap();
+        let s = Session::create_maze(dir.path(), &MazeLayout::original(), 1.0, -1.0, 0.0, small(), 3).unwrap();
+        let start = MazeLayout::original().start_state();
+        // A possible walk (east from the start's neighbour), but not from the start.
+        let t = Trajectory { env: EnvId("base".into()), steps: vec![(start + 1, 2)], end: Some(start + 2) };
+        let e = s.observe(t, None, Source::Human).unwrap_err().to_string();
+        assert!(e.contains(&format!("starts in state {}, not at the maze's start state {start}", start + 1)), "{e}");
+        // A hand-edited demos file with such a line is refused on reading, naming the line.
+        let rec = DemoRecord { id: "x".into(), round: 0, source: Source::File, trajectory: stay("base", start + 1, 1) };
+        std::fs::write(dir.path().join(DEMOS_FILE), format!("\n{}\n", serde_json::to_string(&rec).unwrap())).unwrap();
+        let e = s.demos().unwrap_err().to_string();
+        assert!(e.contains("demos.jsonl: line 2: steps[0]"), "{e}");
+    }
+
+    #[test]
+    fn reads_are_capped() {
+        let dir = tempfile::tempdir().unwrap();
+        // A sparse file just over the limit is refused by its size, without reading it.
+        let big = dir.path().join("big.jsonl");
+        std::fs::File::create(&big).unwrap().set_len(MAX_FILE_BYTES + 1).unwrap();
+        let e = read_capped(&big).unwrap_err().to_string();
+        assert!(e.contains("big.jsonl: larger than the 256 MiB limit"), "{e}");
+        // An endless device is cut off at the limit (a small one here).
+        #[cfg(unix)]
+        {
+            let e = read_capped_with(Path::new("/dev/zero"), 1 << 20).unwrap_err().to_string();
+            assert!(e.contains("/dev/zero: larger than the 1 MiB limit"), "{e}");
+        }
+        std::fs::write(&big, "fits").unwrap();
+        assert_eq!(read_capped_with(&big, 4).unwrap(), "fits");
+        assert!(read_capped_with(&big, 3).is_err());
+    }
+
+    /// Progress that blocks the first caller until released: holds `propose` in the middle of inference.
+    struct Gate {
+        started: std::sync::Mutex<Option<std::sync::mpsc::Sender<()>>>,
+        go: std::sync::Mutex<std::sync::mpsc::Receiver<()>>,
+    }
+
+    impl Progress for Gate {
+        fn inc(&self, _n: u64) {
+            let first = self.started.lock().unwrap().take();
+            if let Some(tx) = first {
+                let _ = tx.send(());
+                let _ = self.go.lock().unwrap().recv();
+            }
+        }
+    }
+
+    #[test]
+    fn demonstrations_are_recorded_during_inference_and_never_overwritten() {
+        use std::sync::mpsc::channel;
+        let dir = tempfile::tempdir().unwrap();
+        let s = Session::create_maze(dir.path(), &MazeLayout::original(), 1.0, -1.0, 0.0, small(), 3).unwrap();
+        let start = MazeLayout::original().start_state();
+        let p1 = s.propose(&()).unwrap();
+        s.observe(s.simulate().unwrap(), None, Source::Simulated).unwrap();
+        let (started_tx, started_rx) = channel();
+        let (go_tx, go_rx) = channel();
+        let gate = Gate { started: std::sync::Mutex::new(Some(started_tx)), go: std::sync::Mutex::new(go_rx) };
+        std::thread::scope(|scope| {
+            let job = scope.spawn(|| s.propose(&gate));
+            started_rx.recv().expect("inference started");
+            // Inference is now paused in the middle: a demonstration must be recorded without waiting for it.
+            let (done_tx, done_rx) = channel();
+            let s = &s;
+            let walk = stay(&p1.env.0, start, 2);
+            scope.spawn(move || done_tx.send(s.observe(walk, None, Source::Human)));
+            // Generous: this only catches an observe that waits for the paused job (which would be forever).
+            let observed = done_rx.recv_timeout(std::time::Duration::from_secs(60));
+            go_tx.send(()).unwrap();
+            let observed = observed.expect("observe waited for the running inference (the lock is held through it)");
+            assert!(!observed.unwrap().duplicate);
+            match job.join().unwrap() {
+                Err(SessionError::Superseded) => {}
+                other => panic!("a job that started before the new demonstration wrote {other:?}"),
+            }
+        });
+        // The stale result was not written; the demonstrations are both there and the next propose uses them.
+        assert_eq!(s.proposal().unwrap(), Some(p1));
+        let st = s.status().unwrap();
+        assert_eq!((st.rounds, st.n_demos, st.stale), (1, 2, true));
+        let p2 = s.propose(&()).unwrap();
+        assert_eq!((p2.round, p2.n_demos), (2, 2));
+    }
+
     #[test]
     fn files_session() {
         let dir = tempfile::tempdir().unwrap();
@@ -794,6 +1073,9 @@ mod tests {
         s.propose(&()).unwrap();
         let t = s.simulate().unwrap();
         s.observe(t, None, Source::Simulated).unwrap();
+        // The MDP starts in state 0 only.
+        let e = s.observe(stay("a-only", 1, 1), None, Source::Human).unwrap_err().to_string();
+        assert!(e.contains("starts in state 1, which has initial probability 0 in mdp.json"), "{e}");
         let p = s.propose(&()).unwrap();
         assert_eq!(p.round, 2);
         assert!(p.maze.is_none());
