@@ -1,4 +1,6 @@
-// Headless-browser test of the edirl web page: a real `edirl serve`, a real Chromium, real key presses.
+// Headless-browser test of the edirl web page: a real `edirl serve`, a real Chromium, real key presses; the
+// page under its Content-Security-Policy (no violations), and another site's page (a form, no-cors and CORS
+// fetches, a frame) and a DNS-rebinding host name that must all fail to reach the server.
 //
 //   cd web-tests && npm ci && node play.mjs
 //
@@ -9,6 +11,7 @@
 import { chromium } from 'playwright-core';
 import { spawn, spawnSync } from 'node:child_process';
 import fs from 'node:fs';
+import http from 'node:http';
 import net from 'node:net';
 import os from 'node:os';
 import path from 'node:path';
@@ -27,6 +30,7 @@ const t0 = Date.now();
 let server = null;
 let serverLog = '';
 let browser = null;
+let evilServer = null;
 let tmp = null;
 let finished = false;
 
@@ -38,6 +42,7 @@ function check(cond, msg) {
 }
 
 function killServer() {
+  if (evilServer) evilServer.close();
   if (server && server.exitCode === null && server.signalCode === null) {
     try {
       server.kill('SIGKILL');
@@ -160,11 +165,17 @@ async function main() {
   browser = await chromium.launch({
     executablePath: CHROMIUM,
     timeout: WAIT,
+    // `rebind.test` resolves to the server, as an attacker's domain does after DNS rebinding.
     args: ['--headless', '--no-sandbox', '--disable-gpu', '--disable-background-networking', '--disable-component-update',
-      '--disable-sync', '--no-first-run'],
+      '--disable-sync', '--no-first-run', '--host-resolver-rules=MAP rebind.test 127.0.0.1'],
   });
   const context = await browser.newContext({ viewport: { width: 1200, height: 900 }, deviceScaleFactor: 1 });
   context.setDefaultTimeout(WAIT);
+  // Every Content-Security-Policy violation on our pages (besides the console message Chromium prints).
+  await context.addInitScript(() => {
+    window.__csp = [];
+    document.addEventListener('securitypolicyviolation', (e) => window.__csp.push(`${e.violatedDirective} ${e.blockedURI}`));
+  });
   const page = await context.newPage();
   const problems = [];
   page.on('pageerror', (e) => problems.push(`page error: ${e.message}`));
@@ -177,7 +188,12 @@ async function main() {
   const foreign = [];
   page.on('request', (r) => { if (!r.url().startsWith(base) && !r.url().startsWith('data:')) foreign.push(r.url()); });
 
-  await page.goto(base + '/', { waitUntil: 'load', timeout: WAIT });
+  const home = await page.goto(base + '/', { waitUntil: 'load', timeout: WAIT });
+  const hh = home.headers();
+  check(/default-src 'none'/.test(hh['content-security-policy'] || '') && /frame-ancestors 'none'/.test(hh['content-security-policy']),
+    `the page has no (strict) Content-Security-Policy: ${hh['content-security-policy']}`);
+  check(hh['x-frame-options'] === 'DENY' && hh['x-content-type-options'] === 'nosniff' && hh['referrer-policy'] === 'no-referrer',
+    `security headers missing: ${JSON.stringify(hh)}`);
   for (const id of ['maze', 'heatmap', 'round', 'submit', 'undo', 'restart', 'status', 'progress', 'history', 'simulate', 'steps']) {
     check(await page.locator('#' + id).count() === 1, `the page has no #${id}`);
   }
@@ -371,8 +387,81 @@ async function main() {
   await phone.close();
   log('phone layout: ok');
 
+  const csp = await page.evaluate(() => window.__csp);
+  check(csp.length === 0, `the page broke its Content-Security-Policy: ${csp.join('; ')}`);
+  log('Content-Security-Policy: no violations');
+
+  await crossSite(base, port);
+
   check(foreign.length === 0, `the page requested outside resources: ${foreign.join(', ')}`);
   check(problems.length === 0, `the browser reported problems:\n  ${problems.join('\n  ')}`);
+}
+
+// Another site's page tries to drive the server through the browser; a DNS-rebinding name tries to read it.
+// Nothing may be recorded or started.
+async function crossSite(base, port) {
+  const before = (await getJson(`${base}/api/state`)).body;
+  const start = before.start_state;
+  const demo = JSON.stringify({ env: before.proposal.env, steps: [[start, 0]], end: start });
+  const evilPage = `<!doctype html><html><body>
+<iframe name="sink"></iframe>
+<form id="f" method="POST" action="${base}/api/simulate" target="sink" enctype="text/plain"><input name='{"a":' value='1}'></form>
+<iframe id="app" src="${base}/"></iframe>
+<script>
+window.results = {};
+(async () => {
+  // A form post (the classic CSRF), a no-cors text/plain fetch (no preflight), a JSON fetch (preflighted).
+  document.getElementById('f').submit();
+  try {
+    const r = await fetch(${JSON.stringify(base + '/api/demonstrations')}, { method: 'POST', mode: 'no-cors', headers: { 'content-type': 'text/plain' }, body: ${JSON.stringify(demo)} });
+    window.results.nocors = r.type;
+  } catch (e) { window.results.nocors = 'error'; }
+  try {
+    const r = await fetch(${JSON.stringify(base + '/api/propose')}, { method: 'POST', headers: { 'content-type': 'application/json' }, body: '{}' });
+    window.results.cors = 'status ' + r.status;
+  } catch (e) { window.results.cors = 'blocked'; }
+  window.results.done = true;
+})();
+</script></body></html>`;
+  const evilPort = await freePort();
+  evilServer = http.createServer((req, res) => {
+    res.writeHead(200, { 'content-type': 'text/html; charset=utf-8' });
+    res.end(evilPage);
+  });
+  await new Promise((r) => evilServer.listen(evilPort, '127.0.0.1', r));
+  const ctx = await browser.newContext();
+  ctx.setDefaultTimeout(WAIT);
+  const evil = await ctx.newPage();
+  const sent = [];
+  const evilConsole = [];
+  evil.on('console', (m) => evilConsole.push(m.text()));
+  evil.on('response', (r) => { if (r.url().startsWith(base)) sent.push(`${r.request().method()} ${r.url().slice(base.length)} ${r.status()}`); });
+  await evil.goto(`http://127.0.0.1:${evilPort}/`, { waitUntil: 'load', timeout: WAIT });
+  await evil.waitForFunction(() => window.results && window.results.done, null, { timeout: WAIT });
+  await sleep(500); // let the form post land
+  const results = await evil.evaluate(() => window.results);
+  check(results.cors === 'blocked', `a cross-site JSON fetch was not blocked by the browser: ${results.cors}`);
+  // The framed app must not have run (frame-ancestors 'none' / X-Frame-Options).
+  const framed = evil.frames().find((f) => f.url().startsWith(base));
+  const appRan = framed ? await framed.evaluate(() => !!window.edirl).catch(() => false) : false;
+  check(!appRan, 'another site could frame the page');
+  check(evilConsole.some((m) => /frame-ancestors|X-Frame-Options/.test(m)), `no framing refusal in the console: ${evilConsole.join(' | ')}`);
+  // Whatever reached the server was refused.
+  for (const r of sent) check(!/^POST .* 2\d\d$/.test(r), `a cross-site request was accepted: ${r}`);
+  log(`cross-site page: form, no-cors (${results.nocors}) and CORS (${results.cors}) requests refused or blocked; framing blocked; server saw: ${sent.join(', ') || 'nothing'}`);
+
+  // DNS rebinding: the attacker's name now points at the server; the server refuses that Host.
+  const rebound = await evil.goto(`http://rebind.test:${port}/api/state`, { timeout: WAIT });
+  check(rebound.status() === 403, `a request under a rebound host name got ${rebound.status()}`);
+  const page2 = await evil.goto(`http://rebind.test:${port}/`, { timeout: WAIT });
+  check(page2.status() === 403, `the page under a rebound host name got ${page2.status()}`);
+  log('DNS rebinding: Host rebind.test refused (403)');
+  await ctx.close();
+  evilServer.close();
+
+  const after = (await getJson(`${base}/api/state`)).body;
+  check(after.n_demos === before.n_demos, `cross-site requests recorded ${after.n_demos - before.n_demos} demonstrations`);
+  check(after.history.length === before.history.length && after.job.state !== 'running', 'cross-site requests started a job');
 }
 
 const overall = setTimeout(() => {
