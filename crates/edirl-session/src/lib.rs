@@ -71,6 +71,17 @@ fn read_capped_with(path: &Path, cap: u64) -> std::result::Result<String, FileEr
     String::from_utf8(bytes).map_err(|e| FileError::new(path, format!("cannot read: not UTF-8 text ({e})")))
 }
 
+/// Write a session file atomically, refusing to grow it past what [`read_capped`] reads back.
+fn write_readable(path: &Path, text: &str) -> std::result::Result<(), FileError> {
+    if text.len() as u64 > MAX_FILE_BYTES {
+        return Err(FileError::new(
+            path,
+            format!("would grow past the {} MiB limit: not written", MAX_FILE_BYTES >> 20),
+        ));
+    }
+    write_atomic(path, text.as_bytes())
+}
+
 /// Read and parse a JSON file of at most [`MAX_FILE_BYTES`] bytes.
 pub fn read_json_capped<T: DeserializeOwned>(path: &Path) -> std::result::Result<T, FileError> {
     parse_json(path, &read_capped(path)?)
@@ -662,7 +673,7 @@ impl Session {
                 text.push_str(&serde_json::to_string(d).expect("records serialise"));
                 text.push('\n');
             }
-            write_atomic(&file(&self.dir, DEMOS_FILE), text.as_bytes())?;
+            write_readable(&file(&self.dir, DEMOS_FILE), &text)?;
         }
         Ok(out)
     }
@@ -725,6 +736,10 @@ impl Session {
                 .map_err(|e| invalid(e.to_string()))?;
             (res.belief, Some(res.summary))
         };
+        // Superseded already? Then skip design, which can take as long as inference.
+        if !self.same_demos(&demos)? {
+            return Err(SessionError::Superseded);
+        }
         let design = belief.subsample(self.config.design_samples);
         let mut rng = seed::rng(self.config.seed, 1_000 + n as u64);
         let choice = match &self.world {
@@ -754,11 +769,8 @@ impl Session {
             maze: maze.as_ref().map(|m| m.to_text().lines().map(str::to_string).collect()),
         };
         let _lock = self.lock()?;
-        // The revision check: the demonstrations (by id, in order) and the history must be those we started
-        // from. Demonstrations are only ever appended, so equal ids mean equal content.
-        let now = self.demos()?;
-        let same_demos = now.len() == demos.len() && now.iter().zip(&demos).all(|(a, b)| a.id == b.id);
-        if !same_demos {
+        // The revision check: the demonstrations and the history must be those we started from.
+        if !self.same_demos(&demos)? {
             return Err(SessionError::Superseded);
         }
         if self.history()?.len() != history.len() {
@@ -796,9 +808,16 @@ impl Session {
             hist_text.push_str(&serde_json::to_string(h).expect("history serialises"));
             hist_text.push('\n');
         }
-        write_atomic(&file(&self.dir, HISTORY_FILE), hist_text.as_bytes())?;
+        write_readable(&file(&self.dir, HISTORY_FILE), &hist_text)?;
         write_json_atomic(&file(&self.dir, PROPOSAL_FILE), &proposal)?;
         Ok(proposal)
+    }
+
+    /// Whether `demos.jsonl` still holds exactly `demos` (by id, in order; records are only ever appended, so
+    /// equal ids mean equal content). The caller holds the lock, or takes a peek that is re-checked under it.
+    fn same_demos(&self, demos: &[DemoRecord]) -> Result<bool> {
+        let now = self.demos()?;
+        Ok(now.len() == demos.len() && now.iter().zip(demos).all(|(a, b)| a.id == b.id))
     }
 
     /// Rounds so far and the current posterior summary.
