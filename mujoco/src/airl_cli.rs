@@ -265,7 +265,8 @@ fn load_demos(task: ExpertTask, a: &TrainArgs) -> Result<Vec<(String, Vec<Trajec
 }
 
 /// Runs `airl train` (`kind` Airl) or `gail train` (`kind` Gail).
-pub fn run_adversarial(cmd: AdversarialCommand, kind: Kind, seed: u64, quiet: bool) -> Result<(), String> {
+/// With `json`, prints the run record and the last iteration's statistics as JSON on stdout.
+pub fn run_adversarial(cmd: AdversarialCommand, kind: Kind, seed: u64, quiet: bool, json: bool) -> Result<(), String> {
     let AdversarialCommand::Train(a) = cmd;
     let task = ExpertTask::parse(&a.task)?;
     let cfg = load_config(task, kind, &a)?;
@@ -280,7 +281,7 @@ pub fn run_adversarial(cmd: AdversarialCommand, kind: Kind, seed: u64, quiet: bo
             }
             let make =
                 move |k: usize, _i: usize| LearnEnv::new(t, &designs[k], EnvOptions::default()).expect("checked above");
-            train_on(task, &a, cfg, &demos, make, seed, quiet)
+            train_on(task, &a, cfg, &demos, make, seed, quiet, json)
         }
         ExpertTask::Maze => {
             let mut designs = Vec::new();
@@ -291,7 +292,7 @@ pub fn run_adversarial(cmd: AdversarialCommand, kind: Kind, seed: u64, quiet: bo
                 designs.push(d);
             }
             let make = move |k: usize, _i: usize| MazeLearnEnv::new(&designs[k]).expect("checked above");
-            train_on(task, &a, cfg, &demos, make, seed, quiet)
+            train_on(task, &a, cfg, &demos, make, seed, quiet, json)
         }
     }
 }
@@ -300,6 +301,7 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), String> {
     edirl_mdp::io::write_atomic(path, bytes).map_err(|e| e.to_string())
 }
 
+#[allow(clippy::too_many_arguments)]
 fn train_on<E: Env>(
     task: ExpertTask,
     a: &TrainArgs,
@@ -308,6 +310,7 @@ fn train_on<E: Env>(
     make: impl Fn(usize, usize) -> E + Clone,
     seed: u64,
     quiet: bool,
+    print_json: bool,
 ) -> Result<(), String> {
     let out = &a.out;
     let say = |msg: String| {
@@ -417,6 +420,9 @@ fn train_on<E: Env>(
     }
     if !run.is_done() {
         say(format!("{}: stopped; continue with --resume", out.display()));
+    }
+    if print_json {
+        println!("{}", json!({"run": record(run.iteration(), run.is_done()), "last": last}));
     }
     Ok(())
 }

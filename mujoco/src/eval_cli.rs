@@ -125,7 +125,8 @@ fn designs_of(task: ExpertTask, a: &EvaluateArgs) -> Result<Vec<(String, String)
 }
 
 /// Runs `edirl evaluate`.
-pub fn run_evaluate(a: EvaluateArgs, seed: u64, quiet: bool) -> Result<(), String> {
+/// With `json`, prints evaluation.json on stdout too.
+pub fn run_evaluate(a: EvaluateArgs, seed: u64, quiet: bool, print_json: bool) -> Result<(), String> {
     let task = ExpertTask::parse(&a.task)?;
     if a.episodes == 0 || a.episodes > 100_000 {
         return Err(format!("--episodes: {}; it must be in 1..=100000", a.episodes));
@@ -209,6 +210,9 @@ pub fn run_evaluate(a: EvaluateArgs, seed: u64, quiet: bool) -> Result<(), Strin
     if !quiet {
         eprint!("{md}");
     }
+    if print_json {
+        println!("{out}");
+    }
     Ok(())
 }
 
@@ -244,7 +248,8 @@ impl Job<'_> {
 }
 
 /// Runs `edirl bc train`.
-pub fn run_bc(cmd: BcCommand, seed: u64, quiet: bool) -> Result<(), String> {
+/// With `json`, prints a summary (transitions, first and last epoch's error) on stdout.
+pub fn run_bc(cmd: BcCommand, seed: u64, quiet: bool, print_json: bool) -> Result<(), String> {
     let BcCommand::Train(a) = cmd;
     let task = ExpertTask::parse(&a.task)?;
     let cfg: BcConfig = match &a.config {
@@ -279,11 +284,15 @@ pub fn run_bc(cmd: BcCommand, seed: u64, quiet: bool) -> Result<(), String> {
     let refs: Vec<&ExpertData> = data.iter().collect();
     let out = behavioural_cloning(&refs, &space, &cfg, seed)?;
     write_policy(&a.out, &out.policy)?;
+    let transitions: usize = data.iter().map(|d| d.len()).sum();
+    if print_json {
+        println!("{}", json!({"out": a.out, "transitions": transitions, "epoch_mse": out.epoch_mse}));
+    }
     if !quiet {
         eprintln!(
             "{}: behavioural cloning on {} transitions (first file's design {spec}); mean squared error {:.4} -> {:.4}",
             a.out.display(),
-            data.iter().map(|d| d.len()).sum::<usize>(),
+            transitions,
             out.epoch_mse.first().copied().unwrap_or(f64::NAN),
             out.epoch_mse.last().copied().unwrap_or(f64::NAN)
         );

@@ -149,15 +149,21 @@ fn main() -> ExitCode {
         #[cfg(feature = "mujoco")]
         Cmd::Expert(c) => edirl_mujoco::cli::run_expert_with(c, g.seed, g.quiet).map_err(anyhow::Error::msg),
         #[cfg(feature = "mujoco")]
-        Cmd::Airl(c) => edirl_mujoco::airl_cli::run_adversarial(c, edirl_mujoco::airl_cli::Kind::Airl, g.seed, g.quiet)
-            .map_err(anyhow::Error::msg),
+        Cmd::Airl(c) => {
+            edirl_mujoco::airl_cli::run_adversarial(c, edirl_mujoco::airl_cli::Kind::Airl, g.seed, g.quiet, g.json)
+                .map_err(anyhow::Error::msg)
+        }
         #[cfg(feature = "mujoco")]
-        Cmd::Gail(c) => edirl_mujoco::airl_cli::run_adversarial(c, edirl_mujoco::airl_cli::Kind::Gail, g.seed, g.quiet)
-            .map_err(anyhow::Error::msg),
+        Cmd::Gail(c) => {
+            edirl_mujoco::airl_cli::run_adversarial(c, edirl_mujoco::airl_cli::Kind::Gail, g.seed, g.quiet, g.json)
+                .map_err(anyhow::Error::msg)
+        }
         #[cfg(feature = "mujoco")]
-        Cmd::Evaluate(a) => edirl_mujoco::eval_cli::run_evaluate(a, g.seed, g.quiet).map_err(anyhow::Error::msg),
+        Cmd::Evaluate(a) => {
+            edirl_mujoco::eval_cli::run_evaluate(a, g.seed, g.quiet, g.json).map_err(anyhow::Error::msg)
+        }
         #[cfg(feature = "mujoco")]
-        Cmd::Bc(c) => edirl_mujoco::eval_cli::run_bc(c, g.seed, g.quiet).map_err(anyhow::Error::msg),
+        Cmd::Bc(c) => edirl_mujoco::eval_cli::run_bc(c, g.seed, g.quiet, g.json).map_err(anyhow::Error::msg),
         #[cfg(not(feature = "mujoco"))]
         Cmd::Evaluate { .. } => Err(no_mujoco("evaluate")),
         #[cfg(not(feature = "mujoco"))]

@@ -77,10 +77,14 @@ mod with_mujoco {
         let c = cfg.display().to_string();
         let (whole, sliced) = (dir.path().join("whole"), dir.path().join("sliced"));
         let (w, s) = (whole.display().to_string(), sliced.display().to_string());
-        let said = ok(&[
-            "--seed", "3", "--quiet", "airl", "train", "--task", "maze", "--demos", &d, "--config", &c, "--out", &w,
+        let o = super::edirl(&[
+            "--seed", "3", "--quiet", "--json", "airl", "train", "--task", "maze", "--demos", &d, "--config", &c,
+            "--out", &w,
         ]);
-        assert!(said.is_empty(), "--quiet printed: {said}");
+        assert!(o.status.success() && o.stderr.is_empty(), "--quiet printed: {}", String::from_utf8_lossy(&o.stderr));
+        let summary: Value = serde_json::from_slice(&o.stdout).expect("--json prints one JSON object");
+        assert_eq!(summary["run"]["iterations_done"], 3);
+        assert_eq!(summary["last"]["iteration"], 3);
         ok(&[
             "--seed",
             "3",
@@ -239,6 +243,29 @@ mod with_mujoco {
             "--out",
             &run,
         ]);
+        // AIRL-ME over the enabled and the disabled design (no action has an effect there).
+        let d1 = all.join("demos/tiny-1.jsonl").display().to_string();
+        let me = dir.path().join("me-disabled");
+        let m = me.display().to_string();
+        ok(&[
+            "--quiet",
+            "airl",
+            "train",
+            "--task",
+            "maze",
+            "--demos",
+            &d0,
+            "--demos",
+            &d1,
+            "--config",
+            &airl_cfg.display().to_string(),
+            "--out",
+            &m,
+        ]);
+        let rec: Value = serde_json::from_slice(&read(&me.join("run.json"))).unwrap();
+        assert_eq!((rec["method"].as_str(), rec["complete"].as_bool()), (Some("airl-me"), Some(true)));
+        let csv = String::from_utf8(read(&me.join("disc.csv"))).unwrap();
+        assert!(!csv.contains("NaN") && !csv.contains("nan"), "{csv}");
         let reward = dir.path().join("airl/reward.json").display().to_string();
         let ev2 = dir.path().join("ev-airl");
         let e2 = ev2.display().to_string();
