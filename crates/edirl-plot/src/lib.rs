@@ -7,7 +7,7 @@
 //! - [`rounds_figure_png`]: one row per round — chosen maze, posterior mean, optional posterior sd (Figure 2).
 //! - [`line_plot_png`]: lines with markers and a mean ± se band, e.g. loss over rounds (Figure 4).
 //!
-//! Every function writes atomically (a temporary file in the target folder, then a rename), creates missing
+//! Every function renders in memory and writes atomically (`edirl_mdp::io::write_atomic`), creates missing
 //! parent folders, and returns a [`PlotError`] naming the path. Non-finite values are drawn grey (heatmaps) or
 //! left out (line plots); they never cause a panic. Inconsistent inputs (a maze whose cell count is not
 //! `width * height`, a value vector of the wrong length, a trajectory state outside the maze) are errors.
@@ -19,7 +19,6 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::OnceLock;
 
 /// Why a figure could not be written. Every variant carries the output path.
@@ -252,54 +251,38 @@ fn draw_err<E: std::fmt::Display>(e: E) -> String {
     e.to_string()
 }
 
-/// Re-encode a PNG in place with the best compression.
-fn recompress(p: &Path) -> Result<(), image::ImageError> {
+/// Encode an RGB buffer as PNG with the best compression. plotters' own encoder uses fast, light compression;
+/// flat-colour figures are several times smaller this way (measured ~800 KB -> ~150 KB for a round figure).
+fn encode_png(rgb: &[u8], (w, h): (u32, u32)) -> Result<Vec<u8>, image::ImageError> {
     use image::codecs::png::{CompressionType, FilterType, PngEncoder};
     use image::ImageEncoder;
-    let img = image::open(p)?.to_rgb8();
     let mut out = Vec::new();
     PngEncoder::new_with_quality(&mut out, CompressionType::Best, FilterType::Adaptive).write_image(
-        img.as_raw(),
-        img.width(),
-        img.height(),
+        rgb,
+        w,
+        h,
         image::ColorType::Rgb8,
     )?;
-    std::fs::write(p, out).map_err(image::ImageError::IoError)
+    Ok(out)
 }
 
-/// Render `(w, h)` pixels with `draw` into a temporary PNG next to `path`, then rename it to `path`.
+/// Render `(w, h)` pixels with `draw` into memory, encode them as PNG and write the file with the project's
+/// atomic writer (whose temporary files are named so that a later run removes any a killed process left).
 fn write_png(path: &Path, (w, h): (u32, u32), draw: impl FnOnce(&Area) -> Drawn) -> Result<(), PlotError> {
-    static COUNTER: AtomicU64 = AtomicU64::new(0);
     if !ensure_font() {
         return Err(PlotError::Font { path: path.to_path_buf() });
     }
-    let io = |source| PlotError::Io { path: path.to_path_buf(), source };
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    std::fs::create_dir_all(&dir).map_err(io)?;
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "figure".into());
-    let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-    // The `.png` ending makes the bitmap backend encode PNG whatever `path` ends with.
-    let tmp = dir.join(format!(".{name}.{}-{n}.tmp.png", std::process::id()));
-    let result = {
-        let root = BitMapBackend::new(&tmp, (w.max(1), h.max(1))).into_drawing_area();
+    let size = (w.max(1), h.max(1));
+    let mut rgb = vec![0u8; size.0 as usize * size.1 as usize * 3];
+    let drawn = {
+        let root = BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area();
         root.fill(&WHITE).map_err(draw_err).and_then(|_| draw(&root)).and_then(|_| root.present().map_err(draw_err))
     };
-    // plotters writes with fast, light compression; flat-colour figures shrink several-fold when re-encoded
-    // with the best compression and adaptive filtering (measured ~800 KB -> ~150 KB for a round figure).
-    let result = result.and_then(|_| recompress(&tmp).map_err(|e| format!("re-encoding the PNG: {e}")));
-    match result {
-        Ok(()) => std::fs::rename(&tmp, path).map_err(|e| {
-            let _ = std::fs::remove_file(&tmp);
-            io(e)
-        }),
-        Err(message) => {
-            let _ = std::fs::remove_file(&tmp);
-            Err(PlotError::Draw { path: path.to_path_buf(), message })
-        }
-    }
+    let png = drawn
+        .and_then(|_| encode_png(&rgb, size).map_err(|e| format!("encoding the PNG: {e}")))
+        .map_err(|message| PlotError::Draw { path: path.to_path_buf(), message })?;
+    edirl_mdp::io::write_atomic(path, &png)
+        .map_err(|e| PlotError::Io { path: path.to_path_buf(), source: std::io::Error::other(e.message) })
 }
 
 fn input_err(path: &Path, message: String) -> PlotError {
