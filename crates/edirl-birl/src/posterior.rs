@@ -2,14 +2,30 @@
 
 use serde::{Deserialize, Serialize};
 
-/// An empirical distribution over rewards: equally weighted samples.
+/// An empirical distribution over rewards: equally weighted samples. Deserialising goes through
+/// [`Belief::new`], so a belief read from a file has at least one sample, equal lengths and finite values.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, try_from = "BeliefFile")]
 pub struct Belief {
     pub samples: Vec<Vec<f64>>,
 }
 
+/// The file form of a [`Belief`], before [`Belief::new`]'s check.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct BeliefFile {
+    samples: Vec<Vec<f64>>,
+}
+
+impl TryFrom<BeliefFile> for Belief {
+    type Error = String;
+    fn try_from(f: BeliefFile) -> Result<Self, String> {
+        Belief::new(f.samples)
+    }
+}
+
 impl Belief {
+    /// A belief from reward samples: at least one, all of one length, every value finite.
     pub fn new(samples: Vec<Vec<f64>>) -> Result<Self, String> {
         let n = samples.first().map(|s| s.len()).ok_or("a belief needs at least one sample")?;
         for (i, s) in samples.iter().enumerate() {
@@ -124,4 +140,23 @@ pub struct PosteriorSummary {
     pub beta_sd: Option<f64>,
     /// The proposal step size after burn-in adaptation, per chain.
     pub final_step: Vec<f64>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn deserialising_applies_the_constructor_check() {
+        let ok: Belief = serde_json::from_str(r#"{"samples": [[0.5, 1.0], [0.0, 0.25]]}"#).unwrap();
+        assert_eq!(ok, Belief::new(vec![vec![0.5, 1.0], vec![0.0, 0.25]]).unwrap());
+        for (text, needle) in [
+            (r#"{"samples": []}"#, "at least one sample"),
+            (r#"{"samples": [[0.5, 1.0], [0.0]]}"#, "samples[1]: expected 2 values"),
+            (r#"{"samples": [[0.5]], "extra": 1}"#, "extra"),
+        ] {
+            let e = serde_json::from_str::<Belief>(text).unwrap_err().to_string();
+            assert!(e.contains(needle), "{text}: {e}");
+        }
+    }
 }

@@ -116,15 +116,26 @@ pub struct RoundRecord {
     pub inference_seconds: f64,
 }
 
-/// Errors of the loop: a bad configuration, an unknown environment, or an expert failure.
+/// Errors of the loop, by what failed, so that callers can blame the right thing (a config field, a recorded
+/// round, the designer, the expert, the sampler, or writing results).
 #[derive(Debug, thiserror::Error)]
 pub enum LoopError {
+    /// A field of the [`LoopConfig`]; the message starts with the field path (`birl.chains: ...`).
     #[error("{0}")]
     Config(String),
+    /// The recorded rounds passed as `resume` do not fit this run.
+    #[error("{0}")]
+    Resume(String),
+    /// Choosing the environment of a round failed.
+    #[error("{0}")]
+    Design(String),
     #[error("{0}")]
     Expert(String),
     #[error("{0}")]
     Inference(String),
+    /// The per-round callback failed (typically writing results; its message names the file).
+    #[error("{0}")]
+    Output(String),
 }
 
 /// The environment a chooser picked, with its `min_pi BR` under the design belief when the chooser computed it.
@@ -179,9 +190,13 @@ impl EnvironmentChooser for SetChooser<'_> {
             }
             (Chooser::Ed, EnvironmentSet::Candidates(c)) => {
                 let idx = match self.candidate_subset {
+                    Some(0) => return Err("candidate_subset: must be at least 1".into()),
                     Some(k) => c.sample_subset(rng, k),
                     None => (0..c.len()).collect(),
                 };
+                if idx.is_empty() {
+                    return Err("the candidate set is empty".into());
+                }
                 let cands: Vec<(EnvId, &Transitions)> =
                     idx.iter().map(|&i| (c.candidates()[i].id.clone(), &*c.candidates()[i].transitions)).collect();
                 let (scored, best) = score_candidates(&cands, belief, gamma, initial, self.evi.regret, &());
@@ -250,15 +265,9 @@ pub fn run_loop_with(
     progress: &dyn Progress,
     on_round: &mut dyn FnMut(&RoundRecord, &Belief) -> Result<(), String>,
 ) -> Result<LoopResult, LoopError> {
-    cfg.birl.validate().map_err(|e| LoopError::Config(format!("birl.{e}")))?;
-    if cfg.rounds == 0 {
-        return Err(LoopError::Config("rounds: need at least one round".into()));
-    }
-    if cfg.design_samples == 0 {
-        return Err(LoopError::Config("design_samples: need at least one sample".into()));
-    }
+    cfg.validate().map_err(LoopError::Config)?;
     if resume.len() > cfg.rounds {
-        return Err(LoopError::Config(format!(
+        return Err(LoopError::Resume(format!(
             "resume: {} rounds recorded but only {} configured",
             resume.len(),
             cfg.rounds
@@ -299,10 +308,10 @@ pub fn run_loop_with(
     for round in 1..=cfg.rounds {
         if let Some(rec) = resume.get(round - 1) {
             if rec.round != round {
-                return Err(LoopError::Config(format!("resume: record {} is for round {}", round - 1, rec.round)));
+                return Err(LoopError::Resume(format!("record {} is for round {}", round - 1, rec.round)));
             }
             resolve_cached(&mut cache, &rec.env, &*chooser)
-                .map_err(|e| LoopError::Config(format!("resume: round {round}: {e}")))?;
+                .map_err(|e| LoopError::Resume(format!("round {round}: {e}")))?;
             data.extend(rec.demonstrations.iter().cloned());
             records.push(rec.clone());
             last_mean = Some(rec.posterior.mean.clone());
@@ -321,7 +330,7 @@ pub fn run_loop_with(
         let mut rng = seed::rng(seed, 1_000 + round as u64);
         let choice = chooser
             .choose(round, &design_belief, gamma, initial, &mut rng)
-            .map_err(|e| LoopError::Config(format!("round {round}: design: {e}")))?;
+            .map_err(|e| LoopError::Design(format!("round {round}: design: {e}")))?;
         let env = choice.env.clone();
         cache.insert(env.clone(), choice.transitions.clone());
         let t = choice.transitions;
@@ -363,7 +372,7 @@ pub fn run_loop_with(
             inference_seconds,
         };
         belief = res.belief;
-        on_round(&rec, &belief).map_err(LoopError::Config)?;
+        on_round(&rec, &belief).map_err(LoopError::Output)?;
         records.push(rec);
     }
     Ok(LoopResult { rounds: records, belief })

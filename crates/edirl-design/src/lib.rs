@@ -6,10 +6,12 @@
 //! * [`scoring`]: scoring every candidate (or a sampled subset) of an arbitrary set, in parallel.
 //! * [`exhaustive`]: brute force over tiny structured sets (a yardstick for extended VI).
 //! * [`edbirl`]: the learner-expert loop with pluggable environment choosers and experts.
+//! * [`limits`]: the valid range of every numeric setting, and the config types' `validate()`.
 
 pub mod edbirl;
 pub mod exhaustive;
 pub mod extended_vi;
+pub mod limits;
 pub mod regret;
 pub mod scoring;
 
