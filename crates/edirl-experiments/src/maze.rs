@@ -107,48 +107,62 @@ impl Default for MazeConfig {
 }
 
 impl MazeConfig {
-    /// Check every field; messages name the field.
+    /// Check every field against [`edirl_design::limits`]; messages name the field and the valid range.
     pub fn validate(&self) -> Result<(), String> {
-        let pos = |v: f64, f: &str| {
-            if v.is_finite() && v > 0.0 {
+        use edirl_design::limits::*;
+        let unit = |v: f64, f: &str| {
+            if (0.0..=1.0).contains(&v) {
                 Ok(())
             } else {
-                Err(format!("{f}: must be positive, got {v}"))
+                Err(format!("{f}: must lie in [0, 1], got {v}"))
             }
         };
         if self.methods.is_empty() {
             return Err("methods: need at least one method".into());
         }
-        if self.rounds == 0 {
-            return Err("rounds: need at least one round".into());
+        if let Some(i) = (1..self.methods.len()).find(|&i| self.methods[..i].contains(&self.methods[i])) {
+            return Err(format!("methods[{i}]: `{}` is listed twice", self.methods[i].name()));
         }
-        if self.trajectories_per_round == 0 {
-            return Err("trajectories_per_round: need at least one".into());
+        check_count("rounds", self.rounds, MAX_ROUNDS)?;
+        check_count("trajectories_per_round", self.trajectories_per_round, MAX_TRAJECTORIES)?;
+        check_beta("expert_beta", self.expert_beta)?;
+        check_count("horizon", self.horizon, MAX_HORIZON)?;
+        check_beta("birl_beta", self.birl_beta)?;
+        // Chains first: `4 * chains` below must not overflow.
+        check_count("chains", self.chains, MAX_CHAINS)?;
+        if self.mcmc_steps < 4 * self.chains || self.mcmc_steps > MAX_MCMC_STEPS {
+            return Err(format!(
+                "mcmc_steps: must lie in {}..={MAX_MCMC_STEPS} (4 per chain at least), got {}",
+                4 * self.chains,
+                self.mcmc_steps
+            ));
         }
-        pos(self.expert_beta, "expert_beta")?;
-        pos(self.birl_beta, "birl_beta")?;
-        if self.chains == 0 {
-            return Err("chains: need at least one chain".into());
-        }
-        if self.mcmc_steps < 4 * self.chains {
-            return Err(format!("mcmc_steps: need at least 4 per chain, got {}", self.mcmc_steps));
-        }
-        if self.design_samples == 0 {
-            return Err("design_samples: need at least one".into());
-        }
-        if !(0.0..=1.0).contains(&self.slip) {
-            return Err(format!("slip: must lie in [0, 1], got {}", self.slip));
-        }
+        check_count("design_samples", self.design_samples, MAX_DESIGN_SAMPLES)?;
+        check_reward("goal_reward", self.goal_reward)?;
+        check_reward("lava_reward", self.lava_reward)?;
+        unit(self.slip, "slip")?;
         if !(0.0..1.0).contains(&self.gamma) {
             return Err(format!("gamma: must lie in [0, 1), got {}", self.gamma));
         }
-        if !(0.0..=1.0).contains(&self.dr_density) || self.densities.iter().any(|d| !(0.0..=1.0).contains(d)) {
-            return Err("densities, dr_density: must lie in [0, 1]".into());
+        if self.candidates > MAX_CANDIDATES {
+            return Err(format!("candidates: must lie in 0..={MAX_CANDIDATES}, got {}", self.candidates));
         }
-        if !self.goal_reward.is_finite() || !self.lava_reward.is_finite() {
-            return Err("goal_reward, lava_reward: must be finite".into());
+        if self.design == DesignMode::Candidates && (self.candidates == 0 || self.densities.is_empty()) {
+            // Otherwise ED would only ever see the base maze.
+            return Err("candidates: design `candidates` needs at least one candidate and one density".into());
         }
-        Ok(())
+        if self.densities.len() > MAX_CANDIDATES {
+            return Err(format!("densities: at most {MAX_CANDIDATES} values, got {}", self.densities.len()));
+        }
+        if let Some((i, d)) = self.densities.iter().enumerate().find(|(_, d)| !(0.0..=1.0).contains(*d)) {
+            return Err(format!("densities[{i}]: must lie in [0, 1], got {d}"));
+        }
+        unit(self.dr_density, "dr_density")?;
+        check_count("test_mazes", self.test_mazes, MAX_TEST_ENVS)?;
+        unit(self.goal_threshold, "goal_threshold")?;
+        unit(self.lava_threshold, "lava_threshold")?;
+        // What the fields imply (thinning, kept samples) must pass the loop's own check too.
+        self.loop_config().validate().map_err(|e| format!("mcmc_steps, chains: the implied loop settings: {e}"))
     }
 
     /// The loop settings these experiment settings imply.

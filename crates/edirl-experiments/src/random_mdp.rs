@@ -45,6 +45,16 @@ use std::fmt::Write as _;
 use std::path::Path;
 use std::time::Instant;
 
+/// Largest `n_states` of a random MDP.
+pub const MAX_STATES: usize = 10_000;
+/// Largest `n_actions` and `choices_per_state`.
+pub const MAX_ACTIONS: usize = 1_000;
+/// Largest demo set, in dense transition probabilities (`n_states^2 x n_actions x choices_per_state`; 8 bytes
+/// each, so 400 MB).
+pub const MAX_TRANSITION_ENTRIES: usize = 50_000_000;
+/// Largest number of random instances.
+pub const MAX_INSTANCES: usize = 10_000;
+
 /// Settings of the random-MDP experiment. Every field is optional in a file (missing fields take the paper's
 /// settings below); unknown fields are rejected.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -119,18 +129,23 @@ impl Default for RandomMdpConfig {
 }
 
 impl RandomMdpConfig {
-    /// Check every field; the error names the field.
+    /// Check every field against [`edirl_design::limits`] and the size caps below; the error names the field
+    /// and the valid range.
     pub fn validate(&self) -> Result<(), RandomMdpError> {
+        use edirl_design::limits::*;
         let bad = |m: String| Err(RandomMdpError::Config(m));
+        let c = |r: Result<(), String>| r.map_err(RandomMdpError::Config);
         let rho_ok = |x: f64| x.is_finite() && x >= 0.0;
-        if self.n_states == 0 {
-            return bad("n_states: need at least one state".into());
-        }
-        if self.n_actions == 0 {
-            return bad("n_actions: need at least one action".into());
-        }
-        if self.choices_per_state == 0 {
-            return bad("choices_per_state: need at least one choice (the base) per state".into());
+        c(check_count("n_states", self.n_states, MAX_STATES))?;
+        c(check_count("n_actions", self.n_actions, MAX_ACTIONS))?;
+        c(check_count("choices_per_state", self.choices_per_state, MAX_ACTIONS))?;
+        // The demo set holds `choices_per_state` dense rows per state and action.
+        let entries = (self.n_states * self.n_states).saturating_mul(self.n_actions * self.choices_per_state);
+        if entries > MAX_TRANSITION_ENTRIES {
+            return bad(format!(
+                "n_states, n_actions, choices_per_state: n_states^2 x n_actions x choices_per_state = {entries} \
+                 transition probabilities, more than the limit of {MAX_TRANSITION_ENTRIES}"
+            ));
         }
         if !rho_ok(self.rho_demo) {
             return bad(format!("rho_demo: must be finite and non-negative, got {}", self.rho_demo));
@@ -138,40 +153,25 @@ impl RandomMdpConfig {
         if !rho_ok(self.rho_test) {
             return bad(format!("rho_test: must be finite and non-negative, got {}", self.rho_test));
         }
+        if self.rho_sweep.len() > MAX_ROUNDS {
+            return bad(format!("rho_sweep: at most {MAX_ROUNDS} values, got {}", self.rho_sweep.len()));
+        }
         if let Some((i, r)) = self.rho_sweep.iter().enumerate().find(|(_, &r)| !rho_ok(r)) {
             return bad(format!("rho_sweep[{i}]: must be finite and non-negative, got {r}"));
         }
-        if self.rounds == 0 {
-            return bad("rounds: need at least one round".into());
+        if self.n_test >= MAX_TEST_ENVS {
+            // The base is added to the `n_test` perturbed functions.
+            return bad(format!("n_test: must lie in 0..={}, got {}", MAX_TEST_ENVS - 1, self.n_test));
         }
-        if self.trajectories_per_round == 0 {
-            return bad("trajectories_per_round: need at least one trajectory per round".into());
-        }
-        if self.first_round_trajectories == 0 {
-            return bad("first_round_trajectories: need at least one trajectory in round 1".into());
-        }
-        if self.horizon == 0 {
-            return bad("horizon: need at least one step per trajectory".into());
-        }
-        if !(self.expert_beta.is_finite() && self.expert_beta > 0.0) {
-            return bad(format!("expert_beta: must be positive, got {}", self.expert_beta));
-        }
-        self.birl.validate().map_err(|e| RandomMdpError::Config(format!("birl.{e}")))?;
-        if self.design_samples == 0 {
-            return bad("design_samples: need at least one sample".into());
-        }
-        if !(self.evi.tol.is_finite() && self.evi.tol > 0.0) {
-            return bad(format!("evi.tol: must be positive, got {}", self.evi.tol));
-        }
-        if self.evi.max_sweeps == 0 {
-            return bad("evi.max_sweeps: need at least one sweep".into());
-        }
-        if !(self.evi.regret.vi_tol.is_finite() && self.evi.regret.vi_tol > 0.0) {
-            return bad(format!("evi.regret.vi_tol: must be positive, got {}", self.evi.regret.vi_tol));
-        }
-        if self.instances == 0 {
-            return bad("instances: need at least one instance".into());
-        }
+        c(check_count("rounds", self.rounds, MAX_ROUNDS))?;
+        c(check_count("trajectories_per_round", self.trajectories_per_round, MAX_TRAJECTORIES))?;
+        c(check_count("first_round_trajectories", self.first_round_trajectories, MAX_TRAJECTORIES))?;
+        c(check_count("horizon", self.horizon, MAX_HORIZON))?;
+        c(check_beta("expert_beta", self.expert_beta))?;
+        c(validate_birl(&self.birl).map_err(|e| format!("birl.{e}")))?;
+        c(check_count("design_samples", self.design_samples, MAX_DESIGN_SAMPLES))?;
+        c(self.evi.validate().map_err(|e| format!("evi.{e}")))?;
+        c(check_count("instances", self.instances, MAX_INSTANCES))?;
         if self.methods.is_empty() {
             return bad("methods: need at least one method".into());
         }
@@ -199,12 +199,13 @@ impl RandomMdpConfig {
 
     /// The progress units one instance reports: MCMC steps, `methods x rounds x chains x (burn_in + steps)`.
     pub fn progress_per_instance(&self) -> u64 {
-        (self.methods.len() * self.rounds * self.birl.chains * (self.birl.burn_in + self.birl.steps)) as u64
+        let steps = self.birl.burn_in as u64 + self.birl.steps as u64;
+        [self.methods.len(), self.rounds, self.birl.chains].iter().fold(steps, |acc, &n| acc.saturating_mul(n as u64))
     }
 
     /// The progress units of a whole experiment ([`run_experiment`]).
     pub fn progress_total(&self) -> u64 {
-        self.progress_per_instance() * self.instances as u64
+        self.progress_per_instance().saturating_mul(self.instances as u64)
     }
 }
 
@@ -670,7 +671,16 @@ mod tests {
             f(&mut c);
             c.validate().unwrap_err().to_string()
         };
-        assert_eq!(err(|c| c.rounds = 0), "rounds: need at least one round");
+        assert_eq!(err(|c| c.rounds = 0), "rounds: must lie in 1..=10000, got 0");
+        // Sizes that used to overflow or abort on allocation are refused with the limit.
+        assert!(err(|c| c.n_states = usize::MAX).starts_with("n_states: must lie in 1..=10000"));
+        assert!(err(|c| c.n_states = 5_000).starts_with("n_states, n_actions, choices_per_state:"));
+        assert!(err(|c| c.n_test = usize::MAX).starts_with("n_test: must lie in 0..=99999"));
+        assert!(err(|c| c.instances = 1 << 40).starts_with("instances:"));
+        assert!(err(|c| c.horizon = 0).starts_with("horizon:"));
+        assert!(err(|c| c.birl.steps = usize::MAX).starts_with("birl.steps:"));
+        assert!(err(|c| c.evi.regret.vi_tol = 0.0).starts_with("evi.regret.vi_tol:"));
+        assert!(err(|c| c.evi.max_sweeps = 0).starts_with("evi.max_sweeps:"));
         assert!(err(|c| c.n_states = 0).starts_with("n_states:"));
         assert!(err(|c| c.rho_demo = -0.1).starts_with("rho_demo:"));
         assert!(err(|c| c.rho_sweep[4] = f64::NAN).starts_with("rho_sweep[4]:"));
