@@ -1,7 +1,7 @@
 //! The single-step commands: solve, demo, birl, design.
 
 use crate::progress::Bar;
-use crate::{print_json, Global};
+use crate::{flags, print_json, Global};
 use anyhow::{anyhow, bail, Result};
 use clap::{Args, ValueEnum};
 use edirl_birl::likelihood::Likelihood;
@@ -10,9 +10,10 @@ use edirl_birl::prior::{MoveKind, Proposal};
 use edirl_birl::trajectory::validate_trajectories;
 use edirl_birl::{seed, write_trajectories, Belief, BetaInference, BirlConfig, BoltzmannExpert, Prior};
 use edirl_design::exhaustive::exhaustive_search;
+use edirl_design::limits;
 use edirl_design::{bayesian_regret, extended_value_iteration, score_candidates, EviOptions, RegretOptions};
 use edirl_envset::{load_env_set, EnvId, EnvironmentSet};
-use edirl_mdp::io::{load_mdp, read_json, write_json_atomic, FileError};
+use edirl_mdp::io::{load_mdp, read_json, write_json_atomic};
 use edirl_mdp::{solve as solve_mdp, value_at_init, Mdp, Transitions, ViOptions};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -22,8 +23,8 @@ use std::sync::Arc;
 pub struct SolveArgs {
     /// MDP file (JSON, see docs/formats.md); must contain a reward.
     pub mdp: PathBuf,
-    /// Value-iteration tolerance on the sup-norm change of a sweep.
-    #[arg(long, default_value_t = 1e-10)]
+    /// Value-iteration tolerance on the sup-norm change of a sweep, in [1e-14, 1].
+    #[arg(long, default_value_t = 1e-10, value_parser = flags::tol, allow_negative_numbers = true)]
     pub tol: f64,
 }
 
@@ -37,15 +38,7 @@ struct SolveOut {
     converged: bool,
 }
 
-fn check_tol(tol: f64) -> Result<()> {
-    if !(tol.is_finite() && tol > 0.0) {
-        bail!("--tol: must be a positive number, got {tol}");
-    }
-    Ok(())
-}
-
 pub fn solve(a: SolveArgs, g: Global) -> Result<()> {
-    check_tol(a.tol)?;
     let m = load_mdp(&a.mdp, true)?;
     let sol = solve_mdp(&m.transitions, &m.reward, m.gamma, ViOptions::with_tol(a.tol));
     let na = m.n_actions();
@@ -119,14 +112,14 @@ pub struct DemoArgs {
     /// Environment to demonstrate in (default: the base).
     #[arg(long)]
     pub env: Option<String>,
-    /// Number of trajectories.
-    #[arg(short, long, default_value_t = 2)]
+    /// Number of trajectories, 1..=100000.
+    #[arg(short, long, default_value_t = 2, value_parser = flags::count(limits::MAX_TRAJECTORIES))]
     pub n: usize,
-    /// Expert inverse temperature.
-    #[arg(long, default_value_t = 30.0)]
+    /// Expert inverse temperature, in (0, 1e6].
+    #[arg(long, default_value_t = 30.0, value_parser = flags::beta, allow_negative_numbers = true)]
     pub beta: f64,
-    /// Steps per trajectory.
-    #[arg(long, default_value_t = 18)]
+    /// Steps per trajectory, 1..=100000 (and at most 10^8 steps in all).
+    #[arg(long, default_value_t = 18, value_parser = flags::count(limits::MAX_HORIZON))]
     pub horizon: usize,
     /// Output file (JSON Lines); standard output if absent.
     #[arg(short, long)]
@@ -134,9 +127,7 @@ pub struct DemoArgs {
 }
 
 pub fn demo(a: DemoArgs, g: Global) -> Result<()> {
-    if !(a.beta.is_finite() && a.beta > 0.0) {
-        bail!("--beta: must be positive, got {}", a.beta);
-    }
+    limits::check_demo_steps("-n, --horizon", 1, a.n, a.n, a.horizon).map_err(|e| anyhow!(e))?;
     let envs = Envs::load(&a.mdp, a.env_set.as_deref(), true)?;
     let id = match (&a.env, &envs.set) {
         (Some(e), _) => EnvId(e.clone()),
@@ -176,35 +167,37 @@ pub struct BirlArgs {
     /// Environment set the demonstrations' ids refer to.
     #[arg(long)]
     pub env_set: Option<PathBuf>,
-    /// Inverse temperature of the likelihood.
-    #[arg(long, default_value_t = 20.0)]
+    /// Inverse temperature of the likelihood, in (0, 1e6].
+    #[arg(long, default_value_t = 20.0, value_parser = flags::beta, allow_negative_numbers = true)]
     pub beta: f64,
     /// Infer the expert's inverse temperature too, with a uniform prior on LO:HI.
     #[arg(long, value_name = "LO:HI")]
     pub infer_beta: Option<String>,
-    /// Steps per chain after burn-in.
-    #[arg(long, default_value_t = 5000)]
+    /// Steps per chain after burn-in, 1..=10^9.
+    #[arg(long, default_value_t = 5000, value_parser = flags::count(limits::MAX_MCMC_STEPS))]
     pub steps: usize,
-    /// Burn-in steps per chain (step size adapts here only).
-    #[arg(long, default_value_t = 5000)]
+    /// Burn-in steps per chain (step size adapts here only), 0..=10^9.
+    #[arg(long, default_value_t = 5000, value_parser = flags::count0(limits::MAX_MCMC_STEPS))]
     pub burn_in: usize,
-    #[arg(long, default_value_t = 2)]
+    /// Chains, 1..=1024.
+    #[arg(long, default_value_t = 2, value_parser = flags::count(limits::MAX_CHAINS))]
     pub chains: usize,
-    #[arg(long, default_value_t = 1)]
+    /// Keep every THIN-th step (at most 10^6 samples are kept over all chains).
+    #[arg(long, default_value_t = 1, value_parser = flags::count(limits::MAX_MCMC_STEPS))]
     pub thin: usize,
     #[arg(long, value_enum, default_value_t = PriorKind::Uniform)]
     pub prior: PriorKind,
     /// Uniform prior bounds / Gaussian prior mean and standard deviation.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, value_parser = flags::finite, allow_negative_numbers = true)]
     pub prior_lo: f64,
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = flags::finite, allow_negative_numbers = true)]
     pub prior_hi: f64,
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, value_parser = flags::finite, allow_negative_numbers = true)]
     pub prior_mean: f64,
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = flags::positive, allow_negative_numbers = true)]
     pub prior_sd: f64,
     /// Initial proposal step.
-    #[arg(long, default_value_t = 0.1)]
+    #[arg(long, default_value_t = 0.1, value_parser = flags::positive, allow_negative_numbers = true)]
     pub step: f64,
     /// Gaussian instead of grid (+-step) moves.
     #[arg(long)]
@@ -224,14 +217,24 @@ pub fn parse_range(s: &str, flag: &str) -> Result<(f64, f64)> {
     Ok((lo, hi))
 }
 
+/// A [`limits::validate_birl`] message with the config field replaced by the flag that set it.
+fn birl_flag(e: &str) -> String {
+    let (field, rest) = e.split_once(':').unwrap_or(("", e));
+    let flag = match field {
+        "beta" => "--beta",
+        "chains" => "--chains",
+        "steps" => "--steps",
+        "burn_in" => "--burn-in",
+        "thin" => "--thin",
+        "prior" => "--prior-lo, --prior-hi, --prior-mean, --prior-sd",
+        "proposal.step" => "--step",
+        "infer_beta" => "--infer-beta",
+        _ => return e.to_string(),
+    };
+    format!("{flag}:{rest}")
+}
+
 pub fn birl(a: BirlArgs, g: Global) -> Result<()> {
-    let envs = Envs::load(&a.mdp, a.env_set.as_deref(), false)?;
-    let (trajs, lines) = edirl_birl::trajectory::read_trajectories_numbered(&a.demos)?;
-    let (ns, na) = (envs.mdp.n_states(), envs.mdp.n_actions());
-    validate_trajectories(&a.demos, &trajs, Some(&lines), ns, na, |id| envs.resolve(id).map(|_| ()))?;
-    if trajs.is_empty() && !g.quiet {
-        eprintln!("note: {} holds no trajectories; sampling the prior", a.demos.display());
-    }
     let prior = match a.prior {
         PriorKind::Uniform => Prior::Uniform { lo: a.prior_lo, hi: a.prior_hi },
         PriorKind::Gaussian => Prior::Gaussian { mean: a.prior_mean, sd: a.prior_sd },
@@ -258,7 +261,15 @@ pub fn birl(a: BirlArgs, g: Global) -> Result<()> {
         infer_beta,
         ..Default::default()
     };
-    cfg.validate().map_err(|e| anyhow!("{e}"))?;
+    limits::validate_birl(&cfg).map_err(|e| anyhow!("{}", birl_flag(&e)))?;
+    // Files are read only once the flags are known to be good.
+    let envs = Envs::load(&a.mdp, a.env_set.as_deref(), false)?;
+    let (trajs, lines) = edirl_birl::trajectory::read_trajectories_numbered(&a.demos)?;
+    let (ns, na) = (envs.mdp.n_states(), envs.mdp.n_actions());
+    validate_trajectories(&a.demos, &trajs, Some(&lines), ns, na, |id| envs.resolve(id).map(|_| ()))?;
+    if trajs.is_empty() && !g.quiet {
+        eprintln!("note: {} holds no trajectories; sampling the prior", a.demos.display());
+    }
     let lik = Likelihood::new(envs.mdp.gamma, ns, na, &trajs, |id| envs.resolve(id))
         .map_err(|e| anyhow!("{}: {e}", a.demos.display()))?;
     let bar = Bar::new((cfg.chains * (cfg.burn_in + cfg.steps)) as u64, "MCMC", g.quiet || g.json);
@@ -315,16 +326,17 @@ pub struct DesignArgs {
     /// Posterior samples (JSON `{"samples": [[...], ...]}`, as written by `edirl birl --samples-out`).
     #[arg(long)]
     pub belief: PathBuf,
-    /// Use this many samples, evenly spaced (all by default).
-    #[arg(long)]
+    /// Use this many samples, evenly spaced (all by default, and all if the file holds fewer); at least 1.
+    #[arg(long, value_parser = flags::count(limits::MAX_KEPT_SAMPLES))]
     pub samples: Option<usize>,
     #[arg(long, value_enum, default_value_t = DesignMethod::Auto)]
     pub method: DesignMethod,
-    /// Score a random subset of this many candidates (candidate sets).
-    #[arg(long)]
+    /// Score a random subset of this many candidates (candidate sets), or this many random members (structured
+    /// sets with --method score, default 100); 1..=10000.
+    #[arg(long, value_parser = flags::count(limits::MAX_CANDIDATES))]
     pub subset: Option<usize>,
-    /// Value-iteration tolerance of the regret computations.
-    #[arg(long, default_value_t = 1e-7)]
+    /// Value-iteration tolerance of the regret computations, in [1e-14, 1].
+    #[arg(long, default_value_t = 1e-7, value_parser = flags::tol, allow_negative_numbers = true)]
     pub tol: f64,
 }
 
@@ -341,8 +353,8 @@ struct DesignOut {
 }
 
 pub fn load_belief(path: &Path, n_states: usize) -> Result<Belief> {
+    // Deserialising checks the samples (at least one, equal lengths, finite values).
     let b: Belief = read_json(path)?;
-    let b = Belief::new(b.samples).map_err(|e| FileError::new(path, e))?;
     if b.n_states() != n_states {
         bail!("{}: samples[0]: expected {n_states} values (one per state), found {}", path.display(), b.n_states());
     }
@@ -350,7 +362,6 @@ pub fn load_belief(path: &Path, n_states: usize) -> Result<Belief> {
 }
 
 pub fn design(a: DesignArgs, g: Global) -> Result<()> {
-    check_tol(a.tol)?;
     let envs = Envs::load(&a.mdp, Some(&a.env_set), false)?;
     let set = envs.set.as_ref().expect("loaded");
     let m = &envs.mdp;

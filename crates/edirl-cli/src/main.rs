@@ -2,10 +2,11 @@
 //!
 //! Every command takes `--seed` (same seed, same output, whatever the thread count), `--json` for
 //! machine-readable output on stdout, and `--quiet` to hide progress bars. Errors print one line naming the
-//! file and the field and exit with code 2.
+//! file and the field (or the flag and its valid range) and exit with code 2.
 
 mod bench;
 mod commands;
+mod flags;
 mod maze_cmd;
 mod progress;
 mod random_mdp_cmd;
@@ -92,7 +93,22 @@ fn main() -> ExitCode {
         let at = info.location().map(|l| format!(" at {}:{}", l.file(), l.line())).unwrap_or_default();
         eprintln!("edirl: internal error{at}: {msg} (please report this)");
     }));
-    let cli = Cli::parse();
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            use clap::error::ErrorKind;
+            match e.kind() {
+                ErrorKind::DisplayHelp
+                | ErrorKind::DisplayVersion
+                | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand => e.exit(),
+                // Bad flags: one line and exit 2, like every other input error.
+                _ => {
+                    eprintln!("edirl: {}", flags::one_line(&e.to_string()));
+                    return ExitCode::from(2);
+                }
+            }
+        }
+    };
     let g = cli.global;
     let res = match cli.cmd {
         Cmd::Solve(a) => commands::solve(a, g),

@@ -1,11 +1,11 @@
 //! `edirl maze`: the paper's discrete maze experiment (Figures 1, 2, 6) with figures and repeated seeds.
 
 use crate::progress::Bar;
-use crate::Global;
+use crate::{flags, Global};
 use anyhow::{anyhow, bail, Result};
 use clap::{Args, ValueEnum};
 use edirl_birl::trajectory::Trajectory;
-use edirl_design::{Chooser, RoundRecord};
+use edirl_design::{limits, Chooser, RoundRecord};
 use edirl_envs::maze::{load_maze, MazeLayout};
 use edirl_experiments::maze::{
     aggregate, parse_maze_id, run_method, test_mazes, Aggregate, DesignMode, MazeConfig, MazeRound, MethodRun,
@@ -48,40 +48,46 @@ pub struct MazeArgs {
     pub config: Option<PathBuf>,
     #[arg(long, value_enum, default_value_t = MethodSel::All)]
     pub method: MethodSel,
-    #[arg(long)]
+    /// Learner-expert rounds, 1..=10000.
+    #[arg(long, value_parser = flags::count(limits::MAX_ROUNDS))]
     pub rounds: Option<usize>,
-    /// Expert trajectories per round.
-    #[arg(long)]
+    /// Expert trajectories per round, 1..=100000.
+    #[arg(long, value_parser = flags::count(limits::MAX_TRAJECTORIES))]
     pub trajectories: Option<usize>,
-    #[arg(long)]
+    /// The simulated expert's inverse temperature, in (0, 1e6].
+    #[arg(long, value_parser = flags::beta, allow_negative_numbers = true)]
     pub expert_beta: Option<f64>,
-    #[arg(long)]
+    /// Steps per demonstration, 1..=100000.
+    #[arg(long, value_parser = flags::count(limits::MAX_HORIZON))]
     pub horizon: Option<usize>,
-    #[arg(long)]
+    /// Inverse temperature of the BIRL likelihood, in (0, 1e6].
+    #[arg(long, value_parser = flags::beta, allow_negative_numbers = true)]
     pub birl_beta: Option<f64>,
-    /// MCMC steps per round over all chains (paper: 100,000).
-    #[arg(long)]
+    /// MCMC steps per round over all chains (paper: 100,000), at least 4 per chain, at most 10^9.
+    #[arg(long, value_parser = flags::count(limits::MAX_MCMC_STEPS))]
     pub mcmc_steps: Option<usize>,
-    #[arg(long)]
+    /// MCMC chains, 1..=1024.
+    #[arg(long, value_parser = flags::count(limits::MAX_CHAINS))]
     pub chains: Option<usize>,
-    /// Posterior samples for design (paper: 750).
-    #[arg(long)]
+    /// Posterior samples for design (paper: 750), 1..=100000.
+    #[arg(long, value_parser = flags::count(limits::MAX_DESIGN_SAMPLES))]
     pub design_samples: Option<usize>,
-    /// Lava reward: the paper's text says -1, the authors' code uses -10.
-    #[arg(long, allow_hyphen_values = true)]
+    /// Lava reward: the paper's text says -1, the authors' code uses -10. In [-1e6, 1e6].
+    #[arg(long, allow_hyphen_values = true, value_parser = flags::reward)]
     pub lava: Option<f64>,
-    #[arg(long)]
+    /// Probability that a move slips to a random direction, in [0, 1].
+    #[arg(long, value_parser = flags::unit, allow_negative_numbers = true)]
     pub slip: Option<f64>,
     #[arg(long, value_enum)]
     pub design: Option<DesignSel>,
-    /// Random candidate mazes scored per ED round.
-    #[arg(long)]
+    /// Random candidate mazes scored per ED round, 0..=10000.
+    #[arg(long, value_parser = flags::count0(limits::MAX_CANDIDATES))]
     pub candidates: Option<usize>,
-    /// Held-out random solvable mazes for the loss.
-    #[arg(long)]
+    /// Held-out random solvable mazes for the loss, 1..=100000.
+    #[arg(long, value_parser = flags::count(limits::MAX_TEST_ENVS))]
     pub test_mazes: Option<usize>,
-    /// Repeat with seeds SEED, SEED+1, ... and report means and standard errors.
-    #[arg(long, default_value_t = 1)]
+    /// Repeat with seeds SEED, SEED+1, ... and report means and standard errors; 1..=1000000.
+    #[arg(long, default_value_t = 1, value_parser = flags::count_u64(limits::MAX_REPEATS as u64))]
     pub seeds: u64,
     #[arg(long, value_enum, default_value_t = FigureSel::First)]
     pub figures: FigureSel,
@@ -190,29 +196,34 @@ pub fn maze(a: MazeArgs, g: Global) -> Result<()> {
     if !base.reachable_goal() {
         bail!("{}: no goal is reachable from the start", a.layout);
     }
-    if a.seeds == 0 {
-        bail!("--seeds: need at least one seed");
+    // The seeds SEED..=SEED+SEEDS-1 must not wrap around.
+    if g.seed.checked_add(a.seeds - 1).is_none() {
+        bail!("--seed, --seeds: the last seed, SEED + SEEDS - 1, must not exceed {} (2^64 - 1)", u64::MAX);
     }
     std::fs::create_dir_all(&a.out).map_err(|e| anyhow!("{}: cannot create folder: {e}", a.out.display()))?;
+    // Temporary files a killed run left behind (seed-N/METHOD/ is the deepest level written).
+    edirl_mdp::io::remove_stale_temps(&a.out, 2);
     let stamp = serde_json::json!({"layout": base.to_text(), "settings": cfg, "seed": g.seed});
     let stamp_path = a.out.join("settings.json");
     if a.resume && stamp_path.exists() {
         let old: serde_json::Value = read_json(&stamp_path)?;
-        if old["layout"] != stamp["layout"]
-            || old["seed"] != stamp["seed"]
-            || old["settings"]["rounds"] != stamp["settings"]["rounds"]
-        {
-            bail!(
-                "{}: the folder holds a run with another layout, seed or settings; use another --out",
-                stamp_path.display()
-            );
-        }
+        // Everything that affects a method's rounds must match; the methods themselves need not (each has its
+        // own folder and random streams, so one may be resumed or added alone).
+        let without_methods = |v: &serde_json::Value| {
+            let mut v = v.clone();
+            if let Some(s) = v.get_mut("settings").and_then(|s| s.as_object_mut()) {
+                s.remove("methods");
+            }
+            v
+        };
+        flags::check_resume_stamp(&stamp_path, &without_methods(&old), &without_methods(&stamp))?;
     }
     write_json_atomic(&stamp_path, &stamp)?;
 
     let lcfg = cfg.loop_config();
-    let per_round = (lcfg.birl.chains * (lcfg.birl.burn_in + lcfg.birl.steps)) as u64;
-    let total = per_round * cfg.rounds as u64 * cfg.methods.len() as u64 * a.seeds;
+    let per_round = (lcfg.birl.chains as u64).saturating_mul(lcfg.birl.burn_in as u64 + lcfg.birl.steps as u64);
+    let total =
+        [cfg.rounds as u64, cfg.methods.len() as u64, a.seeds].iter().fold(per_round, |t, &n| t.saturating_mul(n));
     let bar = Bar::new(total, "MCMC steps", g.quiet || g.json);
     let started = std::time::Instant::now();
     let mut runs = Vec::new();
@@ -246,7 +257,7 @@ pub fn maze(a: MazeArgs, g: Global) -> Result<()> {
                         inference_seconds: r.inference_seconds,
                     });
                 }
-                bar.0.inc(per_round * resume.len() as u64);
+                bar.0.inc(per_round.saturating_mul(resume.len() as u64));
             }
             let mut lines: Vec<String> = Vec::new();
             let mut on_round = |r: &MazeRound| -> std::result::Result<(), String> {
@@ -276,8 +287,8 @@ pub fn maze(a: MazeArgs, g: Global) -> Result<()> {
                 }
                 Ok(())
             };
-            let run =
-                run_method(&base, &cfg, method, seed, &tests, &resume, &bar, &mut on_round).map_err(|e| anyhow!(e))?;
+            let run = run_method(&base, &cfg, method, seed, &tests, &resume, &bar, &mut on_round)
+                .map_err(|e| anyhow!("seed {seed}, method {}: {e}", method.name()))?;
             if draw {
                 let panels: Vec<RoundPanel> = run
                     .rounds

@@ -2,12 +2,13 @@
 //! Each finished instance is saved (atomically) under `instances/`, so `--resume` skips what is done.
 
 use crate::progress::Bar;
-use crate::Global;
-use anyhow::{anyhow, bail, Result};
+use crate::{flags, Global};
+use anyhow::{anyhow, Result};
 use clap::Args;
-use edirl_design::Chooser;
+use edirl_design::{limits, Chooser};
 use edirl_experiments::random_mdp::{
-    aggregate, run_instance, write_csv, ExperimentResult, InstanceResult, RandomMdpConfig,
+    aggregate, run_instance, write_csv, ExperimentResult, InstanceResult, RandomMdpConfig, MAX_ACTIONS, MAX_INSTANCES,
+    MAX_STATES,
 };
 use edirl_mdp::io::{read_json, write_json_atomic};
 use edirl_plot::{line_plot_png, Series};
@@ -18,29 +19,35 @@ pub struct RandomMdpArgs {
     /// Settings file (JSON, the fields of `RandomMdpConfig`); flags override it.
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Random MDP instances (paper: 5).
-    #[arg(long)]
+    /// Random MDP instances (paper: 5), 1..=10000.
+    #[arg(long, value_parser = flags::count(MAX_INSTANCES))]
     pub instances: Option<usize>,
-    #[arg(long)]
+    /// States per MDP, 1..=10000 (and n_states^2 x actions x choices at most 5 x 10^7).
+    #[arg(long, value_parser = flags::count(MAX_STATES))]
     pub states: Option<usize>,
-    #[arg(long)]
+    /// Actions per state, 1..=1000.
+    #[arg(long, value_parser = flags::count(MAX_ACTIONS))]
     pub actions: Option<usize>,
-    #[arg(long)]
+    /// Learner-expert rounds, 1..=10000.
+    #[arg(long, value_parser = flags::count(limits::MAX_ROUNDS))]
     pub rounds: Option<usize>,
-    /// Test environments per test set (paper: 500).
-    #[arg(long)]
+    /// Test environments per test set (paper: 500), 0..=99999.
+    #[arg(long, value_parser = flags::count0(limits::MAX_TEST_ENVS - 1))]
     pub n_test: Option<usize>,
-    #[arg(long)]
+    /// Perturbation size of the test set, finite and non-negative.
+    #[arg(long, value_parser = flags::non_negative, allow_negative_numbers = true)]
     pub rho_test: Option<f64>,
-    /// Transition choices per state in the demo set (paper: 15).
-    #[arg(long)]
+    /// Transition choices per state in the demo set (paper: 15), 1..=1000.
+    #[arg(long, value_parser = flags::count(MAX_ACTIONS))]
     pub choices: Option<usize>,
-    /// MCMC steps per chain after burn-in, per round.
-    #[arg(long)]
+    /// MCMC steps per chain after burn-in, per round, 1..=10^9.
+    #[arg(long, value_parser = flags::count(limits::MAX_MCMC_STEPS))]
     pub mcmc_steps: Option<usize>,
-    #[arg(long)]
+    /// MCMC burn-in steps per chain, per round, 0..=10^9.
+    #[arg(long, value_parser = flags::count0(limits::MAX_MCMC_STEPS))]
     pub burn_in: Option<usize>,
-    #[arg(long)]
+    /// Posterior samples for design, 1..=100000.
+    #[arg(long, value_parser = flags::count(limits::MAX_DESIGN_SAMPLES))]
     pub design_samples: Option<usize>,
     #[arg(long, value_enum, default_value_t = crate::maze_cmd::MethodSel::All)]
     pub method: crate::maze_cmd::MethodSel,
@@ -87,16 +94,12 @@ pub fn random_mdp(a: RandomMdpArgs, g: Global) -> Result<()> {
     let cfg = settings(&a)?;
     let inst_dir = a.out.join("instances");
     std::fs::create_dir_all(&inst_dir).map_err(|e| anyhow!("{}: cannot create folder: {e}", inst_dir.display()))?;
+    edirl_mdp::io::remove_stale_temps(&a.out, 1);
     let stamp = serde_json::json!({"settings": cfg, "seed": g.seed});
     let stamp_path = a.out.join("settings.json");
     if a.resume && stamp_path.exists() {
         let old: serde_json::Value = read_json(&stamp_path)?;
-        if old != stamp {
-            bail!(
-                "{}: the folder holds a run with other settings or another seed; use another --out",
-                stamp_path.display()
-            );
-        }
+        flags::check_resume_stamp(&stamp_path, &old, &stamp)?;
     }
     write_json_atomic(&stamp_path, &stamp)?;
     let bar = Bar::new(cfg.progress_total(), "MCMC steps", g.quiet || g.json);

@@ -133,6 +133,48 @@ impl Default for RunConfig {
     }
 }
 
+impl RunConfig {
+    /// Check every field against [`edirl_design::limits`]; messages name the field path (`loop.birl.chains:
+    /// ...`, `problem.slip: ...`). Called right after loading, before any work.
+    pub fn validate(&self) -> std::result::Result<(), String> {
+        use edirl_design::limits::*;
+        if let Problem::Maze { candidates, densities, slip, goal, lava, gamma, .. } = &self.problem {
+            check_count("problem.candidates", *candidates, MAX_CANDIDATES)?;
+            if densities.len() > MAX_CANDIDATES {
+                return Err(format!("problem.densities: at most {MAX_CANDIDATES} values, got {}", densities.len()));
+            }
+            if let Some((i, d)) = densities.iter().enumerate().find(|(_, d)| !(0.0..=1.0).contains(*d)) {
+                return Err(format!("problem.densities[{i}]: must lie in [0, 1], got {d}"));
+            }
+            if !(0.0..=1.0).contains(slip) {
+                return Err(format!("problem.slip: must lie in [0, 1], got {slip}"));
+            }
+            check_reward("problem.goal", *goal)?;
+            check_reward("problem.lava", *lava)?;
+            if !(0.0..1.0).contains(gamma) {
+                return Err(format!("problem.gamma: must lie in [0, 1), got {gamma}"));
+            }
+        }
+        if self.methods.is_empty() {
+            return Err("methods: need at least one method".into());
+        }
+        if let Some(i) = (1..self.methods.len()).find(|&i| self.methods[..i].contains(&self.methods[i])) {
+            return Err(format!("methods[{i}]: `{}` is listed twice", self.methods[i].name()));
+        }
+        check_beta("expert.beta", self.expert.beta)?;
+        check_count("expert.horizon", self.expert.horizon, MAX_HORIZON)?;
+        self.loop_.validate().map_err(|e| format!("loop.{e}"))?;
+        let l = &self.loop_;
+        check_demo_steps(
+            "loop.rounds, loop.trajectories_per_round, expert.horizon",
+            l.rounds,
+            l.trajectories_per_round,
+            l.first_round_trajectories.unwrap_or(l.trajectories_per_round),
+            self.expert.horizon,
+        )
+    }
+}
+
 /// A loaded problem: the base MDP with the true reward, and the environment set.
 pub struct Loaded {
     pub mdp: Mdp,
@@ -250,29 +292,23 @@ pub fn run(a: RunArgs, g: Global) -> Result<()> {
             MethodArg::All => vec![Chooser::Ed, Chooser::Dr, Chooser::Fixed],
         };
     }
-    if cfg.methods.is_empty() {
-        bail!("{}: methods: need at least one method", a.config.as_deref().unwrap_or(Path::new("config")).display());
-    }
+    let cfg_name = a.config.as_ref().map(|p| p.display().to_string()).unwrap_or_else(|| "built-in config".into());
+    cfg.validate().map_err(|e| anyhow!("{cfg_name}: {e}"))?;
     if a.print_config {
         return print_json(&cfg);
-    }
-    let cfg_name = a.config.as_ref().map(|p| p.display().to_string()).unwrap_or_else(|| "built-in config".into());
-    if !(cfg.expert.beta.is_finite() && cfg.expert.beta > 0.0) {
-        bail!("{cfg_name}: expert.beta: must be positive, got {}", cfg.expert.beta);
     }
     let loaded = load_problem(&cfg.problem, a.config.as_deref(), g.seed)?;
     let m = &loaded.mdp;
 
     // The output folder remembers its config and seed; --resume refuses to mix runs.
     std::fs::create_dir_all(&a.out).with_context(|| format!("{}: cannot create folder", a.out.display()))?;
+    edirl_mdp::io::remove_stale_temps(&a.out, 1);
     // Methods are left out: each writes its own sub-folder, so one may be resumed or added alone.
     let stamp = serde_json::json!({ "problem": cfg.problem, "expert": cfg.expert, "loop": cfg.loop_, "seed": g.seed });
     let stamp_path = a.out.join("config.json");
     if a.resume && stamp_path.exists() {
         let old: serde_json::Value = read_json(&stamp_path)?;
-        if old != stamp {
-            bail!("{}: the folder holds a run with another config or seed; use another --out", stamp_path.display());
-        }
+        crate::flags::check_resume_stamp(&stamp_path, &old, &stamp)?;
     }
     write_json_atomic(&stamp_path, &stamp)?;
 
@@ -296,9 +332,10 @@ pub fn run(a: RunArgs, g: Global) -> Result<()> {
         if !g.quiet && !resume.is_empty() {
             eprintln!("{}: resuming after round {}", method.name(), resume.len());
         }
-        let per_round = (cfg.loop_.birl.chains * (cfg.loop_.birl.burn_in + cfg.loop_.birl.steps)) as u64;
+        let b = &cfg.loop_.birl;
+        let per_round = (b.chains as u64).saturating_mul(b.burn_in as u64 + b.steps as u64);
         let todo = cfg.loop_.rounds.saturating_sub(resume.len()) as u64;
-        let bar = Bar::new(per_round * todo, method.name(), g.quiet || g.json);
+        let bar = Bar::new(per_round.saturating_mul(todo), method.name(), g.quiet || g.json);
         let mut expert = SimulatedExpert {
             expert: BoltzmannExpert { beta: cfg.expert.beta, horizon: cfg.expert.horizon },
             reward: m.reward.clone(),
@@ -350,14 +387,20 @@ pub fn run(a: RunArgs, g: Global) -> Result<()> {
         )
         .map_err(|e| match e {
             LoopError::Config(s) => anyhow!("{cfg_name}: loop.{s}"),
-            other => anyhow!("{other}"),
+            LoopError::Resume(s) => anyhow!("{}: --resume: {s}", rounds_path.display()),
+            // Its message names the file that could not be written.
+            LoopError::Output(s) => anyhow!("{s}"),
+            other => anyhow!("method {}: {other}", method.name()),
         })?;
         bar.finish();
         write_json_atomic(&dir.join("belief.json"), &res.belief)?;
         // Reread to include resumed rounds with their losses.
         let all = edirl_mdp::io::read_text(&rounds_path)?;
-        let lines: Vec<RoundLine> =
-            all.lines().filter(|l| !l.trim().is_empty()).map(serde_json::from_str).collect::<Result<_, _>>()?;
+        let lines: Vec<RoundLine> = all
+            .lines()
+            .filter(|l| !l.trim().is_empty())
+            .map(|l| edirl_mdp::io::parse_json(&rounds_path, l))
+            .collect::<Result<_, _>>()?;
         summaries.push(MethodSummary {
             method: method.name(),
             seconds: started.elapsed().as_secs_f64(),

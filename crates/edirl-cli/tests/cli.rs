@@ -196,7 +196,10 @@ fn run_writes_results_and_resumes_exactly() {
     };
     assert_eq!(strip(&std::fs::read_to_string(&rounds).unwrap()), strip(&full));
     // Resuming with another seed is refused.
-    fails(&["run", &cfg, "-o", &out, "--quiet", "--seed", "4", "--resume"], &["config.json", "another config or seed"]);
+    fails(
+        &["run", &cfg, "-o", &out, "--quiet", "--seed", "4", "--resume"],
+        &["config.json", "--resume", "seed = 3, this one has 4"],
+    );
 }
 
 #[test]

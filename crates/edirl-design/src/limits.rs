@@ -40,6 +40,26 @@ pub const MIN_TOL: f64 = 1e-14;
 /// Sweeps of extended value iteration.
 pub const MAX_EVI_SWEEPS: usize = 1_000_000;
 
+/// Demonstration steps a whole run may record (`rounds x trajectories x horizon`), 16 bytes each.
+pub const MAX_DEMO_STEPS: usize = 100_000_000;
+
+/// `rounds x trajectories per round x horizon <= MAX_DEMO_STEPS` (round 1 may have `first` trajectories);
+/// `fields` names the fields in the message. Call after checking each count, so that nothing overflows.
+pub fn check_demo_steps(
+    fields: &str,
+    rounds: usize,
+    per_round: usize,
+    first: usize,
+    horizon: usize,
+) -> Result<(), String> {
+    let trajectories = (rounds as u128 - 1) * per_round as u128 + first as u128;
+    let steps = trajectories * horizon as u128;
+    if rounds == 0 || steps > MAX_DEMO_STEPS as u128 {
+        return Err(format!("{fields}: {steps} demonstration steps in all, more than the limit of {MAX_DEMO_STEPS}"));
+    }
+    Ok(())
+}
+
 /// `v` in `1..=max`, or a message naming `field` and the range.
 pub fn check_count(field: &str, v: usize, max: usize) -> Result<(), String> {
     if v == 0 || v > max {
@@ -66,7 +86,7 @@ pub fn check_beta(field: &str, v: f64) -> Result<(), String> {
 
 /// `|v| <= MAX_ABS_REWARD`.
 pub fn check_reward(field: &str, v: f64) -> Result<(), String> {
-    if !(v.abs() <= MAX_ABS_REWARD) {
+    if v.is_nan() || v.abs() > MAX_ABS_REWARD {
         return Err(format!("{field}: must lie in [-{MAX_ABS_REWARD:e}, {MAX_ABS_REWARD:e}], got {v}"));
     }
     Ok(())
@@ -174,27 +194,28 @@ mod tests {
     fn every_bad_loop_field_is_named() {
         let ok = LoopConfig::default();
         assert_eq!(ok.validate(), Ok(()));
-        let cases: Vec<(Box<dyn Fn(&mut LoopConfig)>, &str)> = vec![
-            (Box::new(|c| c.rounds = 0), "rounds: must lie in 1..=10000"),
-            (Box::new(|c| c.rounds = MAX_ROUNDS + 1), "rounds:"),
-            (Box::new(|c| c.trajectories_per_round = 0), "trajectories_per_round:"),
-            (Box::new(|c| c.first_round_trajectories = Some(0)), "first_round_trajectories:"),
-            (Box::new(|c| c.design_samples = 0), "design_samples:"),
-            (Box::new(|c| c.design_samples = usize::MAX), "design_samples:"),
-            (Box::new(|c| c.candidate_subset = Some(0)), "candidate_subset: must lie in 1..="),
-            (Box::new(|c| c.evi.regret.vi_tol = 0.0), "evi.regret.vi_tol:"),
-            (Box::new(|c| c.evi.regret.vi_tol = -1.0), "evi.regret.vi_tol:"),
-            (Box::new(|c| c.evi.regret.vi_tol = f64::NAN), "evi.regret.vi_tol:"),
-            (Box::new(|c| c.evi.tol = 0.0), "evi.tol:"),
-            (Box::new(|c| c.evi.max_sweeps = 0), "evi.max_sweeps:"),
-            (Box::new(|c| c.evi.max_evaluated = usize::MAX), "evi.max_evaluated:"),
-            (Box::new(|c| c.birl.chains = 0), "birl.chains:"),
-            (Box::new(|c| c.birl.chains = usize::MAX), "birl.chains:"),
-            (Box::new(|c| c.birl.steps = usize::MAX), "birl.steps:"),
-            (Box::new(|c| c.birl.burn_in = usize::MAX), "birl.burn_in:"),
-            (Box::new(|c| c.birl.steps = 10_000_000), "birl.thin:"),
-            (Box::new(|c| c.birl.vi_tol = 1e-300), "birl.vi_tol:"),
-            (Box::new(|c| c.birl.beta = 1e300), "birl.beta:"),
+        type Edit = fn(&mut LoopConfig);
+        let cases: Vec<(Edit, &str)> = vec![
+            (|c| c.rounds = 0, "rounds: must lie in 1..=10000"),
+            (|c| c.rounds = MAX_ROUNDS + 1, "rounds:"),
+            (|c| c.trajectories_per_round = 0, "trajectories_per_round:"),
+            (|c| c.first_round_trajectories = Some(0), "first_round_trajectories:"),
+            (|c| c.design_samples = 0, "design_samples:"),
+            (|c| c.design_samples = usize::MAX, "design_samples:"),
+            (|c| c.candidate_subset = Some(0), "candidate_subset: must lie in 1..="),
+            (|c| c.evi.regret.vi_tol = 0.0, "evi.regret.vi_tol:"),
+            (|c| c.evi.regret.vi_tol = -1.0, "evi.regret.vi_tol:"),
+            (|c| c.evi.regret.vi_tol = f64::NAN, "evi.regret.vi_tol:"),
+            (|c| c.evi.tol = 0.0, "evi.tol:"),
+            (|c| c.evi.max_sweeps = 0, "evi.max_sweeps:"),
+            (|c| c.evi.max_evaluated = usize::MAX, "evi.max_evaluated:"),
+            (|c| c.birl.chains = 0, "birl.chains:"),
+            (|c| c.birl.chains = usize::MAX, "birl.chains:"),
+            (|c| c.birl.steps = usize::MAX, "birl.steps:"),
+            (|c| c.birl.burn_in = usize::MAX, "birl.burn_in:"),
+            (|c| c.birl.steps = 10_000_000, "birl.thin:"),
+            (|c| c.birl.vi_tol = 1e-300, "birl.vi_tol:"),
+            (|c| c.birl.beta = 1e300, "birl.beta:"),
         ];
         for (edit, needle) in cases {
             let mut c = ok.clone();

@@ -127,6 +127,13 @@ impl MazeConfig {
         check_count("trajectories_per_round", self.trajectories_per_round, MAX_TRAJECTORIES)?;
         check_beta("expert_beta", self.expert_beta)?;
         check_count("horizon", self.horizon, MAX_HORIZON)?;
+        check_demo_steps(
+            "rounds, trajectories_per_round, horizon",
+            self.rounds,
+            self.trajectories_per_round,
+            self.trajectories_per_round,
+            self.horizon,
+        )?;
         check_beta("birl_beta", self.birl_beta)?;
         // Chains first: `4 * chains` below must not overflow.
         check_count("chains", self.chains, MAX_CHAINS)?;

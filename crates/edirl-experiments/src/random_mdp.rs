@@ -167,6 +167,13 @@ impl RandomMdpConfig {
         c(check_count("trajectories_per_round", self.trajectories_per_round, MAX_TRAJECTORIES))?;
         c(check_count("first_round_trajectories", self.first_round_trajectories, MAX_TRAJECTORIES))?;
         c(check_count("horizon", self.horizon, MAX_HORIZON))?;
+        c(check_demo_steps(
+            "rounds, trajectories_per_round, first_round_trajectories, horizon",
+            self.rounds,
+            self.trajectories_per_round,
+            self.first_round_trajectories,
+            self.horizon,
+        ))?;
         c(check_beta("expert_beta", self.expert_beta))?;
         c(validate_birl(&self.birl).map_err(|e| format!("birl.{e}")))?;
         c(check_count("design_samples", self.design_samples, MAX_DESIGN_SAMPLES))?;

@@ -7,7 +7,8 @@ use edirl_experiments::maze::{DesignMode, MazeConfig};
 #[test]
 fn every_bad_field_is_named_with_its_range() {
     MazeConfig::default().validate().unwrap();
-    let cases: Vec<(fn(&mut MazeConfig), &str)> = vec![
+    type Edit = fn(&mut MazeConfig);
+    let cases: Vec<(Edit, &str)> = vec![
         (|c| c.methods = vec![], "methods:"),
         (|c| c.methods = vec![Chooser::Dr, Chooser::Dr], "methods[1]: `dr` is listed twice"),
         (|c| c.rounds = 0, "rounds: must lie in 1..=10000, got 0"),
@@ -15,6 +16,13 @@ fn every_bad_field_is_named_with_its_range() {
         (|c| c.trajectories_per_round = 10_000_000_000, "trajectories_per_round: must lie in 1..=100000"),
         (|c| c.horizon = 0, "horizon:"),
         (|c| c.horizon = usize::MAX, "horizon: must lie in 1..=100000"),
+        (
+            |c| {
+                c.rounds = 10_000;
+                c.horizon = 100_000
+            },
+            "rounds, trajectories_per_round, horizon: 2000000000 demonstration steps",
+        ),
         (|c| c.expert_beta = -1.0, "expert_beta:"),
         (|c| c.birl_beta = f64::INFINITY, "birl_beta:"),
         // `4 * chains` used to overflow into a wrong message.

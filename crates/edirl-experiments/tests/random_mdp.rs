@@ -200,7 +200,7 @@ fn test_sets_are_generated_environment_by_environment() {
 #[test]
 fn bad_configs_are_rejected() {
     let cfg = RandomMdpConfig { rounds: 0, ..tiny() };
-    assert_eq!(run_experiment(&cfg, 1, &()).unwrap_err().to_string(), "rounds: need at least one round");
+    assert_eq!(run_experiment(&cfg, 1, &()).unwrap_err().to_string(), "rounds: must lie in 1..=10000, got 0");
     let cfg = RandomMdpConfig { n_test: 3, rho_test: f64::INFINITY, ..tiny() };
     assert!(run_instance(&cfg, 0, 1, &()).unwrap_err().to_string().starts_with("rho_test:"));
 }
