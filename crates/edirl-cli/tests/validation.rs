@@ -113,6 +113,8 @@ fn every_bad_flag_is_refused_with_its_range() {
         (birl(&["--prior-sd", "0"]), vec!["--prior-sd"]),
         (birl(&["--prior-lo", "NaN"]), vec!["--prior-lo"]),
         (birl(&["--prior-lo", "2"]), vec!["--prior-lo", "lo < hi"]),
+        (birl(&["--prior-hi", "1e300"]), vec!["--prior-hi", "1e6"]),
+        (birl(&["--infer-beta", "1:1e300"]), vec!["--infer-beta", "1e6"]),
         (design(&["--samples", "0"]), vec!["--samples", "1..="]),
         (design(&["--subset", "0"]), vec!["--subset", "1..=10000"]),
         (design(&["--subset", HUGE]), vec!["--subset", "1..=10000"]),

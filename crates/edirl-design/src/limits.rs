@@ -115,6 +115,20 @@ impl EviOptions {
 pub fn validate_birl(b: &BirlConfig) -> Result<(), String> {
     b.validate().map_err(|e| e.to_string())?;
     check_beta("beta", b.beta)?;
+    if let Some(ib) = &b.infer_beta {
+        check_beta("infer_beta.hi", ib.hi)?;
+    }
+    // Rewards of this size would overflow the values (`r / (1 - gamma)`) and the Boltzmann policy.
+    match b.prior {
+        edirl_birl::Prior::Uniform { lo, hi } => {
+            check_reward("prior.lo", lo)?;
+            check_reward("prior.hi", hi)?;
+        }
+        edirl_birl::Prior::Gaussian { mean, sd } => {
+            check_reward("prior.mean", mean)?;
+            check_reward("prior.sd", sd)?;
+        }
+    }
     check_count("chains", b.chains, MAX_CHAINS)?;
     if b.burn_in > MAX_MCMC_STEPS {
         return Err(format!("burn_in: must lie in 0..={MAX_MCMC_STEPS}, got {}", b.burn_in));
@@ -216,6 +230,7 @@ mod tests {
             (|c| c.birl.steps = 10_000_000, "birl.thin:"),
             (|c| c.birl.vi_tol = 1e-300, "birl.vi_tol:"),
             (|c| c.birl.beta = 1e300, "birl.beta:"),
+            (|c| c.birl.prior = edirl_birl::Prior::Uniform { lo: 0.0, hi: 1e300 }, "birl.prior.hi:"),
         ];
         for (edit, needle) in cases {
             let mut c = ok.clone();
