@@ -22,6 +22,6 @@ pub use expert::BoltzmannExpert;
 pub use likelihood::Likelihood;
 pub use mcmc::{run_birl, BetaInference, BirlConfig, BirlError};
 pub use posterior::{Belief, PosteriorSummary};
-pub use prior::{Boundary, Prior, Proposal};
+pub use prior::{Boundary, MoveKind, Prior, Proposal};
 pub use progress::Progress;
 pub use trajectory::{read_trajectories, write_trajectories, Trajectory};

@@ -1,17 +1,21 @@
 //! Multi-environment Bayesian IRL by Metropolis-Hastings (paper Section 5.1, after Ramachandran & Amir 2007).
 //!
-//! One step: propose `r'` from a random walk (with its Hastings correction where it is not symmetric), solve every distinct environment's `V*_{r'}`, and accept
-//! with probability `min(1, P(D|r') P(r') / (P(D|r) P(r)))`, all in log space. Stochastic environments are
-//! solved exactly by policy iteration warm-started from the current state's policy ([`PolicySolver`]: low-rank
-//! updates of a cached inverse, so a step usually costs one `O(S^2)` evaluation and one improvement check);
-//! deterministic ones (mazes) by Gauss-Seidel value iteration from a lower bound.
-//! The step size adapts only during burn-in, so the kept chain is a valid Metropolis-Hastings chain.
-//! Chains run in parallel with rayon; each chain's random stream depends only on the seed and its index.
+//! One step: propose `r'` from a random walk (with its Hastings correction where it is not symmetric), solve
+//! every distinct environment's `V*_{r'}`, and accept with probability `min(1, P(D|r') P(r') / (P(D|r) P(r)))`,
+//! all in log space. The default move is Gaussian, reflected at the bounds of a uniform prior (symmetric, and
+//! irreducible on the box), so the chain targets the posterior of the continuous prior; the paper's `±step`
+//! grid move is kept as an option but is lattice-restricted (see [`crate::prior::MoveKind::Grid`]).
+//! Stochastic environments are solved exactly by policy iteration warm-started from the current state's policy
+//! ([`PolicySolver`]: low-rank updates of a cached inverse, so a step usually costs one `O(S^2)` evaluation and
+//! one improvement check); deterministic ones (mazes) by Gauss-Seidel value iteration from a lower bound.
+//! The step size adapts only during burn-in, so the kept chain is a valid (time-homogeneous) Metropolis-Hastings
+//! chain. Chains start dispersed (independent prior draws; with a warm start only the first chain starts there)
+//! and run in parallel with rayon; each chain's random stream depends only on the seed and its index.
 
 use crate::diagnostics::{ess, split_rhat};
 use crate::likelihood::Likelihood;
 use crate::posterior::{Belief, PosteriorSummary};
-use crate::prior::{reflect, Prior, Proposal};
+use crate::prior::{reflect, MoveKind, Prior, Proposal};
 use crate::progress::Progress;
 use crate::seed;
 use edirl_mdp::{value_iteration, PolicySolver, ViOptions};
@@ -236,8 +240,13 @@ fn run_chain(
     let vi = ViOptions { tol: cfg.vi_tol, max_sweeps: 100_000, ..Default::default() };
     let ne = lik.envs.len();
     let r0 = match init {
-        Some(r) => r.iter().map(|&x| bounds.map_or(x, |(lo, hi)| x.clamp(lo, hi))).collect(),
-        None => cfg.prior.initial(ns, &mut rng),
+        // Only the first chain starts at the warm start; the others start from independent prior draws, so
+        // that split R-hat compares dispersed starts and can flag a warm start the chains have not forgotten.
+        Some(r) if chain == 0 => r.iter().map(|&x| bounds.map_or(x, |(lo, hi)| x.clamp(lo, hi))).collect(),
+        _ => match cfg.proposal.kind {
+            MoveKind::Grid => cfg.prior.initial(ns, &mut rng),
+            MoveKind::Gaussian => cfg.prior.sample(ns, &mut rng),
+        },
     };
     let mut sweeps = 0u64;
     let mut cur =
@@ -261,9 +270,14 @@ fn run_chain(
     let mut prop_solvers = solvers.clone();
 
     let mut step = cfg.proposal.step;
-    // Cap the step at a quarter of the prior scale: a grid move of the whole box width only mirrors a
-    // coordinate (x -> 1 - x under reflection), which makes the chain reducible.
-    let (step_min, step_max) = (1e-4 * cfg.prior.scale(), 0.25 * cfg.prior.scale());
+    // Grid moves: cap the step at a quarter of the prior scale, as a move of the whole box width only mirrors a
+    // coordinate (x -> 1 - x under reflection). Gaussian moves may grow to the box width, where a reflected
+    // move is close to an independent uniform draw (broad posteriors want that).
+    let cap = match cfg.proposal.kind {
+        MoveKind::Grid => 0.25,
+        MoveKind::Gaussian => 1.0,
+    };
+    let (step_min, step_max) = (1e-4 * cfg.prior.scale(), cap * cfg.prior.scale());
     let total = cfg.burn_in + cfg.steps;
     let kept = cfg.steps / cfg.thin;
     let mut out = ChainResult {
@@ -373,8 +387,10 @@ fn run_chain(
 
 /// Run BIRL: `cfg.chains` chains in parallel, then pool their kept samples into a [`Belief`] and summarise.
 ///
-/// `init` warm-starts every chain at a given reward (e.g. the previous round's posterior mean); otherwise each
-/// chain starts from the prior. Progress is reported in MCMC steps (`chains * (burn_in + steps)` in total).
+/// `init` warm-starts the first chain at a given reward (e.g. the previous round's posterior mean); every other
+/// chain (and the first one without `init`) starts from an independent prior draw (grid-move chains: a draw
+/// from the paper's grid, [`Prior::initial`]), so the starts are dispersed and split R-hat can see chains that
+/// have not forgotten where they began. Progress is reported in MCMC steps (`chains * (burn_in + steps)` in total).
 pub fn run_birl(
     lik: &Likelihood,
     cfg: &BirlConfig,

@@ -77,21 +77,15 @@ impl Prior {
         }
     }
 
-    /// A starting point. The uniform prior starts on the grid `lo + k (hi - lo) / 10` (the paper's grid prior);
-    /// the Gaussian prior at a draw from itself.
+    /// A starting point on the grid `lo + k (hi - lo) / 10` (the paper's grid prior) for the uniform prior, a
+    /// draw from the prior otherwise. Only [`MoveKind::Grid`] chains start here (their lattice then contains
+    /// the paper's grid); Gaussian-move chains start at [`Prior::sample`].
     pub fn initial<R: Rng + ?Sized>(&self, n: usize, rng: &mut R) -> Vec<f64> {
         match *self {
             Prior::Uniform { lo, hi } => {
                 (0..n).map(|_| lo + (hi - lo) * rng.random_range(0..=10) as f64 / 10.0).collect()
             }
-            Prior::Gaussian { mean, sd } => (0..n)
-                .map(|_| {
-                    mean + sd * {
-                        let z: f64 = StandardNormal.sample(&mut *rng);
-                        z
-                    }
-                })
-                .collect::<Vec<f64>>(),
+            Prior::Gaussian { .. } => self.sample(n, rng),
         }
     }
 }
@@ -100,15 +94,17 @@ impl Prior {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum Boundary {
-    /// Reflect into the box (the default, because burn-in adaptation moves the step off the grid). Gaussian
-    /// moves stay symmetric; grid moves from a coordinate on the border are not, and the sampler corrects for
-    /// that with [`Proposal::log_hastings`], so the chain's target is exact.
+    /// Reflect into the box (the default). Gaussian moves stay symmetric (the reflected density
+    /// `q(y | x) = sum_k phi(y - x + 2kw) + phi(y + x - 2lo + 2kw)` is symmetric in `x` and `y`); grid moves
+    /// from a coordinate on the border are not, and the sampler corrects for that with
+    /// [`Proposal::log_hastings`].
     #[default]
     Reflect,
-    /// Clip to the box, as the paper's code does. Grid moves are symmetric while the values stay on a lattice of
-    /// the step that contains both bounds (e.g. step 0.1 on [0, 1] from the grid start, with adaptation off);
-    /// off the lattice, irreversible moves are rejected through [`Proposal::log_hastings`]. Gaussian moves
-    /// with clipping are not symmetric (mass piles up on the border) and are not corrected.
+    /// Clip to the box, as the paper's code does. Grid moves only: they are symmetric while the values stay on
+    /// a lattice of the step that contains both bounds (e.g. step 0.1 on [0, 1] from the grid start, with
+    /// adaptation off); off the lattice, irreversible moves are rejected through [`Proposal::log_hastings`].
+    /// Gaussian moves with clipping would put point masses on the bounds that the continuous prior does not
+    /// have, so [`Proposal::validate`] refuses that combination.
     Clip,
 }
 
@@ -116,15 +112,20 @@ pub enum Boundary {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum MoveKind {
-    /// `±step` with equal probability (the paper's grid proposal).
+    /// `N(0, step^2)` (the default): with [`Boundary::Reflect`] the chain is irreducible on the box and its
+    /// stationary law is the posterior of the continuous prior.
     #[default]
-    Grid,
-    /// `N(0, step^2)`.
     Gaussian,
+    /// `±step` with equal probability (the paper's grid proposal). **Lattice-restricted**: every coordinate
+    /// stays on the lattice `x0 + k step` (folded into the box) fixed by the chain's start and by the step at
+    /// the end of burn-in, so the chain samples the posterior restricted to that lattice, not the continuous
+    /// prior's. With step `(hi - lo) / 10`, adaptation off and the grid start ([`Prior::initial`]) that is
+    /// exactly the paper's discrete grid prior on `lo + k (hi - lo) / 10`.
+    Grid,
 }
 
-/// A symmetric random-walk proposal: each coordinate moves independently with probability `2 * move_prob`
-/// (the paper: up by `step` with probability 0.15, down with probability 0.15).
+/// A random-walk proposal: each coordinate moves independently with probability `2 * move_prob` (the paper:
+/// up by `step` with probability 0.15, down with probability 0.15), by `N(0, step^2)` or by `±step`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Proposal {
@@ -143,7 +144,7 @@ fn default_move_prob() -> f64 {
 
 impl Default for Proposal {
     fn default() -> Self {
-        Proposal { kind: MoveKind::Grid, step: 0.1, move_prob: 0.15, boundary: Boundary::Reflect }
+        Proposal { kind: MoveKind::Gaussian, step: 0.1, move_prob: 0.15, boundary: Boundary::Reflect }
     }
 }
 
@@ -154,6 +155,11 @@ impl Proposal {
         }
         if !(self.move_prob > 0.0 && self.move_prob <= 0.5) {
             return Err(format!("proposal.move_prob: must lie in (0, 0.5], got {}", self.move_prob));
+        }
+        if self.kind == MoveKind::Gaussian && self.boundary == Boundary::Clip {
+            return Err("proposal.boundary: `clip` needs grid moves (clipped Gaussian moves pile mass on the \
+                        bounds and have no Hastings correction); use `reflect`"
+                .into());
         }
         Ok(())
     }
@@ -214,8 +220,8 @@ impl Proposal {
     /// coordinate, the `±step` moves that reach the target from either side: reflecting at a border maps both
     /// moves of a coordinate sitting on the border to the same point (so leaving the border is twice as likely
     /// as returning to it), and clipping off the step's lattice makes some moves impossible to reverse
-    /// (correction `-inf`: rejected). Gaussian moves are symmetric under reflection; under clipping they are not,
-    /// and no correction is made (see [`Boundary::Clip`]).
+    /// (correction `-inf`: rejected). Gaussian moves are symmetric under reflection (and without bounds); the
+    /// clipped Gaussian move is refused by [`Proposal::validate`].
     pub fn log_hastings(&self, from: &[f64], to: &[f64], step: f64, bounds: Option<(f64, f64)>) -> f64 {
         let (MoveKind::Grid, Some((lo, hi))) = (self.kind, bounds) else {
             return 0.0;
@@ -295,6 +301,42 @@ mod tests {
         assert_eq!(c.log_hastings(&[0.95], &[1.0], 0.1, b), f64::NEG_INFINITY);
         let gauss = Proposal { kind: MoveKind::Gaussian, ..r };
         assert_eq!(gauss.log_hastings(&[1.0], &[0.9], 0.1, b), 0.0);
+    }
+
+    #[test]
+    fn clipped_gaussian_moves_are_refused() {
+        let p = Proposal { boundary: Boundary::Clip, ..Default::default() };
+        assert!(p.validate().unwrap_err().starts_with("proposal.boundary:"));
+        assert!(Proposal { kind: MoveKind::Grid, ..p }.validate().is_ok());
+        assert!(Proposal::default().validate().is_ok());
+    }
+
+    /// With a flat target every move is accepted, so the proposal's own chain must leave the uniform law
+    /// invariant. Reflected Gaussian moves do (the histogram is flat and nothing sticks to the bounds); clipped
+    /// ones put an atom on each bound, which is why they are refused.
+    #[test]
+    fn reflected_gaussian_moves_keep_the_uniform_law() {
+        let mut rng = crate::seed::rng(3, 0);
+        let b = Some((0.0, 1.0));
+        let run = |boundary, rng: &mut rand_chacha::ChaCha8Rng| {
+            let p = Proposal { kind: MoveKind::Gaussian, step: 0.3, move_prob: 0.5, boundary };
+            let (mut x, mut y) = (vec![0.5], vec![0.0]);
+            let (mut bins, mut on_bound) = ([0usize; 10], 0usize);
+            let n = 200_000;
+            for _ in 0..n {
+                p.propose(&x, p.step, b, rng, &mut y);
+                x.copy_from_slice(&y);
+                bins[((x[0] * 10.0) as usize).min(9)] += 1;
+                on_bound += (x[0] == 0.0 || x[0] == 1.0) as usize;
+            }
+            (bins.map(|c| c as f64 / n as f64), on_bound as f64 / n as f64)
+        };
+        let (bins, on_bound) = run(Boundary::Reflect, &mut rng);
+        // Bin frequencies have sd ~ 0.0007 x sqrt(autocorrelation time ~ 10): 0.01 is > 4 sd.
+        assert!(bins.iter().all(|f| (f - 0.1).abs() < 0.01), "{bins:?}");
+        assert_eq!(on_bound, 0.0);
+        let (_, clipped_on_bound) = run(Boundary::Clip, &mut rng);
+        assert!(clipped_on_bound > 0.05, "{clipped_on_bound}");
     }
 
     proptest! {

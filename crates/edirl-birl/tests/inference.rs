@@ -133,11 +133,14 @@ fn bad_config_is_an_error() {
     assert!(res.summary.mean.iter().all(|m| (m - 0.5).abs() < 0.2), "{:?}", res.summary.mean);
 }
 
-/// On a stochastic MDP the sampler solves each proposal by policy iteration with low-rank updates of a cached
-/// inverse. On the grid (values k/10, step 0.1, clipped, no adaptation: a symmetric proposal) the target is the
-/// posterior over 11^3 grid rewards, which can be enumerated exactly: the chains' posterior means must match.
+/// The grid kernel is lattice-restricted: from the grid start (values k/10) with step 0.1 and no adaptation it
+/// samples the posterior of the paper's *discrete* grid prior (uniform on 11^3 grid rewards), which can be
+/// enumerated exactly: the chains' posterior means must match it, with clipping (symmetric on the lattice) and
+/// with reflection (asymmetric on the border, corrected by the Hastings term). On a stochastic MDP the sampler
+/// solves each proposal by policy iteration with low-rank updates of a cached inverse.
 #[test]
 fn stochastic_mdp_posterior_matches_exact_enumeration() {
+    use edirl_birl::prior::MoveKind;
     use edirl_birl::{Boundary, Proposal};
     // 3 states, 2 actions: action 0 moves on (s + 1 mod 3) w.p. 0.7, action 1 stays w.p. 0.6; the rest spread.
     let (ns, na) = (3, 2);
@@ -181,11 +184,10 @@ fn stochastic_mdp_posterior_matches_exact_enumeration() {
         }
     }
     mean.iter_mut().for_each(|m| *m /= z);
-    // Clip (symmetric on the lattice) and Reflect (asymmetric on the border, corrected by the Hastings term).
     for boundary in [Boundary::Clip, Boundary::Reflect] {
         let c = BirlConfig {
             beta,
-            proposal: Proposal { step: 0.1, boundary, ..Default::default() },
+            proposal: Proposal { kind: MoveKind::Grid, step: 0.1, boundary, ..Default::default() },
             burn_in: 500,
             steps: 25_000,
             chains: 4,
@@ -205,4 +207,170 @@ fn stochastic_mdp_posterior_matches_exact_enumeration() {
     }
     // The data must be informative, or the test would only check the prior.
     assert!((mean[2] - mean[0]).abs() > 0.1, "exact means {mean:?}");
+}
+
+/// 3 states, 2 actions, dense stochastic transitions: action 0 moves on (`s + shift mod 3`) w.p. `p_move`,
+/// action 1 stays w.p. `p_stay`; the rest spreads evenly.
+fn three_state(shift: usize, p_move: f64, p_stay: f64) -> Vec<f64> {
+    let (ns, na) = (3, 2);
+    let mut probs = vec![0.0; ns * na * ns];
+    for s in 0..ns {
+        for j in 0..ns {
+            probs[(s * na) * ns + j] = if j == (s + shift) % ns { p_move } else { (1.0 - p_move) / 2.0 };
+            probs[(s * na + 1) * ns + j] = if j == s { p_stay } else { (1.0 - p_stay) / 2.0 };
+        }
+    }
+    probs
+}
+
+/// The log-likelihood of `counts[e][s * 2 + a]` written out from scratch (value iteration to 1e-14, Q values,
+/// log-softmax), independently of the crate's `Likelihood` and of the sampler's policy-iteration path.
+fn reference_log_likelihood(envs: &[Vec<f64>], counts: &[Vec<f64>], r: &[f64], gamma: f64, beta: f64) -> f64 {
+    let (ns, na) = (3, 2);
+    let mut total = 0.0;
+    for (p, c) in envs.iter().zip(counts) {
+        let q = |v: &[f64], s: usize, a: usize| {
+            r[s] + gamma * (0..ns).map(|j| p[(s * na + a) * ns + j] * v[j]).sum::<f64>()
+        };
+        let mut v = vec![0.0; ns];
+        loop {
+            let nv: Vec<f64> =
+                (0..ns).map(|s| (0..na).map(|a| q(&v, s, a)).fold(f64::NEG_INFINITY, f64::max)).collect();
+            let d = nv.iter().zip(&v).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            v = nv;
+            if d < 1e-14 {
+                break;
+            }
+        }
+        for s in 0..ns {
+            let qs: Vec<f64> = (0..na).map(|a| beta * q(&v, s, a)).collect();
+            let m = qs.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+            let lse = m + qs.iter().map(|x| (x - m).exp()).sum::<f64>().ln();
+            total += (0..na).map(|a| c[s * na + a] * (qs[a] - lse)).sum::<f64>();
+        }
+    }
+    total
+}
+
+/// Posterior moments on `[0, 1]^3` under the uniform prior by composite 4-point Gauss-Legendre quadrature
+/// with `panels` panels per axis: per coordinate (mean, sd, fourth central moment).
+fn quadrature_moments(ll: &dyn Fn(&[f64]) -> f64, panels: usize) -> Vec<(f64, f64, f64)> {
+    const X: [f64; 4] =
+        [-0.861_136_311_594_052_6, -0.339_981_043_584_856_3, 0.339_981_043_584_856_3, 0.861_136_311_594_052_6];
+    const W: [f64; 4] =
+        [0.347_854_845_137_453_8, 0.652_145_154_862_546_1, 0.652_145_154_862_546_1, 0.347_854_845_137_453_8];
+    let h = 1.0 / panels as f64;
+    let (nodes, weights): (Vec<f64>, Vec<f64>) =
+        (0..panels).flat_map(|k| (0..4).map(move |i| (h * (k as f64 + 0.5 + 0.5 * X[i]), 0.5 * h * W[i]))).unzip();
+    let n = nodes.len();
+    let mut pts = Vec::with_capacity(n * n * n);
+    for i in 0..n {
+        for j in 0..n {
+            for k in 0..n {
+                let r = [nodes[i], nodes[j], nodes[k]];
+                pts.push((r, weights[i] * weights[j] * weights[k], ll(&r)));
+            }
+        }
+    }
+    let top = pts.iter().map(|p| p.2).fold(f64::NEG_INFINITY, f64::max);
+    let z: f64 = pts.iter().map(|p| p.1 * (p.2 - top).exp()).sum();
+    let moment =
+        |s: usize, f: &dyn Fn(f64) -> f64| pts.iter().map(|p| p.1 * (p.2 - top).exp() * f(p.0[s])).sum::<f64>() / z;
+    (0..3)
+        .map(|s| {
+            let m = moment(s, &|x| x);
+            let var = moment(s, &|x| (x - m).powi(2));
+            (m, var.sqrt(), moment(s, &|x| (x - m).powi(4)))
+        })
+        .collect()
+}
+
+/// The default kernel (Gaussian moves reflected at the box, adapted during burn-in) targets the posterior of the
+/// *continuous* uniform prior: its means and standard deviations must match exact quadrature of that posterior
+/// on a 3-state, 2-action, 2-environment problem with 10 demonstration steps, within 4.5 Monte Carlo standard
+/// errors from each coordinate's ESS. The tolerance is below 0.0125, so a lattice-restricted chain fails it:
+/// the old default (grid moves, step adapted in burn-in) with the same settings at half the steps was off by
+/// 0.038, 0.009, 0.009, 0.030 and 0.017 (largest coordinate error, seeds 0-4).
+#[test]
+fn default_kernel_matches_quadrature_of_the_continuous_posterior() {
+    let (ns, na, gamma, beta) = (3, 2, 0.9, 5.0);
+    let envs = [three_state(1, 0.7, 0.6), three_state(2, 0.8, 0.5)];
+    let ts: Vec<Arc<Transitions>> =
+        envs.iter().map(|p| Arc::new(Transitions::dense(ns, na, p.clone()).unwrap())).collect();
+    let truth = [0.0, 0.3, 1.0];
+    let mut rng = seed::rng(21, 0);
+    let expert = BoltzmannExpert { beta: 10.0, horizon: 5 };
+    let mut demos = Vec::new();
+    for (i, t) in ts.iter().enumerate() {
+        demos.extend(expert.demonstrate(&EnvId(format!("e{i}")), t, &truth, gamma, &point_mass(ns, 0), 1, &mut rng));
+    }
+    assert_eq!(demos.iter().map(|d| d.steps.len()).sum::<usize>(), 10);
+    let counts: Vec<Vec<f64>> = (0..2)
+        .map(|i| {
+            let mut c = vec![0.0; ns * na];
+            for &(s, a) in &demos[i].steps {
+                c[s * na + a] += 1.0;
+            }
+            c
+        })
+        .collect();
+    let lik = Likelihood::new(gamma, ns, na, &demos, |id| Ok(ts[id.0[1..].parse::<usize>().unwrap()].clone())).unwrap();
+    let ll = |r: &[f64]| reference_log_likelihood(&envs, &counts, r, gamma, beta);
+    // The reference is the model the sampler uses.
+    for r in [[0.1, 0.5, 0.9], [0.7, 0.2, 0.4]] {
+        let ours = lik.log_likelihood(&r, beta, ViOptions::with_tol(1e-13));
+        assert!((ll(&r) - ours).abs() < 1e-9, "{} vs {ours}", ll(&r));
+    }
+    let exact = quadrature_moments(&ll, 10);
+    let coarse = quadrature_moments(&ll, 6);
+    for (e, c) in exact.iter().zip(&coarse) {
+        assert!((e.0 - c.0).abs() < 1e-4 && (e.1 - c.1).abs() < 1e-4, "quadrature not converged: {e:?} vs {c:?}");
+    }
+
+    let c = BirlConfig { beta, burn_in: 2_000, steps: 40_000, chains: 4, ..Default::default() };
+    let res = run_birl(&lik, &c, None, 23, &()).unwrap();
+    for (s, &(mean, sd, mu4)) in exact.iter().enumerate() {
+        let series: Vec<Vec<f64>> = res.chains.iter().map(|ch| ch.samples.iter().map(|x| x[s]).collect()).collect();
+        let refs: Vec<&[f64]> = series.iter().map(|x| x.as_slice()).collect();
+        let n = edirl_birl::diagnostics::ess(&refs);
+        let se_mean = sd / n.sqrt();
+        // Delta method: var(s^2) ~ (mu4 - sd^4) / n, and sd = sqrt(s^2).
+        let se_sd = (mu4 - sd.powi(4)).sqrt() / (2.0 * sd * n.sqrt());
+        eprintln!(
+            "state {s}: ess {n:.0}, mean {} vs {mean} (se {se_mean}), sd {} vs {sd} (se {se_sd})",
+            res.summary.mean[s], res.summary.sd[s]
+        );
+        assert!(4.5 * se_mean < 0.0125, "state {s}: too few effective samples ({n:.0}) for a test that can fail");
+        assert!(
+            (res.summary.mean[s] - mean).abs() < 4.5 * se_mean,
+            "state {s}: mean {} vs exact {mean} (se {se_mean})",
+            res.summary.mean[s]
+        );
+        assert!(
+            (res.summary.sd[s] - sd).abs() < 4.5 * se_sd,
+            "state {s}: sd {} vs exact {sd} (se {se_sd})",
+            res.summary.sd[s]
+        );
+    }
+}
+
+/// A warm start puts only the first chain at the given reward; the others start from prior draws, so chains
+/// that cannot move away from their starts show up in split R-hat.
+#[test]
+fn warm_started_chains_start_dispersed() {
+    let t = Arc::new(corridor(5));
+    let lik = Likelihood::new(0.9, 5, 3, &[], |_| Ok(t.clone())).unwrap();
+    let mut c = cfg(0);
+    // Tiny fixed steps: every chain stays where it started.
+    (c.burn_in, c.steps, c.chains, c.adapt) = (0, 40, 3, false);
+    c.proposal.step = 1e-6;
+    let init = [0.5; 5];
+    let res = run_birl(&lik, &c, Some(&init), 1, &()).unwrap();
+    let first: Vec<&Vec<f64>> = res.chains.iter().map(|ch| &ch.samples[0]).collect();
+    assert!(first[0].iter().all(|x| (x - 0.5).abs() < 1e-4), "{:?}", first[0]);
+    for f in &first[1..] {
+        assert!(f.iter().any(|x| (x - 0.5).abs() > 0.05), "{f:?}");
+    }
+    assert!(first[1] != first[2]);
+    assert!(res.summary.rhat_max > 2.0, "{}", res.summary.rhat_max);
 }

@@ -182,7 +182,16 @@ pub fn bench(a: BenchArgs, g: Global) -> Result<()> {
     }
 
     // 4. 1,000 BIRL steps, one environment, 3 trajectories (warm-started VI inside).
-    let cfg = BirlConfig { beta: 20.0, burn_in: 0, steps: 1000, chains: 1, adapt: false, ..Default::default() };
+    // Grid moves, as in the rows recorded in docs/benchmarks.md (the default kernel became Gaussian later).
+    let cfg = BirlConfig {
+        beta: 20.0,
+        burn_in: 0,
+        steps: 1000,
+        chains: 1,
+        adapt: false,
+        proposal: edirl_birl::Proposal { kind: edirl_birl::prior::MoveKind::Grid, ..Default::default() },
+        ..Default::default()
+    };
     let reps = if a.quick { 1 } else { 5 };
     let secs = single.install(|| {
         time(

@@ -206,8 +206,12 @@ pub struct BirlArgs {
     /// Initial proposal step.
     #[arg(long, default_value_t = 0.1)]
     pub step: f64,
-    /// Gaussian instead of grid (+-step) moves.
-    #[arg(long)]
+    /// Grid (+-step) instead of Gaussian moves. Lattice-restricted: samples the posterior restricted to the
+    /// lattice the start and the adapted step define, not the continuous prior's.
+    #[arg(long, conflicts_with = "gaussian_moves")]
+    pub grid_moves: bool,
+    /// Gaussian moves reflected at the prior's bounds (the default; kept for old scripts).
+    #[arg(long, hide = true)]
     pub gaussian_moves: bool,
     /// Write the posterior samples here (JSON `{"samples": [[...], ...]}`; input of `edirl design`).
     #[arg(long)]
@@ -247,7 +251,7 @@ pub fn birl(a: BirlArgs, g: Global) -> Result<()> {
         beta: a.beta,
         prior,
         proposal: Proposal {
-            kind: if a.gaussian_moves { MoveKind::Gaussian } else { MoveKind::Grid },
+            kind: if a.grid_moves { MoveKind::Grid } else { MoveKind::Gaussian },
             step: a.step,
             ..Default::default()
         },
