@@ -1,6 +1,7 @@
 //! Convergence diagnostics for several chains of one scalar: split R-hat and effective sample size, following
 //! Gelman et al., *Bayesian Data Analysis* (3rd ed., Section 11.4-11.5): chains are split in halves, and the ESS
-//! sums multi-chain autocorrelations over Geyer's initial positive sequence.
+//! sums multi-chain autocorrelations over Geyer's initial positive sequence. [`rank_rhat`] and [`bulk_ess`]
+//! apply them to rank-normalised draws (Vehtari et al. 2021), as the sampler's summary reports them.
 
 /// Split R-hat of `chains` (each a sequence of draws of one scalar). `1.0` for constant draws, `NaN` if fewer
 /// than 4 draws per chain.
@@ -59,6 +60,109 @@ pub fn ess(chains: &[&[f64]]) -> f64 {
     // tau = -1 + 2 * sum of pairs (the t = 0 pair contributes rho_0 = 1).
     let tau = (2.0 * sum - 1.0).max(1.0 / total.log10().max(1.0));
     total / tau
+}
+
+/// Rank-normalised split R-hat (Vehtari, Gelman, Simpson, Carpenter & Bürkner 2021, "Rank-normalization,
+/// folding, and localization: an improved R-hat"): the larger of the split R-hat of the rank-normalised draws
+/// (bulk) and of the rank-normalised distances from the median (tails). Their threshold for trusting a run is
+/// 1.01. `NaN` if fewer than 4 draws per chain.
+pub fn rank_rhat(chains: &[&[f64]]) -> f64 {
+    let z = rank_normalise(chains);
+    let zr: Vec<&[f64]> = z.iter().map(|c| c.as_slice()).collect();
+    let mut all: Vec<f64> = chains.iter().flat_map(|c| c.iter().copied()).collect();
+    all.sort_by(f64::total_cmp);
+    let median = if all.is_empty() { 0.0 } else { 0.5 * (all[(all.len() - 1) / 2] + all[all.len() / 2]) };
+    let folded: Vec<Vec<f64>> = chains.iter().map(|c| c.iter().map(|x| (x - median).abs()).collect()).collect();
+    let fr: Vec<&[f64]> = folded.iter().map(|c| c.as_slice()).collect();
+    let zf = rank_normalise(&fr);
+    let zfr: Vec<&[f64]> = zf.iter().map(|c| c.as_slice()).collect();
+    split_rhat(&zr).max(split_rhat(&zfr))
+}
+
+/// Bulk effective sample size (Vehtari et al. 2021): [`ess`] of the rank-normalised draws, which also exists
+/// for heavy-tailed draws. They ask for at least 400 (100 per chain with four chains). `NaN` if fewer than 4
+/// draws per chain.
+pub fn bulk_ess(chains: &[&[f64]]) -> f64 {
+    let z = rank_normalise(chains);
+    let zr: Vec<&[f64]> = z.iter().map(|c| c.as_slice()).collect();
+    ess(&zr)
+}
+
+/// Replace every draw by `Phi^-1((rank - 3/8) / (N + 1/4))`, its normal score among all chains' `N` draws
+/// (ties get their average rank).
+fn rank_normalise(chains: &[&[f64]]) -> Vec<Vec<f64>> {
+    let mut idx: Vec<(f64, usize, usize)> =
+        chains.iter().enumerate().flat_map(|(c, x)| x.iter().enumerate().map(move |(i, &v)| (v, c, i))).collect();
+    idx.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let n = idx.len() as f64;
+    let mut out: Vec<Vec<f64>> = chains.iter().map(|c| vec![0.0; c.len()]).collect();
+    let mut i = 0;
+    while i < idx.len() {
+        let mut j = i;
+        while j + 1 < idx.len() && idx[j + 1].0 == idx[i].0 {
+            j += 1;
+        }
+        // Ranks are 1-based; tied draws share the mean of their ranks.
+        let rank = 0.5 * ((i + 1) + (j + 1)) as f64;
+        let z = normal_quantile((rank - 0.375) / (n + 0.25));
+        for &(_, c, k) in &idx[i..=j] {
+            out[c][k] = z;
+        }
+        i = j + 1;
+    }
+    out
+}
+
+/// The standard normal quantile function (Acklam's rational approximation, relative error below 1.2e-9).
+pub fn normal_quantile(p: f64) -> f64 {
+    const A: [f64; 6] = [
+        -3.969_683_028_665_376e1,
+        2.209_460_984_245_205e2,
+        -2.759_285_104_469_687e2,
+        1.383_577_518_672_69e2,
+        -3.066_479_806_614_716e1,
+        2.506_628_277_459_239,
+    ];
+    const B: [f64; 5] = [
+        -5.447_609_879_822_406e1,
+        1.615_858_368_580_409e2,
+        -1.556_989_798_598_866e2,
+        6.680_131_188_771_972e1,
+        -1.328_068_155_288_572e1,
+    ];
+    const C: [f64; 6] = [
+        -7.784_894_002_430_293e-3,
+        -3.223_964_580_411_365e-1,
+        -2.400_758_277_161_838,
+        -2.549_732_539_343_734,
+        4.374_664_141_464_968,
+        2.938_163_982_698_783,
+    ];
+    const D: [f64; 4] =
+        [7.784_695_709_041_462e-3, 3.224_671_290_700_398e-1, 2.445_134_137_142_996, 3.754_408_661_907_416];
+    if !(p > 0.0 && p < 1.0) {
+        return if p == 0.0 {
+            f64::NEG_INFINITY
+        } else if p == 1.0 {
+            f64::INFINITY
+        } else {
+            f64::NAN
+        };
+    }
+    let tail = |q: f64| {
+        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
+            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
+    };
+    if p < 0.02425 {
+        tail((-2.0 * p.ln()).sqrt())
+    } else if p > 1.0 - 0.02425 {
+        -tail((-2.0 * (1.0 - p).ln()).sqrt())
+    } else {
+        let q = p - 0.5;
+        let r = q * q;
+        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q
+            / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
+    }
 }
 
 /// `acov[t] = (1/n) sum_{i < n - t} (x_i - mean)(x_{i+t} - mean)` for every lag, by zero-padded FFT.
@@ -174,6 +278,35 @@ mod tests {
             let direct: f64 = (0..x.len() - t).map(|i| (x[i] - mu) * (x[i + t] - mu)).sum::<f64>() / x.len() as f64;
             assert!((fast[t] - direct).abs() < 1e-12, "lag {t}: {} vs {direct}", fast[t]);
         }
+    }
+
+    #[test]
+    fn normal_quantiles() {
+        for (p, z) in
+            [(0.5, 0.0), (0.975, 1.959_963_984_540_054), (0.01, -2.326_347_874_040_841), (1e-6, -4.753_424_308_822_899)]
+        {
+            assert!((normal_quantile(p) - z).abs() < 1e-8 * z.abs().max(1.0), "{p}: {}", normal_quantile(p));
+            assert!((normal_quantile(1.0 - p) + z).abs() < 1e-8 * z.abs().max(1.0));
+        }
+    }
+
+    #[test]
+    fn rank_diagnostics_see_what_plain_ones_miss() {
+        let mut rng = crate::seed::rng(11, 0);
+        let iid: Vec<Vec<f64>> = (0..4).map(|_| (0..1000).map(|_| rng.random::<f64>()).collect()).collect();
+        let refs: Vec<&[f64]> = iid.iter().map(|c| c.as_slice()).collect();
+        assert!((rank_rhat(&refs) - 1.0).abs() < 0.01, "{}", rank_rhat(&refs));
+        let e = bulk_ess(&refs);
+        assert!(e > 3000.0 && e < 5500.0, "bulk ess {e}");
+        // Same location, different spread: the plain split R-hat barely moves, the folded one does.
+        let wide: Vec<Vec<f64>> = iid
+            .iter()
+            .enumerate()
+            .map(|(c, x)| x.iter().map(|v| (v - 0.5) * if c == 0 { 4.0 } else { 1.0 }).collect())
+            .collect();
+        let wr: Vec<&[f64]> = wide.iter().map(|c| c.as_slice()).collect();
+        assert!(split_rhat(&wr) < 1.02, "{}", split_rhat(&wr));
+        assert!(rank_rhat(&wr) > 1.1, "{}", rank_rhat(&wr));
     }
 
     #[test]

@@ -5,7 +5,7 @@
 //! * [`likelihood`]: the multi-environment likelihood of the paper's equation (3), in log space.
 //! * [`prior`]: priors over rewards and the Metropolis-Hastings proposals that go with them.
 //! * [`mcmc`]: the sampler (several chains in parallel, burn-in adaptation, thinning).
-//! * [`diagnostics`]: split R-hat and effective sample size.
+//! * [`diagnostics`]: split R-hat and effective sample size, plain and rank-normalised (Vehtari et al. 2021).
 //! * [`posterior`]: the empirical belief `P̂` (reward samples) and its summary.
 
 pub mod diagnostics;

@@ -80,6 +80,33 @@ impl Likelihood {
         Ok(Likelihood { envs, gamma, n_states, n_actions })
     }
 
+    /// The states whose reward can change the likelihood: those reachable (with positive probability, in any
+    /// number of steps, in some environment) from a state visited there. `Q(s, a)` at a visited `s` depends only
+    /// on the values of its successors, and each environment's values on this closed set only on the rewards in
+    /// it, so the likelihood does not depend on the other coordinates at all, and adding the same constant to
+    /// every coordinate of the set changes no action's probability (`Q` shifts by `c / (1 - gamma)` for every
+    /// action).
+    pub fn relevant_states(&self) -> Vec<bool> {
+        let mut relevant = vec![false; self.n_states];
+        for env in &self.envs {
+            let mut seen = vec![false; self.n_states];
+            let mut stack: Vec<usize> = env.visited.clone();
+            stack.iter().for_each(|&s| seen[s] = true);
+            while let Some(s) = stack.pop() {
+                for a in 0..self.n_actions {
+                    for (j, p) in env.transitions.row(s, a).entries() {
+                        if p > 0.0 && !seen[j] {
+                            seen[j] = true;
+                            stack.push(j);
+                        }
+                    }
+                }
+            }
+            relevant.iter_mut().zip(&seen).for_each(|(r, &s)| *r |= s);
+        }
+        relevant
+    }
+
     /// Total number of observed `(s, a)` pairs.
     pub fn n_steps(&self) -> usize {
         self.envs.iter().map(|e| e.n_steps).sum()
@@ -170,6 +197,24 @@ mod tests {
         let direct: f64 = trajs.iter().flat_map(|tr| tr.steps.iter()).map(|&(s, a)| lp[s * 2 + a]).sum();
         let ours = lik.log_likelihood(&r, 5.0, ViOptions::with_tol(1e-12));
         assert!((direct - ours).abs() < 1e-9, "{direct} vs {ours}");
+    }
+
+    #[test]
+    fn relevant_states_are_those_the_likelihood_depends_on() {
+        // 0 -> 1 -> 2 (absorbing) on action 0, stay on action 1; state 3 is isolated; state 4 leads into 0 but is
+        // never visited.
+        let t = Arc::new(Transitions::deterministic(5, 2, &[1, 0, 2, 1, 2, 2, 3, 3, 0, 4]).unwrap());
+        let trajs = vec![Trajectory { env: EnvId("a".into()), steps: vec![(0, 0), (1, 1), (1, 0)], end: None }];
+        let lik = Likelihood::new(0.9, 5, 2, &trajs, |_| Ok(t.clone())).unwrap();
+        assert_eq!(lik.relevant_states(), [true, true, true, false, false]);
+        let vi = ViOptions::with_tol(1e-13);
+        let r = [0.1, 0.4, 0.8, 0.3, 0.6];
+        let ll = lik.log_likelihood(&r, 5.0, vi);
+        let close = |x: f64| (x - ll).abs() < 1e-9;
+        assert!(close(lik.log_likelihood(&[0.1, 0.4, 0.8, 0.9, 0.0], 5.0, vi)));
+        assert!(close(lik.log_likelihood(&[0.25, 0.55, 0.95, 0.3, 0.6], 5.0, vi)));
+        // Shifting only part of the relevant set does change it.
+        assert!(!close(lik.log_likelihood(&[0.25, 0.55, 0.8, 0.3, 0.6], 5.0, vi)));
     }
 
     #[test]

@@ -4,7 +4,11 @@
 //! every distinct environment's `V*_{r'}`, and accept with probability `min(1, P(D|r') P(r') / (P(D|r) P(r)))`,
 //! all in log space. The default move is Gaussian, reflected at the bounds of a uniform prior (symmetric, and
 //! irreducible on the box), so the chain targets the posterior of the continuous prior; the paper's `±step`
-//! grid move is kept as an option but is lattice-restricted (see [`crate::prior::MoveKind::Grid`]).
+//! grid move is kept as an option but is lattice-restricted (see [`crate::prior::MoveKind::Grid`]). With
+//! Gaussian moves every step also makes an exact Gibbs move along `(1, ..., 1)` on the states the data can
+//! inform ([`Likelihood::relevant_states`]; the likelihood is constant along that line, so this needs no solve),
+//! the other states' rewards are fresh prior draws in every kept sample, and burn-in sets one move scale per
+//! coordinate (proportional to its spread) besides the common step.
 //! Stochastic environments are solved exactly by policy iteration warm-started from the current state's policy
 //! ([`PolicySolver`]: low-rank updates of a cached inverse, so a step usually costs one `O(S^2)` evaluation and
 //! one improvement check); deterministic ones (mazes) by Gauss-Seidel value iteration from a lower bound.
@@ -12,7 +16,7 @@
 //! chain. Chains start dispersed (independent prior draws; with a warm start only the first chain starts there)
 //! and run in parallel with rayon; each chain's random stream depends only on the seed and its index.
 
-use crate::diagnostics::{ess, split_rhat};
+use crate::diagnostics::{bulk_ess, rank_rhat};
 use crate::likelihood::Likelihood;
 use crate::posterior::{Belief, PosteriorSummary};
 use crate::prior::{reflect, MoveKind, Prior, Proposal};
@@ -239,7 +243,7 @@ fn run_chain(
     let bounds = cfg.prior.bounds();
     let vi = ViOptions { tol: cfg.vi_tol, max_sweeps: 100_000, ..Default::default() };
     let ne = lik.envs.len();
-    let r0 = match init {
+    let mut r0: Vec<f64> = match init {
         // Only the first chain starts at the warm start; the others start from independent prior draws, so
         // that split R-hat compares dispersed starts and can flag a warm start the chains have not forgotten.
         Some(r) if chain == 0 => r.iter().map(|&x| bounds.map_or(x, |(lo, hi)| x.clamp(lo, hi))).collect(),
@@ -248,6 +252,18 @@ fn run_chain(
             MoveKind::Gaussian => cfg.prior.sample(ns, &mut rng),
         },
     };
+    // The Gaussian kernel works on the coordinates the likelihood depends on; the others are independent of
+    // the data, so each kept state gets fresh prior draws for them (exact Gibbs from their conditional, the
+    // prior) and the chain holds them at the prior's centre, where they cost the solvers nothing.
+    let gaussian = cfg.proposal.kind == MoveKind::Gaussian;
+    let relevant: Vec<bool> = if gaussian { lik.relevant_states() } else { vec![true; ns] };
+    let n_relevant = relevant.iter().filter(|&&x| x).count();
+    for (x, _) in r0.iter_mut().zip(&relevant).filter(|(_, &rel)| !rel) {
+        *x = cfg.prior.centre();
+    }
+    // Per-coordinate scales of the Gaussian moves (relative to `step`), set from the burn-in draws.
+    let mut scales: Vec<f64> = relevant.iter().map(|&rel| if rel { 1.0 } else { 0.0 }).collect();
+    let mut moments = Moments::new(ns);
     let mut sweeps = 0u64;
     let mut cur =
         State { r: r0, beta: cfg.beta, v: vec![vec![0.0; ns]; ne], qv: vec![Vec::new(); ne], ll: 0.0, lp: 0.0 };
@@ -291,6 +307,9 @@ fn run_chain(
         sweeps: 0,
     };
     let (mut window_acc, mut window_n) = (0usize, 0usize);
+    // Scales are re-estimated at half and three quarters of burn-in, from the draws of the quarter before.
+    let rescale_at = [cfg.burn_in / 2, 3 * cfg.burn_in / 4];
+    let adapt_scales = gaussian && cfg.adapt && cfg.burn_in >= 400;
     const WINDOW: usize = 50;
     const PROGRESS_EVERY: usize = 256;
     for t in 0..total {
@@ -316,7 +335,7 @@ fn run_chain(
             }
             ok
         } else {
-            let moved = cfg.proposal.propose(&cur.r, step, bounds, &mut rng, &mut prop.r);
+            let moved = cfg.proposal.propose_scaled(&cur.r, step, Some(&scales), bounds, &mut rng, &mut prop.r);
             // Always consume the acceptance uniform so streams stay aligned whether or not anything moved.
             let u: f64 = rng.random();
             if !moved {
@@ -352,8 +371,20 @@ fn run_chain(
                 }
             }
         };
+        if gaussian && n_relevant > 0 {
+            shift_relevant(lik, &cfg.prior, &relevant, n_relevant, &mut cur, &mut rng);
+        }
         if cur.ll + cur.lp > out.best.0 {
             out.best = (cur.ll + cur.lp, cur.r.clone());
+        }
+        if adapt_scales && t < cfg.burn_in {
+            if t >= cfg.burn_in / 4 {
+                moments.push(&cur.r);
+            }
+            if rescale_at.contains(&(t + 1)) {
+                moments.set_scales(&relevant, &mut scales, &mut step, cfg.prior.scale());
+                moments = Moments::new(ns);
+            }
         }
         if burning {
             if !beta_move {
@@ -370,9 +401,19 @@ fn run_chain(
             out.proposed += 1;
             out.accepted += accepted as usize;
             if (t - cfg.burn_in + 1).is_multiple_of(cfg.thin) {
-                out.samples.push(cur.r.clone());
+                if n_relevant < ns {
+                    let mut r = cur.r.clone();
+                    let fresh = cfg.prior.sample(ns - n_relevant, &mut rng);
+                    for (x, f) in r.iter_mut().zip(&relevant).filter(|(_, &rel)| !rel).map(|(x, _)| x).zip(fresh) {
+                        *x = f;
+                    }
+                    out.log_posterior.push(cur.ll + cfg.prior.log_density(&r));
+                    out.samples.push(r);
+                } else {
+                    out.samples.push(cur.r.clone());
+                    out.log_posterior.push(cur.ll + cur.lp);
+                }
                 out.betas.push(cur.beta);
-                out.log_posterior.push(cur.ll + cur.lp);
             }
         }
         if (t + 1).is_multiple_of(PROGRESS_EVERY) {
@@ -383,6 +424,101 @@ fn run_chain(
     out.final_step = step;
     out.sweeps = sweeps;
     out
+}
+
+/// Running means and variances of the chain's coordinates (Welford), for the per-coordinate scales.
+struct Moments {
+    n: f64,
+    mean: Vec<f64>,
+    m2: Vec<f64>,
+}
+
+impl Moments {
+    fn new(ns: usize) -> Self {
+        Moments { n: 0.0, mean: vec![0.0; ns], m2: vec![0.0; ns] }
+    }
+
+    fn push(&mut self, r: &[f64]) {
+        self.n += 1.0;
+        for ((m, m2), &x) in self.mean.iter_mut().zip(&mut self.m2).zip(r) {
+            let d = x - *m;
+            *m += d / self.n;
+            *m2 += d * (x - *m);
+        }
+    }
+
+    /// Scales proportional to each relevant coordinate's standard deviation (mean 1 over them), floored at
+    /// 1/20 of the mean so that a coordinate that has not moved yet can still move; `step` is rescaled so that
+    /// the average move stays the same.
+    fn set_scales(&self, relevant: &[bool], scales: &mut [f64], step: &mut f64, prior_scale: f64) {
+        if self.n < 2.0 {
+            return;
+        }
+        let sd: Vec<f64> = self.m2.iter().map(|&m2| (m2 / (self.n - 1.0)).sqrt()).collect();
+        let rel = || sd.iter().zip(relevant).filter(|(_, &r)| r).map(|(&x, _)| x);
+        let k = rel().count() as f64;
+        let mean_sd = rel().sum::<f64>() / k;
+        if !(mean_sd.is_finite() && mean_sd > 1e-6 * prior_scale) {
+            return;
+        }
+        let old_mean = scales.iter().zip(relevant).filter(|(_, &r)| r).map(|(&x, _)| x).sum::<f64>() / k;
+        for ((c, &x), &r) in scales.iter_mut().zip(&sd).zip(relevant) {
+            if r {
+                *c = (x / mean_sd).max(0.05);
+            }
+        }
+        let new_mean = scales.iter().zip(relevant).filter(|(_, &r)| r).map(|(&x, _)| x).sum::<f64>() / k;
+        *step *= old_mean / new_mean;
+    }
+}
+
+/// An exact Gibbs move along `1_R`, the direction that adds one constant to every relevant coordinate: the
+/// likelihood is constant along it ([`Likelihood::relevant_states`]), so the conditional is the prior's
+/// restricted to the line (uniform over the offsets that stay in the box, or Gaussian), drawn exactly. Costs no
+/// solve: the stored values and continuation values shift by `t / (1 - gamma)` and `gamma t / (1 - gamma)`.
+fn shift_relevant<R: Rng + ?Sized>(
+    lik: &Likelihood,
+    prior: &Prior,
+    relevant: &[bool],
+    n_relevant: usize,
+    cur: &mut State,
+    rng: &mut R,
+) {
+    let on = || cur.r.iter().zip(relevant).filter(|(_, &r)| r).map(|(&x, _)| x);
+    let t = match *prior {
+        Prior::Uniform { lo, hi } => {
+            let a = lo - on().fold(f64::INFINITY, f64::min);
+            let b = hi - on().fold(f64::NEG_INFINITY, f64::max);
+            let u: f64 = rng.random();
+            if b > a {
+                a + (b - a) * u
+            } else {
+                0.0
+            }
+        }
+        Prior::Gaussian { mean, sd } => {
+            let m = on().sum::<f64>() / n_relevant as f64;
+            let z: f64 = StandardNormal.sample(rng);
+            (mean - m) + sd / (n_relevant as f64).sqrt() * z
+        }
+    };
+    for (x, _) in cur.r.iter_mut().zip(relevant).filter(|(_, &r)| r) {
+        *x += t;
+    }
+    if let Some((lo, hi)) = prior.bounds() {
+        // Rounding must not leave the box.
+        cur.r.iter_mut().for_each(|x| *x = x.clamp(lo, hi));
+    }
+    let dv = t / (1.0 - lik.gamma);
+    for v in &mut cur.v {
+        for (x, _) in v.iter_mut().zip(relevant).filter(|(_, &r)| r) {
+            *x += dv;
+        }
+    }
+    for q in &mut cur.qv {
+        q.iter_mut().for_each(|x| *x += lik.gamma * dv);
+    }
+    cur.lp = prior.log_density(&cur.r);
 }
 
 /// Run BIRL: `cfg.chains` chains in parallel, then pool their kept samples into a [`Belief`] and summarise.
@@ -416,8 +552,8 @@ pub fn run_birl(
     let mut coord = vec![Vec::new(); chains.len()];
     let scalar = |series: &[Vec<f64>]| {
         let refs: Vec<&[f64]> = series.iter().map(|c| c.as_slice()).collect();
-        let r = split_rhat(&refs);
-        let e = ess(&refs);
+        let r = rank_rhat(&refs);
+        let e = bulk_ess(&refs);
         (r, e)
     };
     for s in 0..ns {

@@ -104,13 +104,14 @@ pub struct PosteriorSummary {
     pub map: Vec<f64>,
     #[serde(with = "nullable_f64")]
     pub map_log_posterior: f64,
-    /// Largest split R-hat over the reward coordinates (and beta, if inferred).
+    /// Largest rank-normalised split R-hat (bulk or tail, Vehtari et al. 2021) over the reward coordinates
+    /// (and beta, if inferred). Their threshold is 1.01.
     #[serde(with = "nullable_f64")]
     pub rhat_max: f64,
-    /// Smallest effective sample size over the coordinates.
+    /// Smallest bulk effective sample size (of the rank-normalised draws) over the coordinates.
     #[serde(with = "nullable_f64")]
     pub ess_min: f64,
-    /// Mean effective sample size over the coordinates.
+    /// Mean bulk effective sample size over the coordinates.
     #[serde(with = "nullable_f64")]
     pub ess_mean: f64,
     /// Acceptance rate after burn-in, over all chains.

@@ -56,6 +56,14 @@ impl Prior {
         }
     }
 
+    /// The centre of the prior (midpoint of the box, or the mean).
+    pub fn centre(&self) -> f64 {
+        match *self {
+            Prior::Uniform { lo, hi } => 0.5 * (lo + hi),
+            Prior::Gaussian { mean, .. } => mean,
+        }
+    }
+
     /// A typical scale of one coordinate (used to bound step-size adaptation).
     pub fn scale(&self) -> f64 {
         match *self {
@@ -173,8 +181,31 @@ impl Proposal {
         rng: &mut R,
         out: &mut [f64],
     ) -> bool {
+        self.propose_scaled(r, step, None, bounds, rng, out)
+    }
+
+    /// [`Proposal::propose`] with a step of `step * scales[i]` for coordinate `i` (Gaussian moves only; grid
+    /// moves ignore the scales). A coordinate with scale 0 never moves. The move stays symmetric: the scales
+    /// are fixed while the chain's kept states are drawn.
+    pub fn propose_scaled<R: Rng + ?Sized>(
+        &self,
+        r: &[f64],
+        step: f64,
+        scales: Option<&[f64]>,
+        bounds: Option<(f64, f64)>,
+        rng: &mut R,
+        out: &mut [f64],
+    ) -> bool {
         let mut moved = false;
-        for (o, &x) in out.iter_mut().zip(r) {
+        for (i, (o, &x)) in out.iter_mut().zip(r).enumerate() {
+            let step = match (scales, self.kind) {
+                (Some(sc), MoveKind::Gaussian) if sc[i] == 0.0 => {
+                    *o = x;
+                    continue;
+                }
+                (Some(sc), MoveKind::Gaussian) => step * sc[i],
+                _ => step,
+            };
             let u: f64 = rng.random();
             let d = if u < self.move_prob {
                 match self.kind {

@@ -359,18 +359,60 @@ fn default_kernel_matches_quadrature_of_the_continuous_posterior() {
 #[test]
 fn warm_started_chains_start_dispersed() {
     let t = Arc::new(corridor(5));
-    let lik = Likelihood::new(0.9, 5, 3, &[], |_| Ok(t.clone())).unwrap();
+    let expert = BoltzmannExpert { beta: 30.0, horizon: 6 };
+    let demos = expert.demonstrate(
+        &EnvId("base".into()),
+        &t,
+        &[0.0, 0.0, 1.0, 0.0, 0.0],
+        0.9,
+        &point_mass(5, 0),
+        2,
+        &mut seed::rng(3, 0),
+    );
+    let lik = Likelihood::new(0.9, 5, 3, &demos, |_| Ok(t.clone())).unwrap();
     let mut c = cfg(0);
-    // Tiny fixed steps: every chain stays where it started.
+    // Tiny fixed steps: every chain keeps the differences between coordinates it started with (the exact
+    // moves along (1, ..., 1) change only their common level).
     (c.burn_in, c.steps, c.chains, c.adapt) = (0, 40, 3, false);
     c.proposal.step = 1e-6;
     let init = [0.5; 5];
     let res = run_birl(&lik, &c, Some(&init), 1, &()).unwrap();
+    let spread = |r: &[f64]| {
+        r.iter().cloned().fold(f64::NEG_INFINITY, f64::max) - r.iter().cloned().fold(f64::INFINITY, f64::min)
+    };
     let first: Vec<&Vec<f64>> = res.chains.iter().map(|ch| &ch.samples[0]).collect();
-    assert!(first[0].iter().all(|x| (x - 0.5).abs() < 1e-4), "{:?}", first[0]);
+    assert!(spread(first[0]) < 1e-4, "{:?}", first[0]);
     for f in &first[1..] {
-        assert!(f.iter().any(|x| (x - 0.5).abs() > 0.05), "{f:?}");
+        assert!(spread(f) > 0.05, "{f:?}");
     }
-    assert!(first[1] != first[2]);
-    assert!(res.summary.rhat_max > 2.0, "{}", res.summary.rhat_max);
+    let diffs: Vec<Vec<f64>> = res.chains.iter().map(|ch| ch.samples.iter().map(|r| r[1] - r[0]).collect()).collect();
+    let refs: Vec<&[f64]> = diffs.iter().map(|d| d.as_slice()).collect();
+    assert!(edirl_birl::diagnostics::split_rhat(&refs) > 2.0);
+}
+
+/// Coordinates the data cannot inform (goal B is unreachable in "a-only") are drawn afresh from the prior for
+/// every kept state: independent uniform draws, with the full effective sample size.
+#[test]
+fn uninformed_coordinates_are_independent_prior_draws() {
+    let truth = [0.0, 1.0, 1.0, 0.0];
+    let demos = BoltzmannExpert { beta: 30.0, horizon: 2 }.demonstrate(
+        &EnvId("a-only".into()),
+        &hub(true),
+        &truth,
+        0.9,
+        &point_mass(4, 0),
+        3,
+        &mut seed::rng(2, 0),
+    );
+    let t = Arc::new(hub(true));
+    let lik = Likelihood::new(0.9, 4, 4, &demos, |_| Ok(t.clone())).unwrap();
+    assert_eq!(lik.relevant_states(), [true, true, false, true]);
+    let res = run_birl(&lik, &cfg(4000), None, 5, &()).unwrap();
+    let series: Vec<Vec<f64>> = res.chains.iter().map(|c| c.samples.iter().map(|x| x[2]).collect()).collect();
+    let refs: Vec<&[f64]> = series.iter().map(|x| x.as_slice()).collect();
+    let n = res.belief.len() as f64;
+    assert!(edirl_birl::diagnostics::bulk_ess(&refs) > 0.8 * n);
+    // Uniform on [0, 1]: mean 1/2 (se 0.29 / sqrt(n)), sd 0.2887.
+    assert!((res.summary.mean[2] - 0.5).abs() < 4.0 * 0.2887 / n.sqrt(), "{}", res.summary.mean[2]);
+    assert!((res.summary.sd[2] - 0.2887).abs() < 0.01, "{}", res.summary.sd[2]);
 }

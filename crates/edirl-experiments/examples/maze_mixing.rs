@@ -1,0 +1,103 @@
+//! Mixing of the BIRL sampler on maze posteriors at the paper's budget (100,000 MCMC steps per round, 2
+//! chains, half burn-in, thinned to 2,500 states per chain, as `edirl maze` runs it), against a run ten times
+//! longer. Prints per scenario: the largest rank-normalised split R-hat and the smallest bulk ESS over all
+//! coordinates and over the coordinates the data can inform, the largest distance of the posterior mean from the
+//! reference run's, and the wall time.
+//!
+//!     cargo run --release -p edirl-experiments --example maze_mixing -- [gaussian|grid] [seeds] [reference]
+//!
+//! `reference` also runs the ten-times-longer reference (with the Gaussian kernel) and reports mean errors.
+
+use edirl_birl::diagnostics::{bulk_ess, rank_rhat};
+use edirl_birl::prior::MoveKind;
+use edirl_birl::{run_birl, seed, BirlConfig, BoltzmannExpert, Likelihood, Proposal, Trajectory};
+use edirl_envs::maze::{MazeLayout, N_ACTIONS};
+use edirl_experiments::maze::maze_id;
+use edirl_mdp::{point_mass, Transitions};
+use std::collections::HashMap;
+use std::sync::Arc;
+use std::time::Instant;
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let kind = match args.first().map(String::as_str) {
+        Some("grid") => MoveKind::Grid,
+        _ => MoveKind::Gaussian,
+    };
+    let seeds: u64 = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(3);
+    let reference = args.iter().any(|a| a == "reference");
+    let base = MazeLayout::original();
+    let (ns, gamma) = (base.n_states(), 0.9);
+    let truth = base.reward(1.0, -1.0);
+    let expert = BoltzmannExpert { beta: 30.0, horizon: 18 };
+    let init = point_mass(ns, base.start_state());
+    let cfg = |steps_per_chain: usize, kind: MoveKind| {
+        let burn_in = 25_000;
+        BirlConfig {
+            beta: 20.0,
+            burn_in,
+            steps: steps_per_chain,
+            thin: steps_per_chain.div_ceil(2_500),
+            chains: 2,
+            proposal: Proposal { kind, ..Default::default() },
+            ..Default::default()
+        }
+    };
+    println!("kernel {kind:?}");
+    println!("scenario seed | all coords: max R-hat, min ESS | informed coords (n): max R-hat, min ESS | max |mean - ref| | seconds");
+    for scenario in 0..2 {
+        for s in 0..seeds {
+            let mut rng = seed::rng(s, 77);
+            // Scenario 0: the base maze, 2 trajectories (round 1 of `fixed`). Scenario 1: the base maze and two
+            // random obstacle mazes, 2 trajectories each (a round-3 posterior of `ed` or `dr`).
+            let mut mazes = vec![base.clone()];
+            if scenario == 1 {
+                while mazes.len() < 3 {
+                    let m = base.random_nonblocking(0.2, &mut rng);
+                    if m.reachable_goal() {
+                        mazes.push(m);
+                    }
+                }
+            }
+            let mut ts: HashMap<String, Arc<Transitions>> = HashMap::new();
+            let mut demos: Vec<Trajectory> = Vec::new();
+            for m in &mazes {
+                let id = maze_id(&base, m);
+                let t = Arc::new(m.transitions(0.0));
+                demos.extend(expert.demonstrate(&id, &t, &truth, gamma, &init, 2, &mut rng));
+                ts.insert(id.0.clone(), t);
+            }
+            let lik = Likelihood::new(gamma, ns, N_ACTIONS, &demos, |id| Ok(ts[&id.0].clone())).unwrap();
+            let informed = lik.relevant_states();
+            let t0 = Instant::now();
+            let res = run_birl(&lik, &cfg(25_000, kind), None, seed::derive(s, 1), &()).unwrap();
+            let secs = t0.elapsed().as_secs_f64();
+            let (mut worst_all, mut worst_inf) = ((1.0f64, f64::INFINITY), (1.0f64, f64::INFINITY));
+            for k in 0..ns {
+                let series: Vec<Vec<f64>> =
+                    res.chains.iter().map(|c| c.samples.iter().map(|x| x[k]).collect()).collect();
+                let refs: Vec<&[f64]> = series.iter().map(|x| x.as_slice()).collect();
+                let (r, e) = (rank_rhat(&refs), bulk_ess(&refs));
+                worst_all = (worst_all.0.max(r), worst_all.1.min(e));
+                if informed[k] {
+                    worst_inf = (worst_inf.0.max(r), worst_inf.1.min(e));
+                }
+            }
+            let err = if reference {
+                let long = run_birl(&lik, &cfg(250_000, MoveKind::Gaussian), None, seed::derive(s, 2), &()).unwrap();
+                let e = res.summary.mean.iter().zip(&long.summary.mean).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+                format!("{e:.4} (ref R-hat {:.3}, ESS {:.0})", long.summary.rhat_max, long.summary.ess_min)
+            } else {
+                "-".into()
+            };
+            println!(
+                "{scenario} {s} | {:.3} {:.0} | ({}) {:.3} {:.0} | {err} | {secs:.2}",
+                worst_all.0,
+                worst_all.1,
+                informed.iter().filter(|&&x| x).count(),
+                worst_inf.0,
+                worst_inf.1
+            );
+        }
+    }
+}
