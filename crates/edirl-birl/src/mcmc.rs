@@ -64,7 +64,8 @@ pub struct BirlConfig {
     pub thin: usize,
     #[serde(default = "two")]
     pub chains: usize,
-    /// Adapt the step size during burn-in towards `target_accept`.
+    /// Adapt the step size during burn-in towards `target_accept` (and, for Gaussian moves with at least 400
+    /// burn-in steps, one scale per coordinate from its spread over the second and third quarters of burn-in).
     #[serde(default = "yes")]
     pub adapt: bool,
     #[serde(default = "default_target")]

@@ -75,10 +75,11 @@ pub struct RandomMdpConfig {
     /// The simulated expert's inverse temperature; the reference code uses 30.
     pub expert_beta: f64,
     /// BIRL settings. Default: likelihood inverse temperature 20 (the paper does not state it for this
-    /// experiment; its maze uses 20), uniform prior on `[0, 1]`, grid proposal with step 0.1, and 2 chains x
-    /// (1,000 burn-in + 1,500 kept) steps, i.e. the reference's 5,000 MCMC steps per round in all, run as two
-    /// chains so that both cores work and split R-hat is available; burn-in is short because chains are
-    /// warm-started at the previous posterior mean. 3,000 samples are kept.
+    /// experiment; its maze uses 20), uniform prior on `[0, 1]`, the default proposal (Gaussian moves reflected
+    /// at the box, initial step 0.1), and 2 chains x (1,000 burn-in + 1,500 kept) steps, i.e. the reference's
+    /// 5,000 MCMC steps per round in all, run as two chains so that both cores work and split R-hat is
+    /// available. Burn-in is short because the first chain is warm-started at the previous posterior mean; the
+    /// second starts from a prior draw, so R-hat shows when that is not enough. 3,000 samples are kept.
     pub birl: BirlConfig,
     /// Start each round's chains at the previous round's posterior mean (as the reference code does).
     pub warm_start: bool,
