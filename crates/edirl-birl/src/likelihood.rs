@@ -107,6 +107,60 @@ impl Likelihood {
         relevant
     }
 
+    /// Add the gradient of environment `e`'s log-likelihood with respect to the reward to `grad`, given that
+    /// environment's optimal values `v` and continuation values `qv`. `Q(s, a) = r(s) + gamma T(s,a).V*` with
+    /// `V* = (I - gamma P_pi)^-1 r` for the greedy policy `pi` (almost everywhere), so the gradient is
+    /// `(I - gamma P_pi)^-T g` with `g = sum_{s,a} beta (n(s,a) - n(s) p(a|s)) gamma T(s,a)`, solved by
+    /// iterating `x = g + gamma P_pi^T x`. No kernel uses it yet (an HMC prototype did not pay at equal time,
+    /// `docs/benchmarks.md`); it is kept for gradient-based moves.
+    pub fn add_gradient(&self, e: usize, v: &[f64], qv: &[f64], beta: f64, grad: &mut [f64]) {
+        let env = &self.envs[e];
+        let (ns, na) = (self.n_states, self.n_actions);
+        let t = &env.transitions;
+        let mut g = vec![0.0; ns];
+        for (i, &s) in env.visited.iter().enumerate() {
+            let c = &env.counts[i * na..(i + 1) * na];
+            let n: f64 = c.iter().sum();
+            let row = &qv[i * na..(i + 1) * na];
+            let m = row.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+            let z: f64 = row.iter().map(|&x| (beta * (x - m)).exp()).sum();
+            for a in 0..na {
+                let w = beta * (c[a] - n * (beta * (row[a] - m)).exp() / z) * self.gamma;
+                if w != 0.0 {
+                    for (j, p) in t.row(s, a).entries() {
+                        g[j] += w * p;
+                    }
+                }
+            }
+        }
+        let policy: Vec<usize> = (0..ns)
+            .map(|s| {
+                (0..na)
+                    .map(|a| (a, t.expect(s, a, v)))
+                    .fold((0, f64::NEG_INFINITY), |b, x| if x.1 > b.1 { x } else { b })
+                    .0
+            })
+            .collect();
+        let rows: Vec<Vec<(usize, f64)>> = (0..ns).map(|s| t.row(s, policy[s]).entries()).collect();
+        let scale = g.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        let mut x = g.clone();
+        let mut next = vec![0.0; ns];
+        for _ in 0..2000 {
+            next.copy_from_slice(&g);
+            for (s, row) in rows.iter().enumerate() {
+                for &(j, p) in row {
+                    next[j] += self.gamma * p * x[s];
+                }
+            }
+            let d = next.iter().zip(&x).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+            std::mem::swap(&mut x, &mut next);
+            if d <= 1e-12 * scale.max(1e-300) {
+                break;
+            }
+        }
+        grad.iter_mut().zip(&x).for_each(|(o, y)| *o += y);
+    }
+
     /// Total number of observed `(s, a)` pairs.
     pub fn n_steps(&self) -> usize {
         self.envs.iter().map(|e| e.n_steps).sum()
@@ -215,6 +269,39 @@ mod tests {
         assert!(close(lik.log_likelihood(&[0.25, 0.55, 0.95, 0.3, 0.6], 5.0, vi)));
         // Shifting only part of the relevant set does change it.
         assert!(!close(lik.log_likelihood(&[0.25, 0.55, 0.8, 0.3, 0.6], 5.0, vi)));
+    }
+
+    #[test]
+    fn gradient_matches_finite_differences() {
+        let ns = 3;
+        let mut probs = vec![0.0; ns * 2 * ns];
+        for s in 0..ns {
+            for j in 0..ns {
+                probs[(s * 2) * ns + j] = if j == (s + 1) % ns { 0.7 } else { 0.15 };
+                probs[(s * 2 + 1) * ns + j] = if j == s { 0.6 } else { 0.2 };
+            }
+        }
+        let t = Arc::new(Transitions::dense(ns, 2, probs).unwrap());
+        let trajs = vec![Trajectory { env: EnvId("a".into()), steps: vec![(0, 0), (1, 1), (1, 0), (2, 1)], end: None }];
+        let lik = Likelihood::new(0.9, ns, 2, &trajs, |_| Ok(t.clone())).unwrap();
+        let vi = ViOptions::with_tol(1e-14);
+        let r = [0.2, 0.5, 0.9];
+        let mut v = vec![0.0; ns];
+        value_iteration(&t, &r, 0.9, vi, &mut v);
+        let mut qv = Vec::new();
+        lik.continuation_values(0, &v, &mut qv);
+        let mut g = vec![0.0; ns];
+        lik.add_gradient(0, &v, &qv, 5.0, &mut g);
+        for k in 0..ns {
+            let h = 1e-5;
+            let (mut up, mut dn) = (r, r);
+            up[k] += h;
+            dn[k] -= h;
+            let fd = (lik.log_likelihood(&up, 5.0, vi) - lik.log_likelihood(&dn, 5.0, vi)) / (2.0 * h);
+            assert!((fd - g[k]).abs() < 1e-5 * fd.abs().max(1.0), "state {k}: {} vs {fd}", g[k]);
+        }
+        // The likelihood is constant along (1, 1, 1).
+        assert!(g.iter().sum::<f64>().abs() < 1e-8, "{g:?}");
     }
 
     #[test]
