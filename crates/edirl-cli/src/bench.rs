@@ -9,7 +9,7 @@ use edirl_birl::likelihood::Likelihood;
 use edirl_birl::mcmc::run_birl;
 use edirl_birl::{seed, Belief, BirlConfig, BoltzmannExpert};
 use edirl_design::extended_vi::EviState;
-use edirl_design::{score_candidates, RegretOptions};
+use edirl_design::{extended_value_iteration, score_candidates, EviOptions, PolishOptions, RegretOptions};
 use edirl_envs::maze::{to_candidate_set, MazeLayout};
 use edirl_envs::random_mdp::RandomMdp;
 use edirl_envset::EnvId;
@@ -262,6 +262,74 @@ pub fn bench(a: BenchArgs, g: Global) -> Result<()> {
         reference: Some(1.11),
         note: String::new(),
     });
+
+    // 5b. A whole extended-VI design (sweeps to their stop, exact re-scoring) without and with the polish step,
+    // on the random-MDP experiment's demo set and on the maze's structured relaxation.
+    let mut rng = seed::rng(6, 0);
+    let rm50 = RandomMdp::from_seed(50, 4, 6);
+    let set50 = rm50.demo_set(15, 0.5, &mut rng);
+    let belief50 = Belief::new(
+        (0..300)
+            .map(|_| (0..50).map(|_| (rand::Rng::random::<f64>(&mut rng) * 10.0).round() / 10.0).collect())
+            .collect(),
+    )
+    .map_err(anyhow::Error::msg)?;
+    let mst = edirl_experiments::maze::maze_structure(&maze, 0.0);
+    let belief81 = Belief::new(
+        (0..750)
+            .map(|_| (0..81).map(|_| (rand::Rng::random::<f64>(&mut rng) * 10.0).round() / 10.0).collect())
+            .collect(),
+    )
+    .map_err(anyhow::Error::msg)?;
+    let cases = [
+        (
+            "random-MDP demo set, 50 states x 15 choices x 4 actions (dense), 300 samples",
+            &set50,
+            &belief50,
+            point_mass(50, 0),
+        ),
+        (
+            "maze relaxation, 81 states x up to 17 choices x 5 actions (sparse), 750 samples",
+            &mst.set,
+            &belief81,
+            point_mass(81, maze.start_state()),
+        ),
+    ];
+    let design_reps = if a.quick { 1 } else { 3 };
+    for (label, set, belief, init) in cases {
+        for polish in [PolishOptions::OFF, PolishOptions::default()] {
+            let opts = EviOptions { polish, ..Default::default() };
+            let res = extended_value_iteration(set, belief, gamma, &init, opts);
+            let secs = time(
+                || {
+                    black_box(extended_value_iteration(set, belief, gamma, &init, opts));
+                },
+                target,
+                design_reps,
+            );
+            let note = match &res.polish {
+                None => format!("{} sweeps ({:?}); regret {:.4}", res.sweeps, res.stop, res.regret),
+                Some(p) => format!(
+                    "{} sweeps; polish: {} passes, {} moves, {} exact regrets; regret {:.4} (extended VI alone {:.4})",
+                    res.sweeps,
+                    p.passes,
+                    p.moves,
+                    p.evaluated,
+                    res.regret,
+                    res.evaluated.iter().map(|e| e.1).fold(f64::NEG_INFINITY, f64::max)
+                ),
+            };
+            rows.push(Row {
+                kernel: format!(
+                    "extended VI design {}, {label}, 2 threads",
+                    if polish.enabled() { "with polish (default)" } else { "without polish" }
+                ),
+                ours: secs,
+                reference: None,
+                note,
+            });
+        }
+    }
 
     // 6. Scoring 52 candidate mazes x 50 samples.
     let mut rng = seed::rng(5, 0);

@@ -10,7 +10,9 @@ use edirl_birl::prior::{MoveKind, Proposal};
 use edirl_birl::trajectory::validate_trajectories;
 use edirl_birl::{seed, write_trajectories, Belief, BetaInference, BirlConfig, BoltzmannExpert, Prior};
 use edirl_design::exhaustive::exhaustive_search;
-use edirl_design::{bayesian_regret, extended_value_iteration, score_candidates, EviOptions, RegretOptions};
+use edirl_design::{
+    bayesian_regret, extended_value_iteration, score_candidates, EviOptions, PolishOptions, RegretOptions,
+};
 use edirl_envset::{load_env_set, EnvId, EnvironmentSet};
 use edirl_mdp::io::{load_mdp, read_json, write_json_atomic, FileError};
 use edirl_mdp::{solve as solve_mdp, value_at_init, Mdp, Transitions, ViOptions};
@@ -326,6 +328,9 @@ pub struct DesignArgs {
     /// Value-iteration tolerance of the regret computations.
     #[arg(long, default_value_t = 1e-7)]
     pub tol: f64,
+    /// Extended VI only, without the polish step (local search over single-state changes by exact regret).
+    #[arg(long)]
+    pub no_polish: bool,
 }
 
 #[derive(Serialize)]
@@ -377,7 +382,11 @@ pub fn design(a: DesignArgs, g: Global) -> Result<()> {
                 &belief,
                 m.gamma,
                 &m.initial,
-                EviOptions { regret: opts, ..Default::default() },
+                EviOptions {
+                    regret: opts,
+                    polish: if a.no_polish { PolishOptions::OFF } else { PolishOptions::default() },
+                    ..Default::default()
+                },
             );
             out.env = r.id.clone();
             out.regret = r.regret;

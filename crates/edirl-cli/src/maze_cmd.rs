@@ -80,6 +80,9 @@ pub struct MazeArgs {
     /// Held-out random solvable mazes for the loss.
     #[arg(long)]
     pub test_mazes: Option<usize>,
+    /// Extended VI's maze choice without the polish step.
+    #[arg(long)]
+    pub no_polish: bool,
     /// Repeat with seeds SEED, SEED+1, ... and report means and standard errors.
     #[arg(long, default_value_t = 1)]
     pub seeds: u64,
@@ -112,6 +115,9 @@ fn settings(a: &MazeArgs) -> Result<MazeConfig> {
     set!(rounds => rounds, trajectories => trajectories_per_round, expert_beta => expert_beta, horizon => horizon,
          birl_beta => birl_beta, mcmc_steps => mcmc_steps, chains => chains, design_samples => design_samples,
          lava => lava_reward, slip => slip, candidates => candidates, test_mazes => test_mazes);
+    if a.no_polish {
+        c.polish = edirl_design::PolishOptions::OFF;
+    }
     if let Some(d) = a.design {
         c.design = match d {
             DesignSel::Evi => DesignMode::Evi,

@@ -46,6 +46,13 @@ pub struct RandomMdpArgs {
     pub method: crate::maze_cmd::MethodSel,
     #[arg(short, long, default_value = "edirl-random-mdp")]
     pub out: PathBuf,
+    /// Perturbed rows strictly within rho of the base (the paper's text) instead of the authors' code's band,
+    /// which reaches rho + 0.15.
+    #[arg(long)]
+    pub strict_rho: bool,
+    /// ED-BIRL's extended VI without the polish step.
+    #[arg(long)]
+    pub no_polish: bool,
     /// Reuse the instances already saved in the output folder.
     #[arg(long)]
     pub resume: bool,
@@ -62,6 +69,12 @@ fn settings(a: &RandomMdpArgs) -> Result<RandomMdpConfig> {
     set!(instances => instances, states => n_states, actions => n_actions, rounds => rounds, n_test => n_test,
          rho_test => rho_test, choices => choices_per_state, mcmc_steps => birl.steps, burn_in => birl.burn_in,
          design_samples => design_samples);
+    if a.strict_rho {
+        c.rho_band = edirl_envs::random_mdp::RhoBand::Strict;
+    }
+    if a.no_polish {
+        c.evi.polish = edirl_design::PolishOptions::OFF;
+    }
     use crate::maze_cmd::MethodSel;
     match a.method {
         MethodSel::Ed => c.methods = vec![Chooser::Ed],

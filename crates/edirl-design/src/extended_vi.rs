@@ -14,6 +14,7 @@
 //! mean last), so a backup `T_{s,a}.V` for all samples at once is a sum of `axpy`s over contiguous lanes, which
 //! the compiler vectorises. Cost per sweep: `sum_s |𝒯_s| * A * nnz(row) * (n + 1)` multiply-adds.
 
+use crate::polish::{polish, PolishOptions, PolishResult};
 use crate::regret::{bayesian_regret, RegretOptions};
 use edirl_birl::Belief;
 use edirl_envset::{EnvId, StructuredSet};
@@ -32,11 +33,21 @@ pub struct EviOptions {
     pub max_evaluated: usize,
     #[serde(default)]
     pub regret: RegretOptions,
+    /// The local search run on the result ([`crate::polish`]); [`PolishOptions::OFF`] gives the paper's
+    /// algorithm alone.
+    #[serde(default)]
+    pub polish: PolishOptions,
 }
 
 impl Default for EviOptions {
     fn default() -> Self {
-        EviOptions { tol: 1e-6, max_sweeps: 200, max_evaluated: 16, regret: RegretOptions::default() }
+        EviOptions {
+            tol: 1e-6,
+            max_sweeps: 200,
+            max_evaluated: 16,
+            regret: RegretOptions::default(),
+            polish: PolishOptions::default(),
+        }
     }
 }
 
@@ -59,8 +70,11 @@ pub struct EviResult {
     pub regret: f64,
     pub sweeps: usize,
     pub stop: EviStop,
-    /// Every environment scored exactly, with its regret (base first).
+    /// Every environment the sweeps visited and that was scored exactly, with its regret (base first).
     pub evaluated: Vec<(EnvId, f64)>,
+    /// What the polish step did, if it ran (`choice`, `id` and `regret` above are then its result).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub polish: Option<PolishResult>,
 }
 
 /// The state of the sweeps: values for all samples and the mean, and the current choice vector.
@@ -362,7 +376,8 @@ fn axpy(y: &mut [f64], a: f64, x: &[f64]) {
     }
 }
 
-/// Run extended value iteration and return the best environment it visited, by exact Bayesian regret.
+/// Run extended value iteration, take the best environment it visited by exact Bayesian regret, and polish it
+/// (unless `opts.polish` is off).
 pub fn extended_value_iteration(
     set: &StructuredSet,
     belief: &Belief,
@@ -416,12 +431,12 @@ pub fn extended_value_iteration(
             best = i;
         }
     }
-    EviResult {
-        choice: cands[best].clone(),
-        id: set.id_of(&cands[best]),
-        regret: scores[best],
-        sweeps,
-        stop,
-        evaluated: cands.iter().zip(&scores).map(|(c, &s)| (set.id_of(c), s)).collect(),
-    }
+    let evaluated = cands.iter().zip(&scores).map(|(c, &s)| (set.id_of(c), s)).collect();
+    let (choice, regret, polished) = if opts.polish.enabled() {
+        let p = polish(set, belief, gamma, initial, &cands[best], scores[best], opts.polish, opts.regret);
+        (p.choice.clone(), p.regret, Some(p))
+    } else {
+        (cands[best].clone(), scores[best], None)
+    };
+    EviResult { id: set.id_of(&choice), choice, regret, sweeps, stop, evaluated, polish: polished }
 }

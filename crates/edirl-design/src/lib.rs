@@ -3,6 +3,7 @@
 //! * [`regret`]: `BR_P(T, pi)` and `min_pi BR_P(T, pi)` for an empirical belief.
 //! * [`extended_vi`]: extended value iteration over state-individual transition choices (appendix algorithm),
 //!   with convergence and cycle detection and exact re-scoring of the environments it visited.
+//! * [`polish`]: local search over single-state changes by exact regret, run on extended VI's result.
 //! * [`scoring`]: scoring every candidate (or a sampled subset) of an arbitrary set, in parallel.
 //! * [`exhaustive`]: brute force over tiny structured sets (a yardstick for extended VI).
 //! * [`edbirl`]: the learner-expert loop with pluggable environment choosers and experts.
@@ -10,6 +11,7 @@
 pub mod edbirl;
 pub mod exhaustive;
 pub mod extended_vi;
+pub mod polish;
 pub mod regret;
 pub mod scoring;
 
@@ -18,5 +20,6 @@ pub use edbirl::{
     SimulatedExpert,
 };
 pub use extended_vi::{extended_value_iteration, EviOptions, EviResult};
+pub use polish::{PolishOptions, PolishResult};
 pub use regret::{bayesian_regret, bayesian_regret_of_policy, RegretOptions};
 pub use scoring::{score_candidates, Scored};

@@ -41,6 +41,32 @@ pub struct Regret {
 
 /// `min_pi BR_P(T, pi)` for the empirical belief `belief` (see the module docs).
 pub fn bayesian_regret(t: &Transitions, belief: &Belief, gamma: f64, initial: &[f64], opts: RegretOptions) -> Regret {
+    belief_values(t, belief, gamma, opts).regret(initial)
+}
+
+/// The optimal values in one environment of every belief sample and of the belief's mean: what
+/// [`bayesian_regret`] computes before reducing to the initial distribution (the polish step also needs the
+/// values themselves).
+#[derive(Debug, Clone, PartialEq)]
+pub struct BeliefValues {
+    /// `V*_{r̄,T}` at every state.
+    pub mean: Vec<f64>,
+    /// `V*_{r_i,T}` at every state, one per sample.
+    pub samples: Vec<Vec<f64>>,
+}
+
+impl BeliefValues {
+    /// `min_pi BR_P(T, pi)` from these values.
+    pub fn regret(&self, initial: &[f64]) -> Regret {
+        let mean_reward_value = value_at_init(&self.mean, initial);
+        let total: f64 = self.samples.iter().map(|v| value_at_init(v, initial)).sum();
+        let mean_optimal_value = total / self.samples.len() as f64;
+        Regret { mean_optimal_value, mean_reward_value, regret: mean_optimal_value - mean_reward_value }
+    }
+}
+
+/// Solve `V*` in `t` for the belief's mean and for every sample (each warm-started from the mean's values).
+pub fn belief_values(t: &Transitions, belief: &Belief, gamma: f64, opts: RegretOptions) -> BeliefValues {
     let vi = ViOptions { tol: opts.vi_tol, max_sweeps: 1_000_000, ..Default::default() };
     let mean = belief.mean();
     let mut v_mean = vec![0.0; t.n_states()];
@@ -55,23 +81,23 @@ pub fn bayesian_regret(t: &Transitions, belief: &Belief, gamma: f64, initial: &[
             value_iteration(t, &mean, gamma, vi, &mut v_mean);
         }
     }
-    let mean_reward_value = value_at_init(&v_mean, initial);
-    let mut v = vec![0.0; t.n_states()];
-    let mut total = 0.0;
-    for r in &belief.samples {
-        v.copy_from_slice(&v_mean);
-        match &mean_solver {
-            Some(ps) => {
-                ps.clone().solve(t, r, gamma, &mut v, 100);
+    let samples = belief
+        .samples
+        .iter()
+        .map(|r| {
+            let mut v = v_mean.clone();
+            match &mean_solver {
+                Some(ps) => {
+                    ps.clone().solve(t, r, gamma, &mut v, 100);
+                }
+                None => {
+                    value_iteration(t, r, gamma, vi, &mut v);
+                }
             }
-            None => {
-                value_iteration(t, r, gamma, vi, &mut v);
-            }
-        }
-        total += value_at_init(&v, initial);
-    }
-    let mean_optimal_value = total / belief.len() as f64;
-    Regret { mean_optimal_value, mean_reward_value, regret: mean_optimal_value - mean_reward_value }
+            v
+        })
+        .collect();
+    BeliefValues { mean: v_mean, samples }
 }
 
 /// `BR_P(T, pi)` for a given policy (exact policy evaluation for each sample).

@@ -2,7 +2,7 @@
 
 use edirl_birl::Belief;
 use edirl_design::exhaustive::exhaustive_search;
-use edirl_design::{bayesian_regret, extended_value_iteration, EviOptions, RegretOptions};
+use edirl_design::{bayesian_regret, extended_value_iteration, EviOptions, PolishOptions, RegretOptions};
 use edirl_envset::{StateChoice, StructuredSet};
 use edirl_mdp::{point_mass, Transitions};
 use proptest::prelude::*;
@@ -98,6 +98,47 @@ fn extended_vi_is_close_to_exhaustive_search() {
     let optimal = ratios.iter().filter(|&&r| r > 1.0 - 1e-9).count();
     eprintln!("extended VI / exhaustive: mean ratio {mean:.4}, optimal on {optimal}/{} instances", ratios.len());
     assert!(mean >= 0.9, "mean ratio {mean}");
+}
+
+/// Hits of the brute-force maximin (within `tol`) over `seeds` random sets, with and without polish, and the
+/// regret gaps of extended VI alone.
+fn maximin_hits(seeds: std::ops::Range<u64>, ns: usize, na: usize, k: usize, n: usize) -> (usize, usize, Vec<f64>) {
+    let tol = 1e-7;
+    let (mut plain_hits, mut polished_hits, mut gaps) = (0, 0, Vec::new());
+    for seed in seeds {
+        let set = random_set(seed, ns, na, k, seed % 2 == 0);
+        let b = random_belief(seed, ns, n);
+        let init = point_mass(ns, 0);
+        let best = exhaustive_search(&set, &b, 0.9, &init, EXACT, 100_000).unwrap();
+        let plain = EviOptions { regret: EXACT, polish: PolishOptions::OFF, ..Default::default() };
+        let evi = extended_value_iteration(&set, &b, 0.9, &init, plain);
+        let pol = extended_value_iteration(&set, &b, 0.9, &init, EviOptions { regret: EXACT, ..Default::default() });
+        assert!(pol.regret >= evi.regret - 1e-12, "seed {seed}: polish lowered the regret");
+        assert!(pol.regret <= best.regret + 1e-9, "seed {seed}: beat brute force");
+        plain_hits += usize::from(evi.regret >= best.regret - tol);
+        polished_hits += usize::from(pol.regret >= best.regret - tol);
+        gaps.push(best.regret - evi.regret);
+    }
+    (plain_hits, polished_hits, gaps)
+}
+
+/// The yardstick: 20 seeded random tiny sets (4 states, 2 actions, 3 choices per state, 81 environments,
+/// every other one deterministic; 8 belief samples). Extended VI alone finds the brute-force maximin on 9 of them
+/// (mean regret gap 0.043, max 0.25); with the polish step (the default) it must find it, within 1e-7, on at
+/// least 19. The same on 5-state sets (243 environments), where extended VI alone finds 6.
+#[test]
+fn polished_extended_vi_finds_the_maximin_on_tiny_sets() {
+    for ns in [4, 5] {
+        let (plain, polished, gaps) = maximin_hits(0..20, ns, 2, 3, 8);
+        let mean = gaps.iter().sum::<f64>() / gaps.len() as f64;
+        let max = gaps.iter().cloned().fold(0.0, f64::max);
+        eprintln!(
+            "{ns} states: extended VI alone {plain}/20 (mean gap {mean:.3}, max {max:.3}), polished {polished}/20"
+        );
+        assert!(polished >= 19, "{ns} states: polished extended VI found the maximin on {polished}/20");
+        // The yardstick must be one that extended VI alone fails, or the test would not test the polish step.
+        assert!(plain <= 12, "{ns} states: extended VI alone already finds {plain}/20");
+    }
 }
 
 /// Where a belief is unsure which of two goals pays, the environment that forces the expert to choose between

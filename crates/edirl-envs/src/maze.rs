@@ -557,17 +557,31 @@ impl MazeLayout {
         m
     }
 
-    /// A random "non-blocking" maze: obstacles with probability `p` on free cells other than the start's four
-    /// neighbours, resampled until a goal is reachable from the start. After [`NONBLOCKING_ATTEMPTS`] failed
-    /// draws (or at once if this layout's goals are already unreachable, as obstacles cannot help) it returns
-    /// this layout unchanged.
+    /// The free cells other than the start's four neighbours, ascending: where [`Self::random_start_protected`]
+    /// and [`Self::random_nonblocking`] may put obstacles.
+    fn unprotected_free_cells(&self) -> Vec<usize> {
+        let start = self.start_state();
+        let protected: Vec<usize> = [NORTH, EAST, SOUTH, WEST].iter().map(|&d| self.step(start, d)).collect();
+        self.free_cells().into_iter().filter(|s| !protected.contains(s)).collect()
+    }
+
+    /// A random maze that keeps the start's four neighbours free: an obstacle with probability `p` on each other
+    /// free cell (one uniform draw per cell, in state order). It does not look at goals, so a goal may end up
+    /// walled off: this is what environment design may use, since it knows where the start is but not which
+    /// cells pay.
+    pub fn random_start_protected<R: Rng + ?Sized>(&self, p: f64, rng: &mut R) -> MazeLayout {
+        self.random_obstacles_on(&self.unprotected_free_cells(), p, rng)
+    }
+
+    /// A random "non-blocking" maze: [`Self::random_start_protected`] resampled until a goal is reachable from
+    /// the start. After [`NONBLOCKING_ATTEMPTS`] failed draws (or at once if this layout's goals are already
+    /// unreachable, as obstacles cannot help) it returns this layout unchanged. It reads the goal cells, so it
+    /// is for held-out test mazes and fixed candidate sets, not for a designer that must infer the reward.
     pub fn random_nonblocking<R: Rng + ?Sized>(&self, p: f64, rng: &mut R) -> MazeLayout {
         if !self.reachable_goal() {
             return self.clone();
         }
-        let start = self.start_state();
-        let protected: Vec<usize> = [NORTH, EAST, SOUTH, WEST].iter().map(|&d| self.step(start, d)).collect();
-        let candidates: Vec<usize> = self.free_cells().into_iter().filter(|s| !protected.contains(s)).collect();
+        let candidates = self.unprotected_free_cells();
         for _ in 0..NONBLOCKING_ATTEMPTS {
             let m = self.random_obstacles_on(&candidates, p, rng);
             if m.reachable_goal() {
@@ -849,6 +863,29 @@ mod tests {
             for s in [11, 19] {
                 assert_eq!(m.cells[s], Cell::Free, "start neighbour {s} stays free");
             }
+        }
+        // The start-protected draw is the non-blocking one's first draw, without the goal check.
+        let mut r1 = ChaCha8Rng::seed_from_u64(11);
+        let mut r2 = ChaCha8Rng::seed_from_u64(11);
+        for _ in 0..20 {
+            let a = base.random_start_protected(0.3, &mut r1);
+            for s in [11, 19] {
+                assert_eq!(a.cells[s], Cell::Free, "start neighbour {s} stays free");
+            }
+            if a.reachable_goal() {
+                assert_eq!(a, base.random_nonblocking(0.3, &mut r2));
+            } else {
+                r2 = r1.clone();
+            }
+        }
+        // Goals relabelled as lava (none left): the same obstacles, so the draw never looks at the goals.
+        let no_goals = MazeLayout::parse(&ORIGINAL.replace('G', "L")).unwrap();
+        assert!(!no_goals.reachable_goal());
+        for seed in 0..5 {
+            let a = no_goals.random_start_protected(0.3, &mut ChaCha8Rng::seed_from_u64(seed));
+            let b = base.random_start_protected(0.3, &mut ChaCha8Rng::seed_from_u64(seed));
+            assert_eq!(a.obstacles(), b.obstacles());
+            assert!(!a.obstacles().is_empty());
         }
         // Goals unreachable from the start: the base comes back.
         let walled = tiny().with_obstacles(&[6, 9]);

@@ -3,7 +3,9 @@
 //! * rewards `Beta(0.45, 0.6)` rounded to 0.1; every transition row `Dirichlet(1/(0.9 S), ..., 1/(0.9 S))`
 //!   rounded to 5 decimals and repaired to sum to 1; start state 0; discount 0.9 ([`RandomMdp::generate`]);
 //! * a perturbed row `Dirichlet((5/rho) p + 0.1)` whose L1 distance to the base row `p` lies in
-//!   `[max(0.01, rho - 0.3), rho + 0.15]` ([`perturb_row`]);
+//!   `[max(0.01, rho - 0.3), rho + 0.15]` ([`perturb_row`], [`RhoBand::Code`]). The paper's text instead says
+//!   every row lies within `rho` of the base (`max_{s,a} |T_base(.|s,a) - T(.|s,a)|_1 <= rho`);
+//!   [`RhoBand::Strict`] gives that ([`perturb_row_in`]);
 //! * the demo set: per state the base block plus perturbed blocks, state-individual ([`RandomMdp::demo_set`]);
 //! * the test set: the base plus fully perturbed transition functions ([`RandomMdp::test_set`]).
 //!
@@ -20,6 +22,7 @@ use edirl_mdp::{Mdp, Transitions};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Beta, Distribution, Gamma, Open01};
+use serde::{Deserialize, Serialize};
 
 /// Discount of the random-MDP experiment.
 pub const GAMMA: f64 = 0.9;
@@ -90,6 +93,17 @@ impl RandomMdp {
     /// `perturbed-1`, ...), every action row perturbed independently at `rho_demo` ([`perturb_row`]).
     /// The paper uses 15 choices per state at `rho_demo = 0.5`. Panics if `n_choices_per_state` is 0.
     pub fn demo_set<R: Rng + ?Sized>(&self, n_choices_per_state: usize, rho_demo: f64, rng: &mut R) -> StructuredSet {
+        self.demo_set_in(n_choices_per_state, rho_demo, RhoBand::Code, rng)
+    }
+
+    /// [`RandomMdp::demo_set`] with the perturbation band `band`.
+    pub fn demo_set_in<R: Rng + ?Sized>(
+        &self,
+        n_choices_per_state: usize,
+        rho_demo: f64,
+        band: RhoBand,
+        rng: &mut R,
+    ) -> StructuredSet {
         assert!(n_choices_per_state >= 1, "every state needs at least its base choice");
         let (ns, na) = (self.n_states(), self.n_actions());
         let alternatives = (0..ns)
@@ -97,7 +111,9 @@ impl RandomMdp {
                 (1..n_choices_per_state)
                     .map(|c| StateChoice {
                         label: Some(format!("perturbed-{c}")),
-                        rows: (0..na).map(|a| sparse_entries(&perturb_row(&self.row(s, a), rho_demo, rng))).collect(),
+                        rows: (0..na)
+                            .map(|a| sparse_entries(&perturb_row_in(&self.row(s, a), rho_demo, band, rng)))
+                            .collect(),
                     })
                     .collect()
             })
@@ -174,15 +190,46 @@ pub fn dirichlet<R: Rng + ?Sized>(alpha: &[f64], rng: &mut R) -> Vec<f64> {
     x
 }
 
-/// Perturb a distribution `p`: draws from `Dirichlet((5/rho) p + 0.1)` until one lies at L1 distance
-/// `[max(0.01, rho - 0.3), rho + 0.15]` from `p`; after [`PERTURB_ATTEMPTS`] draws the one closest to that band
-/// is returned. `rho = 0` returns `p` unchanged. Panics if `rho` is negative or not finite.
+/// Which L1 distances from the base row a perturbation at `rho` may have.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RhoBand {
+    /// The authors' code: `[max(0.01, rho - 0.3), rho + 0.15]`, so rows may sit up to `rho + 0.15` from the
+    /// base; after [`PERTURB_ATTEMPTS`] misses, the draw closest to the band.
+    #[default]
+    Code,
+    /// The paper's text, "within rho": `[max(0.01, rho - 0.3), rho]`; after [`PERTURB_ATTEMPTS`] misses, the
+    /// closest draw, moved towards the base row onto the band if it lies beyond `rho` (a mixture of two
+    /// distributions, so still one). Every row is then at most `rho` from the base.
+    Strict,
+}
+
+impl RhoBand {
+    /// The band `[lo, hi]` of L1 distances at `rho`.
+    pub fn bounds(self, rho: f64) -> (f64, f64) {
+        let lo = (rho - 0.3).max(0.01);
+        match self {
+            RhoBand::Code => (lo, rho + 0.15),
+            RhoBand::Strict => (lo.min(rho), rho),
+        }
+    }
+}
+
+/// [`perturb_row_in`] with the authors' band, [`RhoBand::Code`].
 pub fn perturb_row<R: Rng + ?Sized>(p: &[f64], rho: f64, rng: &mut R) -> Vec<f64> {
+    perturb_row_in(p, rho, RhoBand::Code, rng)
+}
+
+/// Perturb a distribution `p`: draws from `Dirichlet((5/rho) p + 0.1)` until one lies at L1 distance
+/// `band.bounds(rho)` from `p`; after [`PERTURB_ATTEMPTS`] draws the one closest to that band is returned (for
+/// [`RhoBand::Strict`], pulled back to distance `rho` if it lies beyond). `rho = 0` returns `p` unchanged.
+/// Panics if `rho` is negative or not finite.
+pub fn perturb_row_in<R: Rng + ?Sized>(p: &[f64], rho: f64, band: RhoBand, rng: &mut R) -> Vec<f64> {
     assert!(rho >= 0.0 && rho.is_finite(), "perturbation size rho = {rho} must be finite and non-negative");
     if rho == 0.0 {
         return p.to_vec();
     }
-    let (lo, hi) = ((rho - 0.3).max(0.01), rho + 0.15);
+    let (lo, hi) = band.bounds(rho);
     let alpha: Vec<f64> = p.iter().map(|&x| (5.0 / rho) * x.max(0.0) + 0.1).collect();
     let mut best: Option<(f64, Vec<f64>)> = None;
     for _ in 0..PERTURB_ATTEMPTS {
@@ -201,7 +248,14 @@ pub fn perturb_row<R: Rng + ?Sized>(p: &[f64], rho: f64, rng: &mut R) -> Vec<f64
             best = Some((gap, q));
         }
     }
-    best.expect("at least one draw").1
+    let q = best.expect("at least one draw").1;
+    let d = l1_distance(&q, p);
+    if band == RhoBand::Strict && d > rho {
+        // p + (rho / d) (q - p): a convex combination of two distributions at L1 distance rho from p.
+        let w = rho / d;
+        return p.iter().zip(&q).map(|(&a, &b)| ((1.0 - w) * a + w * b).max(0.0)).collect();
+    }
+    q
 }
 
 /// Round to `decimals` decimals.
@@ -364,6 +418,43 @@ mod tests {
         }
         let p = m.row(0, 0);
         assert_eq!(perturb_row(&p, 0.0, &mut r), p);
+    }
+
+    #[test]
+    fn strict_band_stays_within_rho() {
+        let m = RandomMdp::from_seed(50, 4, 3);
+        let mut r = rng(12);
+        let mut beyond_code = 0;
+        for rho in [0.05, 0.2, 0.5, 1.0, 1.5] {
+            let (lo, hi) = RhoBand::Strict.bounds(rho);
+            assert_eq!(hi, rho);
+            for i in 0..100 {
+                let p = m.row(i % 50, i % 4);
+                let q = perturb_row_in(&p, rho, RhoBand::Strict, &mut r);
+                assert!(q.iter().all(|&v| v >= 0.0) && (q.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+                let d = l1_distance(&p, &q);
+                assert!(d <= rho + 1e-12, "rho {rho}: L1 {d}");
+                assert!(d >= lo - 1e-12 || d == 0.0, "rho {rho}: L1 {d} below {lo}");
+                let c = perturb_row(&p, rho, &mut r);
+                beyond_code += usize::from(l1_distance(&p, &c) > rho);
+            }
+        }
+        // The code's band does put rows beyond rho (what the strict mode is for).
+        assert!(beyond_code > 50, "{beyond_code}");
+        // The fallback: a band no Dirichlet draw reaches (rho so small that draws are far) is pulled back.
+        let p = vec![0.5, 0.5];
+        let q = perturb_row_in(&p, 1e-9, RhoBand::Strict, &mut r);
+        assert!(l1_distance(&p, &q) <= 1e-9 + 1e-15);
+        let d = m.demo_set_in(3, 0.5, RhoBand::Strict, &mut rng(2));
+        for s in 0..50 {
+            for a in 0..4 {
+                let mut q = vec![0.0; 50];
+                for &(j, x) in &d.choice(s, 2).rows[a] {
+                    q[j] = x;
+                }
+                assert!(l1_distance(&q, &m.row(s, a)) <= 0.5 + 1e-12);
+            }
+        }
     }
 
     #[test]

@@ -10,11 +10,17 @@
 //!   free cell, "this cell is an obstacle" (absorbing). Extended VI picks one choice per cell; the choices are
 //!   turned back into consistent mazes three ways (cells that chose to be obstacles; cells any neighbour chose to
 //!   treat as blocked; cells most of their neighbours treat as blocked), and each maze is scored exactly.
-//! * **Candidates.** Random non-blocking obstacle mazes at several densities, drawn afresh each round.
+//!   Extended VI's choice is polished first ([`edirl_design::polish`], on by default; `polish` in the settings).
+//! * **Candidates.** Random obstacle mazes at several densities, drawn afresh each round, with the start's four
+//!   neighbours kept free ([`MazeLayout::random_start_protected`]).
 //!
-//! `both` (the default) scores the union. ED never proposes a maze in which no goal is reachable from the start
-//! (its regret is near zero anyway; such mazes are filtered out). Domain randomisation puts an obstacle on each
-//! free cell with probability 0.3 and may wall the start off, as in the paper.
+//! `both` (the default) scores the union. The designer never reads the goal cells or the true reward: it knows
+//! the layout's geometry, which cells may hold obstacles (free cells; goal and lava squares "cannot be moved",
+//! as the paper puts it, and cannot be covered) and the start, and protects only the start's neighbours. Mazes
+//! in which no goal is reachable are not filtered out; the objective avoids useless mazes by itself (a maze that
+//! walls the start in has regret near zero). Domain randomisation puts an obstacle on each free cell with
+//! probability 0.3 and may wall the start off, as in the paper. The held-out test mazes, the metrics and the
+//! simulated expert do use the goals.
 //!
 //! Maze ids: `base`, or `obstacles=12,13,40` (the full sorted obstacle set when it differs from the base's).
 
@@ -22,7 +28,7 @@ use edirl_birl::{seed, Belief, BirlConfig, BoltzmannExpert, PosteriorSummary, Pr
 use edirl_design::regret::RegretOptions;
 use edirl_design::{
     extended_value_iteration, run_loop_with, score_candidates, Choice, Chooser, EnvironmentChooser, EviOptions,
-    LoopConfig, RoundRecord, SimulatedExpert,
+    LoopConfig, PolishOptions, RoundRecord, SimulatedExpert,
 };
 use edirl_envs::maze::{Cell, MazeLayout, EAST, NORTH, N_ACTIONS, SOUTH, WEST};
 use edirl_envset::{EnvId, StateChoice, StructuredSet};
@@ -68,6 +74,8 @@ pub struct MazeConfig {
     pub design: DesignMode,
     /// Random candidate mazes scored per round (with `candidates` or `both`).
     pub candidates: usize,
+    /// The polish step after extended VI (`evi` or `both`); [`PolishOptions::OFF`] turns it off.
+    pub polish: PolishOptions,
     pub densities: Vec<f64>,
     /// Domain randomisation's obstacle probability per free cell.
     pub dr_density: f64,
@@ -97,6 +105,7 @@ impl Default for MazeConfig {
             gamma: 0.9,
             design: DesignMode::Both,
             candidates: 200,
+            polish: PolishOptions::default(),
             densities: vec![0.1, 0.2, 0.3],
             dr_density: 0.3,
             test_mazes: 50,
@@ -148,6 +157,9 @@ impl MazeConfig {
         if !self.goal_reward.is_finite() || !self.lava_reward.is_finite() {
             return Err("goal_reward, lava_reward: must be finite".into());
         }
+        if self.polish.max_passes > 0 && self.polish.max_evals == 0 {
+            return Err("polish.max_evals: need at least one when polish.max_passes is positive".into());
+        }
         Ok(())
     }
 
@@ -172,9 +184,14 @@ impl MazeConfig {
             },
             design_samples: self.design_samples,
             candidate_subset: None,
-            evi: EviOptions::default(),
+            evi: self.evi_options(),
             warm_start: false,
         }
+    }
+
+    /// Extended VI's settings: the defaults with this configuration's polish step.
+    pub fn evi_options(&self) -> EviOptions {
+        EviOptions { polish: self.polish, ..Default::default() }
     }
 }
 
@@ -367,21 +384,19 @@ impl EnvironmentChooser for MazeChooser {
             Chooser::Ed => {
                 let mut pool: Vec<MazeLayout> = vec![self.base.clone()];
                 if let Some(st) = &self.structure {
-                    let res = extended_value_iteration(&st.set, belief, gamma, initial, EviOptions::default());
+                    let res = extended_value_iteration(&st.set, belief, gamma, initial, self.cfg.evi_options());
                     pool.extend(st.to_mazes(&self.base, &res.choice));
                 }
                 if self.cfg.design != DesignMode::Evi && !self.cfg.densities.is_empty() {
                     for i in 0..self.cfg.candidates {
                         let d = self.cfg.densities[i % self.cfg.densities.len()];
-                        pool.push(self.base.random_nonblocking(d, rng));
+                        pool.push(self.base.random_start_protected(d, rng));
                     }
                 }
-                // Distinct, solvable mazes only.
+                // Distinct mazes (the base first, so it is never empty). No filter on goal reachability: that
+                // would use the reward the learner is inferring.
                 let mut seen = BTreeSet::new();
-                pool.retain(|m| m.reachable_goal() && seen.insert(m.obstacles()));
-                if pool.is_empty() {
-                    return Err("no maze in which a goal is reachable from the start".into());
-                }
+                pool.retain(|m| seen.insert(m.obstacles()));
                 let slip = self.cfg.slip;
                 let ts: Vec<(EnvId, Transitions)> =
                     pool.iter().map(|m| (maze_id(&self.base, m), m.transitions(slip))).collect();
@@ -649,22 +664,47 @@ mod tests {
         }
     }
 
+    /// A proposal: the maze, its regret and the scored pool.
+    type Proposal = (EnvId, Option<f64>, Vec<(EnvId, f64)>);
+
+    /// The designer's proposals over three rounds for `base`.
+    fn ed_proposals(base: &MazeLayout, cfg: &MazeConfig, b: &Belief) -> Vec<Proposal> {
+        let mut ch = MazeChooser::new(base.clone(), Chooser::Ed, cfg.clone());
+        let init = point_mass(81, base.start_state());
+        let mut rng = seed::rng(3, 1);
+        (0..3)
+            .map(|round| {
+                let c = ch.choose(round + 1, b, 0.9, &init, &mut rng).unwrap();
+                (c.env, c.regret, ch.last_scores.clone())
+            })
+            .collect()
+    }
+
     #[test]
-    fn ed_never_proposes_a_walled_off_maze() {
-        // A belief whose samples disagree wildly: walling the start off would have near-zero regret, but it
-        // is never proposed.
+    fn ed_does_not_read_the_goals() {
+        // The same layout with its goals relabelled as lava has the same transitions and the same cells open to
+        // obstacles, so a designer that never reads the goals proposes exactly the same mazes. (The former
+        // filter on goal reachability failed this: with no goal left it had no maze to propose.)
         let base = MazeLayout::original();
-        let cfg = MazeConfig { candidates: 30, ..Default::default() };
-        let mut ch = MazeChooser::new(base.clone(), Chooser::Ed, cfg);
+        let no_goals = MazeLayout::parse(&base.to_text().replace('G', "L")).unwrap();
+        assert!(!no_goals.reachable_goal());
+        let cfg =
+            MazeConfig { candidates: 30, polish: PolishOptions { max_passes: 2, max_evals: 8 }, ..Default::default() };
         let mut rng = seed::rng(3, 0);
         let samples = (0..20).map(|_| (0..81).map(|_| rand::Rng::random::<f64>(&mut rng)).collect()).collect();
         let b = Belief::new(samples).unwrap();
+        let with = ed_proposals(&base, &cfg, &b);
+        assert_eq!(with, ed_proposals(&no_goals, &cfg, &b));
+        // The objective alone keeps the designer away from useless mazes: a maze that walls the start in has no
+        // regret, the chosen ones have the highest in their pools.
+        let walled_in = base.with_obstacles(&[11, 19]).transitions(0.0);
         let init = point_mass(81, base.start_state());
-        for _ in 0..3 {
-            let c = ch.choose(1, &b, 0.9, &init, &mut rng).unwrap();
-            let m = parse_maze_id(&base, &c.env).unwrap();
-            assert!(m.reachable_goal(), "{}", c.env);
-            assert!(ch.last_scores.iter().all(|(id, _)| parse_maze_id(&base, id).unwrap().reachable_goal()));
+        let r0 = edirl_design::bayesian_regret(&walled_in, &b, 0.9, &init, RegretOptions::default()).regret;
+        assert!(r0.abs() < 1e-5, "{r0}");
+        for (env, regret, pool) in &with {
+            assert!(regret.unwrap() > 0.1, "{env}: {regret:?}");
+            assert!(pool.len() > 10);
+            assert!(pool.iter().all(|(_, r)| *r <= regret.unwrap()));
         }
     }
 

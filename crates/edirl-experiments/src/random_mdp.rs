@@ -32,7 +32,7 @@
 
 use edirl_birl::{seed, BirlConfig, BoltzmannExpert, Progress};
 use edirl_design::{run_loop, Chooser, EviOptions, LoopConfig, RoundRecord, SimulatedExpert};
-use edirl_envs::random_mdp::{perturb_row, RandomMdp};
+use edirl_envs::random_mdp::{perturb_row_in, RandomMdp, RhoBand};
 use edirl_envset::EnvironmentSet;
 use edirl_mdp::io::{write_atomic, write_json_atomic, FileError};
 use edirl_mdp::{
@@ -62,8 +62,14 @@ pub struct RandomMdpConfig {
     pub n_test: usize,
     /// Perturbation size of the per-round test set (Figure 4a); paper 0.5.
     pub rho_test: f64,
-    /// Perturbation sizes of Figure 4b, evaluated after the last round; default 0.0, 0.1, ..., 1.0.
+    /// Perturbation sizes of Figure 4b, evaluated after the last round; default 0.0, 0.1, ..., 1.0, used as
+    /// they are (the paper's axis runs over [0, 1]; the authors' code sweeps 11 points over [0, 1.5] and labels
+    /// the axis divided by 1.5: give `[0.0, 0.15, ..., 1.5]` here for that).
     pub rho_sweep: Vec<f64>,
+    /// Which L1 distances from the base a perturbed row (demo and test sets) may have: the authors' code's
+    /// band up to `rho + 0.15` (the default, [`RhoBand::Code`]) or strictly within `rho` as the paper's text
+    /// says ([`RhoBand::Strict`]).
+    pub rho_band: RhoBand,
     /// Learner-expert rounds; paper 10.
     pub rounds: usize,
     /// Expert trajectories per round; paper 1.
@@ -103,6 +109,7 @@ impl Default for RandomMdpConfig {
             n_test: 500,
             rho_test: 0.5,
             rho_sweep: (0..=10).map(|i| i as f64 / 10.0).collect(),
+            rho_band: RhoBand::Code,
             rounds: 10,
             trajectories_per_round: 1,
             first_round_trajectories: 2,
@@ -168,6 +175,9 @@ impl RandomMdpConfig {
         }
         if !(self.evi.regret.vi_tol.is_finite() && self.evi.regret.vi_tol > 0.0) {
             return bad(format!("evi.regret.vi_tol: must be positive, got {}", self.evi.regret.vi_tol));
+        }
+        if self.evi.polish.max_passes > 0 && self.evi.polish.max_evals == 0 {
+            return bad("evi.polish.max_evals: need at least one when evi.polish.max_passes is positive".into());
         }
         if self.instances == 0 {
             return bad("instances: need at least one instance".into());
@@ -308,7 +318,8 @@ pub fn instance_mdp(cfg: &RandomMdpConfig, instance: usize, seed: u64) -> Random
 }
 
 /// A test set given by its generator: the base transition function (index 0) and `n_test` perturbed ones
-/// ([`RandomMdp::test_set`]'s distribution: every row perturbed independently at `rho` by [`perturb_row`]).
+/// ([`RandomMdp::test_set`]'s distribution: every row perturbed independently at `rho` by [`perturb_row_in`] in
+/// the band `band`).
 /// Environment `j >= 1` is drawn from its own stream `seed::rng(stream, j)`, so environments can be generated,
 /// evaluated and dropped one at a time, in parallel, with a result that does not depend on the thread count.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -316,6 +327,8 @@ pub struct TestSetSpec {
     pub n_test: usize,
     pub rho: f64,
     pub stream: u64,
+    #[serde(default)]
+    pub band: RhoBand,
 }
 
 impl TestSetSpec {
@@ -340,7 +353,7 @@ impl TestSetSpec {
         let mut probs = Vec::with_capacity(ns * na * ns);
         for s in 0..ns {
             for a in 0..na {
-                probs.extend(perturb_row(&mdp.row(s, a), self.rho, &mut rng));
+                probs.extend(perturb_row_in(&mdp.row(s, a), self.rho, self.band, &mut rng));
             }
         }
         Transitions::dense(ns, na, probs).expect("perturbed rows are distributions")
@@ -364,13 +377,18 @@ impl TestSetSpec {
 /// The test set at `rho_test` of instance `instance` (what [`run_instance`] evaluates every round on).
 pub fn instance_test_spec(cfg: &RandomMdpConfig, instance: usize, seed: u64) -> TestSetSpec {
     let root = seed::derive(seed, instance as u64);
-    TestSetSpec { n_test: cfg.n_test, rho: cfg.rho_test, stream: seed::derive(root, 2) }
+    TestSetSpec { n_test: cfg.n_test, rho: cfg.rho_test, stream: seed::derive(root, 2), band: cfg.rho_band }
 }
 
 /// The sweep's test set at `rho` for instance `instance` (independent of the position of `rho` in the sweep).
 pub fn instance_sweep_spec(cfg: &RandomMdpConfig, instance: usize, seed: u64, rho: f64) -> TestSetSpec {
     let root = seed::derive(seed, instance as u64);
-    TestSetSpec { n_test: cfg.n_test, rho, stream: seed::derive(seed::derive(root, 100), rho.to_bits()) }
+    TestSetSpec {
+        n_test: cfg.n_test,
+        rho,
+        stream: seed::derive(seed::derive(root, 100), rho.to_bits()),
+        band: cfg.rho_band,
+    }
 }
 
 /// [`instance_test_spec`], generated.
@@ -492,7 +510,8 @@ pub fn run_instance(
     let mdp = instance_mdp(cfg, instance, seed);
     let gamma = mdp.gamma;
     let initial = point_mass(mdp.n_states(), mdp.start);
-    let set = EnvironmentSet::Structured(mdp.demo_set(cfg.choices_per_state, cfg.rho_demo, &mut seed::rng(root, 1)));
+    let demo = mdp.demo_set_in(cfg.choices_per_state, cfg.rho_demo, cfg.rho_band, &mut seed::rng(root, 1));
+    let set = EnvironmentSet::Structured(demo);
     let loop_cfg = cfg.loop_config();
     let (loop_seed, expert_seed) = (seed::derive(root, 3), seed::derive(root, 4));
 
