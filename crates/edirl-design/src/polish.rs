@@ -35,7 +35,7 @@ pub struct PolishOptions {
 
 impl Default for PolishOptions {
     fn default() -> Self {
-        PolishOptions { max_passes: 20, max_evals: 24 }
+        PolishOptions { max_passes: 4, max_evals: 12 }
     }
 }
 
@@ -52,6 +52,9 @@ impl PolishOptions {
 /// The outcome of polishing.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PolishResult {
+    /// Where the search started (extended VI's best) and that environment's exact regret.
+    pub start: Vec<usize>,
+    pub start_regret: f64,
     pub choice: Vec<usize>,
     /// Its exact `min_pi BR`.
     pub regret: f64,
@@ -80,7 +83,15 @@ pub fn polish(
     let n_choices = set.n_choices();
     let mut cur = start.to_vec();
     let mut cur_regret = start_regret;
-    let mut out = PolishResult { choice: cur.clone(), regret: cur_regret, passes: 0, moves: 0, evaluated: 0 };
+    let mut out = PolishResult {
+        start: start.to_vec(),
+        start_regret,
+        choice: cur.clone(),
+        regret: cur_regret,
+        passes: 0,
+        moves: 0,
+        evaluated: 0,
+    };
     if !opts.enabled() {
         return out;
     }

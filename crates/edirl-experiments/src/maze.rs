@@ -386,6 +386,11 @@ impl EnvironmentChooser for MazeChooser {
                 if let Some(st) = &self.structure {
                     let res = extended_value_iteration(&st.set, belief, gamma, initial, self.cfg.evi_options());
                     pool.extend(st.to_mazes(&self.base, &res.choice));
+                    // The relaxation's regret is not the maze's: keep extended VI's own choice's mazes too, so
+                    // polishing can only add candidates.
+                    if let Some(p) = &res.polish {
+                        pool.extend(st.to_mazes(&self.base, &p.start));
+                    }
                 }
                 if self.cfg.design != DesignMode::Evi && !self.cfg.densities.is_empty() {
                     for i in 0..self.cfg.candidates {
