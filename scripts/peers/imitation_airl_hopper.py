@@ -4,7 +4,7 @@ Run in a venv with `pip install imitation "gymnasium[mujoco]"` (imitation 1.0.1 
     python scripts/peers/imitation_airl_hopper.py [TOTAL_STEPS]
 Prints environment steps per second of `AIRL.train` (SB3 PPO generator n_steps 2048, batch 64, 10 epochs, [64, 64];
 BasicShapedRewardNet with RunningNorm; demo batch 2048; 16 discriminator updates per round; one torch thread).
-Demonstrations are rollouts of an untrained policy: their content does not change the cost of a round.
+Demonstrations are ~5,000 steps of an untrained policy: their content does not change the cost of a round.
 """
 import sys
 import time
@@ -28,7 +28,7 @@ rng = np.random.default_rng(0)
 venv = make_vec_env("Hopper-v4", rng=rng, n_envs=1, post_wrappers=[lambda e, _: RolloutInfoWrapper(e)])
 learner = PPO(env=venv, policy=MlpPolicy, n_steps=2048, batch_size=64, n_epochs=10,
               policy_kwargs=dict(net_arch=[64, 64]), seed=0)
-demos = rollout.rollout(learner, venv, rollout.make_sample_until(min_episodes=10), rng=rng)
+demos = rollout.rollout(learner, venv, rollout.make_sample_until(min_timesteps=5000), rng=rng)
 reward_net = BasicShapedRewardNet(venv.observation_space, venv.action_space, normalize_input_layer=RunningNorm)
 trainer = AIRL(demonstrations=demos, demo_batch_size=2048, gen_replay_buffer_capacity=2048,
                n_disc_updates_per_round=16, venv=venv, gen_algo=learner, reward_net=reward_net)

@@ -86,6 +86,9 @@ pub struct MazeArgs {
     /// Held-out random solvable mazes for the loss, 1..=100000.
     #[arg(long, value_parser = flags::count(limits::MAX_TEST_ENVS))]
     pub test_mazes: Option<usize>,
+    /// Extended VI's maze choice without the polish step.
+    #[arg(long)]
+    pub no_polish: bool,
     /// Repeat with seeds SEED, SEED+1, ... and report means and standard errors; 1..=1000000.
     #[arg(long, default_value_t = 1, value_parser = flags::count_u64(limits::MAX_REPEATS as u64))]
     pub seeds: u64,
@@ -118,6 +121,9 @@ fn settings(a: &MazeArgs) -> Result<MazeConfig> {
     set!(rounds => rounds, trajectories => trajectories_per_round, expert_beta => expert_beta, horizon => horizon,
          birl_beta => birl_beta, mcmc_steps => mcmc_steps, chains => chains, design_samples => design_samples,
          lava => lava_reward, slip => slip, candidates => candidates, test_mazes => test_mazes);
+    if a.no_polish {
+        c.polish = edirl_design::PolishOptions::OFF;
+    }
     if let Some(d) = a.design {
         c.design = match d {
             DesignSel::Evi => DesignMode::Evi,

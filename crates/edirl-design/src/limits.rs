@@ -107,6 +107,9 @@ impl EviOptions {
         if self.max_evaluated > MAX_CANDIDATES {
             return Err(format!("max_evaluated: must lie in 0..={MAX_CANDIDATES}, got {}", self.max_evaluated));
         }
+        if self.polish.max_passes > 0 && self.polish.max_evals == 0 {
+            return Err("polish.max_evals: need at least one when polish.max_passes is positive".into());
+        }
         self.regret.validate().map_err(|e| format!("regret.{e}"))
     }
 }
