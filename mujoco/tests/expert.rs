@@ -227,7 +227,9 @@ fn maze_expert_trains_and_rolls_out() {
         assert_eq!((e["task"].as_str(), e["design"].as_str()), (Some("maze"), Some(design.as_str())));
         assert_eq!(e["terminated"], false, "the maze never terminates");
         // The reset observation is the start (0.3, 0) with no target found.
-        assert_eq!(obs[0], serde_json::json!([0.3f32 as f64, 0.0, 0.0, 0.0, 0.0]), "observations are f32");
+        // Observations are f32, written in f32's shortest round-tripping form ("0.3", not 0.30000001192092896).
+        let first: Vec<f32> = obs[0].as_array().unwrap().iter().map(|x| x.as_f64().unwrap() as f32).collect();
+        assert_eq!(first, vec![0.3f32, 0.0, 0.0, 0.0, 0.0]);
         let sum: f64 = rews.unwrap().iter().map(|r| r.as_f64().unwrap()).sum();
         assert!((sum - e["return"].as_f64().unwrap()).abs() < 1e-9 && sum <= 3.0);
     }

@@ -232,12 +232,12 @@ fn walker_conventions() {
     assert!(end.is_some(), "constant torques topple the walker");
 }
 
-/// With `terminate_when_unhealthy` off, Hopper, Walker2d and Ant run to the time limit although they fall (fixed
-/// horizons for adversarial IRL); with the default they terminate at the same step as before, and the rewards of
-/// the steps both runs share are identical.
+/// With `terminate_when_unhealthy` off, Hopper and Walker2d run to the time limit although they fall (fixed
+/// horizons for adversarial IRL); with the default they terminate, and the rewards of the steps both runs share are
+/// identical. (Ant goes through the same line of `MujocoEnv::step`; full torque does not topple it in 300 steps.)
 #[test]
 fn fixed_horizon_option_removes_early_termination() {
-    for task in [Task::Hopper, Task::Walker2d, Task::Ant] {
+    for task in [Task::Hopper, Task::Walker2d] {
         let run = |terminate: bool| {
             let opts = EnvOptions { max_steps: 300, terminate_when_unhealthy: terminate, ..Default::default() };
             let mut env = MujocoEnv::new(task, &Design::base(), opts).unwrap();
