@@ -31,7 +31,8 @@ learner = PPO(env=venv, policy=MlpPolicy, n_steps=2048, batch_size=64, n_epochs=
 demos = rollout.rollout(learner, venv, rollout.make_sample_until(min_timesteps=5000), rng=rng)
 reward_net = BasicShapedRewardNet(venv.observation_space, venv.action_space, normalize_input_layer=RunningNorm)
 trainer = AIRL(demonstrations=demos, demo_batch_size=2048, gen_replay_buffer_capacity=2048,
-               n_disc_updates_per_round=16, venv=venv, gen_algo=learner, reward_net=reward_net)
+               n_disc_updates_per_round=16, venv=venv, gen_algo=learner, reward_net=reward_net,
+               allow_variable_horizon=True)
 t0 = time.time()
 trainer.train(total)
 dt = time.time() - t0

@@ -189,6 +189,9 @@ pub struct GenBatch {
     pub next_obs: Vec<f32>,
     pub actions: Vec<f32>,
     pub terminal: Vec<bool>,
+    /// `log π(a|s)` when sampled: current for the newest rollout (the policy has not been updated since), stale
+    /// for older ones (which are recomputed).
+    pub log_probs: Vec<f32>,
 }
 
 impl GenBatch {
@@ -198,6 +201,7 @@ impl GenBatch {
             next_obs: r.next_obs.clone(),
             actions: r.actions.clone(),
             terminal: r.terminated.clone(),
+            log_probs: r.log_probs.clone(),
         }
     }
     fn len(&self) -> usize {
@@ -478,8 +482,17 @@ impl<E: Env> AirlMe<E> {
         let mut grads = vec![0.0f32; self.disc.num_params()];
         let mut params = self.disc.params_flat();
         let mut last = DiscStats::default();
+        // Expert log π once per iteration where that is cheaper than per step (the policy is fixed meanwhile).
+        let per_step_rows = self.cfg.disc_steps.saturating_mul(self.cfg.disc_batch);
+        let expert_log_pi: Vec<Option<Vec<f32>>> = self
+            .generators
+            .iter()
+            .zip(&self.experts)
+            .map(|(g, ex)| (ex.len() <= per_step_rows).then(|| g.policy().log_prob(&ex.obs, &ex.actions)))
+            .collect();
         for _ in 0..self.cfg.disc_steps {
-            let batches: Vec<DiscBatch> = (0..self.generators.len()).map(|k| self.disc_batch(k)).collect();
+            let batches: Vec<DiscBatch> =
+                (0..self.generators.len()).map(|k| self.disc_batch(k, expert_log_pi[k].as_deref())).collect();
             last = self.disc.loss_grads(&batches, &mut grads);
             self.adam.step(&mut params, &mut grads);
             self.disc.set_params_flat(&params);
@@ -526,19 +539,27 @@ impl<E: Env> AirlMe<E> {
     }
 
     /// Design `k`'s rows for one discriminator step: `B/2` of the newest rollout, `B/2` of the whole queue, `B`
-    /// expert rows, each without replacement, `log π` under the current policy.
-    fn disc_batch(&mut self, k: usize) -> DiscBatch {
+    /// expert rows, each without replacement, `log π` under the current policy: the newest rollout's own (the
+    /// policy has not changed since it was sampled), `expert_log_pi` where it was computed once for the iteration,
+    /// recomputed for the rest (replayed rows of older rollouts, expert rows of large demonstration sets).
+    fn disc_batch(&mut self, k: usize, expert_log_pi: Option<&[f32]>) -> DiscBatch {
         let half = self.cfg.disc_batch / 2;
         let q = &self.queues[k];
-        let newest = q.back().expect("a rollout was queued");
+        let newest_idx = q.len() - 1;
+        let newest = &q[newest_idx];
         let mut b = DiscBatch::default();
+        let mut stale = Vec::new(); // rows of `b` whose log π must be recomputed
         let (od, ad) = (self.disc.obs_dim, self.disc.act_dim);
-        let gen_row = |b: &mut DiscBatch, g: &GenBatch, i: usize| {
+        let gen_row = |b: &mut DiscBatch, stale: &mut Vec<usize>, g: &GenBatch, i: usize, fresh: bool| {
             let (o, a) = (i * od..(i + 1) * od, i * ad..(i + 1) * ad);
+            if !fresh {
+                stale.push(b.len());
+            }
             push_row(b, &g.obs[o.clone()], &g.next_obs[o], &g.actions[a], g.terminal[i], false);
+            b.log_pi.push(g.log_probs[i]);
         };
         for i in sample(&mut self.rng, newest.len(), half.min(newest.len())) {
-            gen_row(&mut b, newest, i);
+            gen_row(&mut b, &mut stale, newest, i, true);
         }
         let total: usize = q.iter().map(|g| g.len()).sum();
         for j in sample(&mut self.rng, total, half.min(total)) {
@@ -547,14 +568,31 @@ impl<E: Env> AirlMe<E> {
                 j -= q[idx].len();
                 idx += 1;
             }
-            gen_row(&mut b, &q[idx], j);
+            gen_row(&mut b, &mut stale, &q[idx], j, idx == newest_idx);
         }
         let ex = &self.experts[k];
         for i in sample(&mut self.rng, ex.len(), self.cfg.disc_batch.min(ex.len())) {
             let (o, a) = (i * od..(i + 1) * od, i * ad..(i + 1) * ad);
+            match expert_log_pi {
+                Some(lp) => b.log_pi.push(lp[i]),
+                None => {
+                    stale.push(b.len());
+                    b.log_pi.push(0.0);
+                }
+            }
             push_row(&mut b, &ex.obs[o.clone()], &ex.next_obs[o], &ex.actions[a], ex.terminal[i], true);
         }
-        b.log_pi = self.generators[k].policy().log_prob(&b.obs, &b.actions);
+        if !stale.is_empty() {
+            let (mut obs, mut acts) = (Vec::with_capacity(stale.len() * od), Vec::with_capacity(stale.len() * ad));
+            for &r in &stale {
+                obs.extend_from_slice(&b.obs[r * od..(r + 1) * od]);
+                acts.extend_from_slice(&b.actions[r * ad..(r + 1) * ad]);
+            }
+            let lp = self.generators[k].policy().log_prob(&obs, &acts);
+            for (&r, v) in stale.iter().zip(lp) {
+                b.log_pi[r] = v;
+            }
+        }
         b
     }
 }
