@@ -44,7 +44,7 @@ pub struct EvaluateArgs {
     /// Random and expert returns per design (JSON object keyed by SET:ID) for normalised scores.
     #[arg(long)]
     pub levels: Option<PathBuf>,
-    /// Environment steps of each fresh PPO (default: the task's AIRL generator preset's iterations x batch).
+    /// Environment steps of each fresh PPO (default: the authors' evaluation budget, see `evaluation_ppo`).
     #[arg(long)]
     pub steps: Option<u64>,
     /// Mean-action rollouts per design.
@@ -150,7 +150,7 @@ pub fn run_evaluate(a: EvaluateArgs, seed: u64, quiet: bool, print_json: bool) -
         None => None,
     };
     let designs = designs_of(task, &a)?;
-    let preset = airl_preset(task).generator_ppo();
+    let preset = evaluation_ppo(task);
     let ppo = PpoConfig { total_timesteps: a.steps.unwrap_or(preset.total_timesteps), ..preset };
     let job = Job { reward: reward.as_ref(), policy: policy.as_ref(), ppo: &ppo, episodes: a.episodes, seed };
     let results: Vec<Result<DesignResult, String>> = match task {
@@ -214,6 +214,29 @@ pub fn run_evaluate(a: EvaluateArgs, seed: u64, quiet: bool, print_json: bool) -
         println!("{out}");
     }
     Ok(())
+}
+
+/// The fresh PPO of the evaluation, after the authors' `<Task>__PPO_estimated` settings (reference notes §5): the
+/// task's AIRL generator PPO with their budgets (maze 45 x 41,000 steps with entropy 1e-5; Hopper and Walker2d
+/// 200 x 8,192; HalfCheetah 320 x 65,536; Swimmer 200 x 10,240; Ant 150 x 32,768).
+pub fn evaluation_ppo(task: ExpertTask) -> PpoConfig {
+    use crate::Task;
+    let g = airl_preset(task).ppo;
+    let (iterations, batch, ent) = match task {
+        ExpertTask::Maze => (45, 41_000, 1e-5),
+        ExpertTask::Mujoco(Task::Hopper | Task::Walker2d) => (200, 8_192, g.ent_coef),
+        ExpertTask::Mujoco(Task::HalfCheetah) => (320, 65_536, g.ent_coef),
+        ExpertTask::Mujoco(Task::Swimmer) => (200, 10_240, g.ent_coef),
+        ExpertTask::Mujoco(Task::Ant) => (150, 32_768, g.ent_coef),
+    };
+    let n_steps = (batch / g.n_envs).max(1);
+    PpoConfig {
+        total_timesteps: (iterations * n_steps * g.n_envs) as u64,
+        n_steps,
+        batch_size: g.batch_size.min(n_steps * g.n_envs),
+        ent_coef: ent,
+        ..g
+    }
 }
 
 struct Job<'a> {
@@ -302,4 +325,21 @@ pub fn run_bc(cmd: BcCommand, seed: u64, quiet: bool, print_json: bool) -> Resul
 
 fn write_policy(path: &Path, p: &GaussianPolicy) -> Result<(), String> {
     edirl_mdp::io::write_atomic(path, &serde_json::to_vec(p).map_err(|e| e.to_string())?).map_err(|e| e.to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn evaluation_budgets_follow_the_authors() {
+        let m = evaluation_ppo(ExpertTask::Maze);
+        assert_eq!((m.total_timesteps, m.n_envs * m.n_steps, m.ent_coef), (1_845_000, 41_000, 1e-5));
+        let h = evaluation_ppo(ExpertTask::Mujoco(crate::Task::Hopper));
+        assert_eq!((h.total_timesteps, h.n_envs * h.n_steps), (200 * 8_192, 8_192));
+        for t in ["hopper", "halfcheetah", "swimmer", "ant", "walker", "maze"] {
+            let p = evaluation_ppo(ExpertTask::parse(t).unwrap());
+            p.validate().unwrap_or_else(|e| panic!("{t}: {e}"));
+        }
+    }
 }
