@@ -62,7 +62,7 @@ use crate::learn::{LearnEnv, MazeLearnEnv};
 use crate::pointmaze::{parse_maze_designs, MazeDesign};
 use crate::{Design, EnvOptions, Task};
 use clap::Subcommand;
-use edirl_learn::{trajectory, trajectory::Trajectory, ActionSpace, CurvePoint, Env, GaussianPolicy, PpoConfig};
+use edirl_learn::{trajectory, ActionSpace, CurvePoint, Env, GaussianPolicy, PpoConfig};
 use indicatif::{ProgressBar, ProgressStyle};
 use rand_chacha::ChaCha8Rng;
 use serde_json::{json, Value};
@@ -587,33 +587,7 @@ fn rollouts_on<E: Env>(job: &RolloutJob, env: &mut E) -> Result<(), String> {
         ));
     }
     let mut rng = seeded_rng(seed);
-    let mut episodes = Vec::with_capacity(n);
-    for i in 0..n {
-        let mut ep = Trajectory {
-            task: task.name().to_string(),
-            design: design_spec.to_string(),
-            obs: vec![env.reset(seed.wrapping_add(i as u64))],
-            acts: vec![],
-            rewards: vec![],
-            terminated: false,
-            ret: 0.0,
-        };
-        loop {
-            let o = ep.obs.last().unwrap();
-            let mut a = if stochastic { policy.act(o, Some(&mut rng)) } else { policy.act::<ChaCha8Rng>(o, None) };
-            space.clip(&mut a);
-            let s = env.step(&a);
-            ep.acts.push(a);
-            ep.obs.push(s.obs);
-            ep.rewards.push(s.reward);
-            if s.terminated || s.truncated {
-                ep.terminated = s.terminated;
-                break;
-            }
-        }
-        ep.ret = ep.rewards.iter().sum();
-        episodes.push(ep);
-    }
+    let episodes = trajectory::rollouts(env, policy, n, seed, task.name(), design_spec, stochastic.then_some(&mut rng));
     trajectory::write_jsonl(out, &episodes).map_err(|e| format!("--out: {e}"))?;
     if let Some(npz) = npz {
         trajectory::write_npz(npz, &episodes).map_err(|e| format!("--npz: {}: {e}", npz.display()))?;

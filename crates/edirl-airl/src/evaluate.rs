@@ -3,7 +3,6 @@
 //! a reward by its own values is no evidence (imitation #435); only the true return of a policy trained on it is.
 
 use edirl_learn::{Env, GaussianPolicy, PpoConfig, RewardFn, Trainer, Trajectory};
-use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 /// The true return of a policy trained on a learned reward.
@@ -49,34 +48,7 @@ pub fn rollouts<E: Env>(
     task: &str,
     design: &str,
 ) -> Vec<Trajectory> {
-    let space = env.action_space();
-    (0..n)
-        .map(|i| {
-            let mut t = Trajectory {
-                task: task.into(),
-                design: design.into(),
-                obs: vec![env.reset(seed.wrapping_add(i as u64))],
-                acts: vec![],
-                rewards: vec![],
-                terminated: false,
-                ret: 0.0,
-            };
-            loop {
-                let mut a = policy.act::<ChaCha8Rng>(t.obs.last().unwrap(), None);
-                space.clip(&mut a);
-                let s = env.step(&a);
-                t.acts.push(a);
-                t.obs.push(s.obs);
-                t.rewards.push(s.reward);
-                if s.terminated || s.truncated {
-                    t.terminated = s.terminated;
-                    break;
-                }
-            }
-            t.ret = t.rewards.iter().sum();
-            t
-        })
-        .collect()
+    edirl_learn::trajectory::rollouts(env, policy, n, seed, task, design, None)
 }
 
 /// The paper's normalised score: 100 at the expert's level, 0 at the untrained policy's.

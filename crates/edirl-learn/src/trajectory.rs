@@ -10,7 +10,10 @@
 
 use std::path::Path;
 
+use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
+
+use crate::{Env, GaussianPolicy};
 
 /// One episode: observations `s_0..s_T`, actions `a_0..a_{T-1}`, the environment's rewards.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -82,6 +85,48 @@ impl Trajectory {
     pub fn act_dim(&self) -> usize {
         self.acts.first().map_or(0, |a| a.len())
     }
+}
+
+/// `n` episodes of `policy` in `env`, episode `i` reset with `seed + i`: the mean action, or with `sampler` Gaussian
+/// samples from it; actions clipped to the action box. Tagged with `task` and `design`.
+pub fn rollouts<E: Env>(
+    env: &mut E,
+    policy: &GaussianPolicy,
+    n: usize,
+    seed: u64,
+    task: &str,
+    design: &str,
+    mut sampler: Option<&mut ChaCha8Rng>,
+) -> Vec<Trajectory> {
+    let space = env.action_space();
+    (0..n)
+        .map(|i| {
+            let mut t = Trajectory {
+                task: task.into(),
+                design: design.into(),
+                obs: vec![env.reset(seed.wrapping_add(i as u64))],
+                acts: vec![],
+                rewards: vec![],
+                terminated: false,
+                ret: 0.0,
+            };
+            loop {
+                let o = t.obs.last().expect("an episode starts with its reset observation");
+                let mut a = policy.act(o, sampler.as_deref_mut());
+                space.clip(&mut a);
+                let s = env.step(&a);
+                t.acts.push(a);
+                t.obs.push(s.obs);
+                t.rewards.push(s.reward);
+                if s.terminated || s.truncated {
+                    t.terminated = s.terminated;
+                    break;
+                }
+            }
+            t.ret = t.rewards.iter().sum();
+            t
+        })
+        .collect()
 }
 
 /// Reads trajectories from JSON Lines (blank lines skipped). Every episode is validated and all must have the
