@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The project's test command (the README's): the tabular and learning crates, then the MuJoCo crate, whose
-# library the setup step fetches first (nothing needs installing by hand), then `edirl expert` (the main binary
-# built with its `mujoco` feature).
+# library the setup step fetches first (nothing needs installing by hand), then `edirl expert` and the
+# adversarial-IRL commands (the main binary built with its `mujoco` feature).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo test --workspace
