@@ -624,6 +624,23 @@ pub fn run_expert_with(cmd: ExpertCommand, seed: u64, quiet: bool) -> Result<(),
     }
 }
 
+/// Every design key of a design file with whether the design is disabled, in the file's order.
+pub(crate) fn set_design_keys(task: ExpertTask, set: &Path) -> Result<Vec<(String, bool)>, String> {
+    Ok(match task {
+        ExpertTask::Mujoco(t) => t
+            .parse_designs(set)
+            .map_err(|e| format!("--set: {e}"))?
+            .into_iter()
+            .map(|d| (d.key, d.design.disabled))
+            .collect(),
+        ExpertTask::Maze => parse_maze_designs(set)
+            .map_err(|e| format!("--set: {e}"))?
+            .into_iter()
+            .map(|(k, d)| (k, d.disabled))
+            .collect(),
+    })
+}
+
 /// `expert all`: see [`ExpertCommand::All`].
 #[allow(clippy::too_many_arguments)]
 fn all_designs(
@@ -644,19 +661,7 @@ fn all_designs(
     let mut designs = Vec::new();
     for set in sets {
         let stem = set.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-        let keyed: Vec<(String, bool)> = match task {
-            ExpertTask::Mujoco(t) => t
-                .parse_designs(set)
-                .map_err(|e| format!("--set: {e}"))?
-                .into_iter()
-                .map(|d| (d.key, d.design.disabled))
-                .collect(),
-            ExpertTask::Maze => parse_maze_designs(set)
-                .map_err(|e| format!("--set: {e}"))?
-                .into_iter()
-                .map(|(k, d)| (k, d.disabled))
-                .collect(),
-        };
+        let keyed = set_design_keys(task, set)?;
         for (key, disabled) in keyed {
             designs.push((format!("{}:{key}", set.display()), format!("{stem}-{key}"), disabled));
         }

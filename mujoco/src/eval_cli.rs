@@ -11,7 +11,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use edirl_airl::evaluate::{evaluate_reward, normalised_score, quantile, rollouts};
+use edirl_airl::evaluate::{evaluate_reward, normalised_score, quantile};
 use edirl_airl::{behavioural_cloning, BcConfig, ExpertData, LearnedReward, LearnedRewardFn, RewardScale};
 use edirl_learn::{trajectory, Env, GaussianPolicy, PpoConfig};
 use rayon::prelude::*;
@@ -101,21 +101,8 @@ fn designs_of(task: ExpertTask, a: &EvaluateArgs) -> Result<Vec<(String, String)
     let mut out = Vec::new();
     for set in &a.sets {
         let name = set.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-        let keys: Vec<String> = match task {
-            ExpertTask::Mujoco(t) => crate::parse_design_file(t, set)
-                .map_err(|e| format!("--set: {e}"))?
-                .into_iter()
-                .filter(|d| !d.design.disabled)
-                .map(|d| d.key)
-                .collect(),
-            ExpertTask::Maze => crate::pointmaze::parse_maze_designs(set)
-                .map_err(|e| format!("--set: {e}"))?
-                .into_iter()
-                .filter(|(_, d)| !d.disabled)
-                .map(|(k, _)| k)
-                .collect(),
-        };
-        out.extend(keys.into_iter().map(|k| (format!("{}:{k}", set.display()), name.clone())));
+        let keys = crate::cli::set_design_keys(task, set)?.into_iter().filter(|(_, off)| !off).map(|(k, _)| k);
+        out.extend(keys.map(|k| (format!("{}:{k}", set.display()), name.clone())));
     }
     out.extend(a.designs.iter().map(|d| (d.clone(), "designs".to_string())));
     if out.is_empty() {
@@ -261,7 +248,7 @@ impl Job<'_> {
                 if p.obs_dim() != env.obs_dim() || p.action_dim() != env.action_space().dim() {
                     return Err(format!("--policy: its observation/action sizes do not fit design {spec}"));
                 }
-                let eps = rollouts(&mut env, p, self.episodes, self.seed, "", spec);
+                let eps = trajectory::rollouts(&mut env, p, self.episodes, self.seed, "", spec, None);
                 (None, eps.iter().map(|t| t.ret).sum::<f64>() / eps.len() as f64)
             }
             (None, None) => unreachable!("checked by the caller"),

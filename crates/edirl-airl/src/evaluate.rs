@@ -2,7 +2,7 @@
 //! a design, then its **true** return; the normalised score `100 (R − R_random) / (R_expert − R_random)`. Judging
 //! a reward by its own values is no evidence (imitation #435); only the true return of a policy trained on it is.
 
-use edirl_learn::{Env, GaussianPolicy, PpoConfig, RewardFn, Trainer, Trajectory};
+use edirl_learn::{trajectory, Env, GaussianPolicy, PpoConfig, RewardFn, Trainer};
 use serde::{Deserialize, Serialize};
 
 /// The true return of a policy trained on a learned reward.
@@ -34,21 +34,10 @@ pub fn evaluate_reward<E: Env>(
         if tail.is_empty() { f64::NAN } else { tail.iter().map(|p| p.episode_return).sum::<f64>() / tail.len() as f64 };
     let policy = t.policy().clone();
     let mut env = make(0);
-    let rets: Vec<f64> = rollouts(&mut env, &policy, episodes, seed, "", "").iter().map(|t| t.ret).collect();
+    let rets: Vec<f64> =
+        trajectory::rollouts(&mut env, &policy, episodes, seed, "", "", None).iter().map(|t| t.ret).collect();
     let rollout_return = rets.iter().sum::<f64>() / rets.len().max(1) as f64;
     Ok((Evaluation { train_return, rollout_return, env_steps: t.env_steps() }, policy))
-}
-
-/// `n` episodes of the policy's mean action (clipped to the action box), episode `i` reset with `seed + i`.
-pub fn rollouts<E: Env>(
-    env: &mut E,
-    policy: &GaussianPolicy,
-    n: usize,
-    seed: u64,
-    task: &str,
-    design: &str,
-) -> Vec<Trajectory> {
-    edirl_learn::trajectory::rollouts(env, policy, n, seed, task, design, None)
 }
 
 /// The paper's normalised score: 100 at the expert's level, 0 at the untrained policy's.

@@ -3,8 +3,9 @@
 //! statistical check of the whole pipeline (expert, demonstrations, discriminator, generator, snapshots,
 //! evaluation), not "it runs".
 
-use edirl_airl::evaluate::{evaluate_reward, rollouts};
+use edirl_airl::evaluate::evaluate_reward;
 use edirl_airl::{AirlConfig, AirlMe, ExpertData, InputNorm, LearnedReward, LearnedRewardFn, RewardScale};
+use edirl_learn::trajectory::rollouts;
 use edirl_learn::{train, Activation, GaussianPolicy, Mlp, PointReach, PointReachDesign, PpoConfig};
 
 fn ppo(steps: u64) -> PpoConfig {
@@ -36,7 +37,7 @@ struct Outcome {
 fn run(seed: u64) -> Outcome {
     let make = |_: usize| PointReach::new(PointReachDesign::default());
     let pol = expert(seed);
-    let demos = rollouts(&mut make(0), &pol, 20, 10_000 + seed, "point_reach", "base");
+    let demos = rollouts(&mut make(0), &pol, 20, 10_000 + seed, "point_reach", "base", None);
     let expert_ret = demos.iter().map(|t| t.ret).sum::<f64>() / demos.len() as f64;
     let data = ExpertData::from_trajectories(&demos).unwrap();
     let cfg = airl_config(40);
@@ -95,7 +96,8 @@ fn two_design_run(threads: usize, interrupt_at: Option<usize>) -> (Vec<f32>, Str
         let pol = train(|_| make(0, 0), &ppo(2_048), 5, &(), |_| {}).unwrap().policy;
         let experts: Vec<ExpertData> = (0..2)
             .map(|k| {
-                ExpertData::from_trajectories(&rollouts(&mut make(k, 0), &pol, 3, 40 + k as u64, "t", "d")).unwrap()
+                ExpertData::from_trajectories(&rollouts(&mut make(k, 0), &pol, 3, 40 + k as u64, "t", "d", None))
+                    .unwrap()
             })
             .collect();
         let cfg = AirlConfig { ppo: PpoConfig { n_envs: 2, n_steps: 128, ..ppo(0) }, ..airl_config(4) };
