@@ -314,7 +314,7 @@ impl<E: Env> AirlMe<E> {
         let ppo = cfg.generator_ppo();
         let mut generators = Vec::with_capacity(experts.len());
         for (k, ex) in experts.iter().enumerate() {
-            let t = Trainer::new(|i| make(k, i), &ppo, edirl_birl::seed::derive(seed, TAG_GENERATOR + k as u64), None)
+            let t = Trainer::new(|i| make(k, i), &ppo, edirl_core::seed::derive(seed, TAG_GENERATOR + k as u64), None)
                 .map_err(|e| format!("design {k}: {e}"))?;
             let (od, ad) = (t.policy().obs_dim(), t.policy().action_dim());
             if ex.is_empty() || (ex.obs_dim, ex.act_dim) != (od, ad) {
@@ -344,7 +344,7 @@ impl<E: Env> AirlMe<E> {
             gamma: cfg.gamma,
             done_mask: cfg.done_mask,
         };
-        let disc = Discriminator::new(&shape, input, edirl_birl::seed::derive(seed, TAG_DISC));
+        let disc = Discriminator::new(&shape, input, edirl_core::seed::derive(seed, TAG_DISC));
         let adam = Adam::new(disc.num_params(), cfg.learning_rate);
         let n = experts.len();
         Ok(AirlMe {
@@ -357,7 +357,7 @@ impl<E: Env> AirlMe<E> {
             queues: vec![VecDeque::new(); n],
             reward_norms: vec![RunningMeanStd::new(1); n],
             snapshots: VecDeque::new(),
-            rng: edirl_birl::seed::rng(seed, TAG_SAMPLE),
+            rng: edirl_core::seed::rng(seed, TAG_SAMPLE),
             iteration: 0,
             stats: Vec::new(),
         })
@@ -463,7 +463,7 @@ impl<E: Env> AirlMe<E> {
     }
 
     /// One iteration (see the module docs); `progress` receives environment steps.
-    pub fn iterate<P: edirl_birl::Progress + ?Sized>(&mut self, progress: &P) -> IterStats {
+    pub fn iterate<P: edirl_core::Progress + ?Sized>(&mut self, progress: &P) -> IterStats {
         let t0 = std::time::Instant::now();
         // 1. Rollouts, in parallel over designs.
         let rollouts: Vec<Rollout> = self.generators.par_iter_mut().map(|g| g.collect(progress)).collect();

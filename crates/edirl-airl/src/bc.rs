@@ -89,9 +89,9 @@ pub fn behavioural_cloning(
     };
     let sizes = [&[od][..], &cfg.hidden, &[ad]].concat();
     let init = Init { output_gain: 0.01, ..Init::default() };
-    let mut mean = Mlp::with_init(&sizes, cfg.activation, edirl_birl::seed::derive(seed, 0xBC), init);
+    let mut mean = Mlp::with_init(&sizes, cfg.activation, edirl_core::seed::derive(seed, 0xBC), init);
     let mut adam = Adam::new(mean.num_params(), cfg.learning_rate);
-    let mut rng = edirl_birl::seed::rng(seed, 0xBC5);
+    let mut rng = edirl_core::seed::rng(seed, 0xBC5);
     let mut order: Vec<usize> = (0..n).collect();
     let (mut tape, mut grads) = (Tape::default(), vec![0.0f32; mean.num_params()]);
     let mut epoch_mse = Vec::with_capacity(cfg.epochs);

@@ -158,12 +158,12 @@ impl Discriminator {
         };
         let init = Init { hidden_gain: 2f32.sqrt(), output_gain: 1.0 };
         let sizes = |hidden: &[usize]| [&[g_in][..], hidden, &[1]].concat();
-        let g = Mlp::with_init(&sizes(&shape.reward_hidden), shape.activation, edirl_birl::seed::derive(seed, 1), init);
+        let g = Mlp::with_init(&sizes(&shape.reward_hidden), shape.activation, edirl_core::seed::derive(seed, 1), init);
         let h = match shape.kind {
             Kind::Airl => (0..shape.designs)
                 .map(|k| {
                     let sizes = [&[shape.obs_dim][..], &shape.shaping_hidden, &[1]].concat();
-                    Mlp::with_init(&sizes, shape.activation, edirl_birl::seed::derive(seed, 100 + k as u64), init)
+                    Mlp::with_init(&sizes, shape.activation, edirl_core::seed::derive(seed, 100 + k as u64), init)
                 })
                 .collect(),
             Kind::Gail => Vec::new(),

@@ -59,11 +59,11 @@ impl LearnedReward {
 
     pub fn save_json(&self, path: &Path) -> Result<(), String> {
         let bytes = serde_json::to_vec(self).map_err(|e| e.to_string())?;
-        edirl_mdp::io::write_atomic(path, &bytes).map_err(|e| e.to_string())
+        edirl_core::files::write_atomic(path, &bytes).map_err(|e| e.to_string())
     }
 
     pub fn load_json(path: &Path) -> Result<Self, String> {
-        let r: LearnedReward = edirl_mdp::io::read_json(path).map_err(|e| e.to_string())?;
+        let r: LearnedReward = edirl_core::files::read_json(path).map_err(|e| e.to_string())?;
         r.validate().map_err(|e| format!("{}: {e}", path.display()))?;
         Ok(r)
     }

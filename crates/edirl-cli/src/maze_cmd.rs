@@ -256,7 +256,7 @@ pub fn maze(a: MazeArgs, g: Global) -> Result<()> {
                     resume.push(RoundRecord {
                         round: r.round,
                         env: r.env,
-                        chosen_regret: r.regret,
+                        chosen_regret: Some(r.regret),
                         demonstrations: r.demonstrations,
                         posterior: r.posterior,
                         design_seconds: r.design_seconds,

@@ -11,13 +11,17 @@ use crate::regret::{bayesian_regret, RegretOptions};
 use crate::scoring::score_candidates;
 use edirl_birl::likelihood::Likelihood;
 use edirl_birl::mcmc::run_birl;
-use edirl_birl::{seed, Belief, BirlConfig, BoltzmannExpert, PosteriorSummary, Progress, Trajectory};
+use edirl_birl::{Belief, BirlConfig, BoltzmannExpert, PosteriorSummary, Progress, Trajectory};
+use edirl_core::engine::Expert as EngineExpert;
+use edirl_core::{Design, Designer, Engine, EngineError, Learner, Round, Schedule, Stream};
 use edirl_envset::{EnvId, EnvironmentSet};
 use edirl_mdp::Transitions;
+use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
+use std::cell::RefCell;
 use std::collections::HashMap;
+use std::rc::Rc;
 use std::sync::Arc;
-use std::time::Instant;
 
 /// How the learner picks the next demonstration environment.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -38,6 +42,16 @@ impl Chooser {
             Chooser::Ed => "ed",
             Chooser::Dr => "dr",
             Chooser::Fixed => "fixed",
+        }
+    }
+
+    /// The tag of this method's loop seed under a run's seed. An explicit table, so that reordering or adding
+    /// methods never changes a random stream.
+    pub fn stream_tag(&self) -> u64 {
+        match self {
+            Chooser::Ed => 10,
+            Chooser::Dr => 11,
+            Chooser::Fixed => 12,
         }
     }
 }
@@ -96,25 +110,14 @@ pub struct SimulatedExpert {
 
 impl Expert for SimulatedExpert {
     fn demonstrate(&mut self, round: usize, env: &EnvId, t: &Transitions, n: usize) -> Result<Vec<Trajectory>, String> {
-        let mut rng = seed::rng(self.seed, 3_000 + round as u64);
+        let mut rng = Stream::Expert(round).rng(self.seed);
         Ok(self.expert.demonstrate(env, t, &self.reward, self.gamma, &self.initial, n, &mut rng))
     }
 }
 
-/// What happened in one round.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct RoundRecord {
-    /// 1-based.
-    pub round: usize,
-    pub env: EnvId,
-    /// `min_pi BR` of the chosen environment under the belief it was chosen with.
-    pub chosen_regret: f64,
-    pub demonstrations: Vec<Trajectory>,
-    /// The posterior after this round's demonstrations.
-    pub posterior: PosteriorSummary,
-    pub design_seconds: f64,
-    pub inference_seconds: f64,
-}
+/// What happened in one round (the engine's [`Round`] with the tabular types): the environment, its regret, the
+/// demonstrations, the posterior after them and the time spent designing and inferring.
+pub type RoundRecord = Round<EnvId, Trajectory, PosteriorSummary>;
 
 /// Errors of the loop, by what failed, so that callers can blame the right thing (a config field, a recorded
 /// round, the designer, the expert, the sampler, or writing results).
@@ -212,6 +215,106 @@ impl EnvironmentChooser for SetChooser<'_> {
     }
 }
 
+/// Transition functions by environment id, shared by the learner (inference) and the designer (which adds the
+/// environments it picks), so each is built once per run.
+pub type TransitionCache = Rc<RefCell<HashMap<EnvId, Arc<Transitions>>>>;
+
+/// Multi-environment Bayesian IRL as the engine's [`Learner`]: the belief is the posterior sample.
+pub struct BirlLearner<'a> {
+    pub n_states: usize,
+    pub n_actions: usize,
+    pub gamma: f64,
+    pub birl: &'a BirlConfig,
+    /// Prior draws in the belief of round 1's design.
+    pub prior_samples: usize,
+    /// Start the chains at the previous round's posterior mean.
+    pub warm_start: bool,
+    /// Every environment a demonstration may come from must be in here.
+    pub cache: TransitionCache,
+    pub progress: &'a dyn Progress,
+}
+
+impl Learner for BirlLearner<'_> {
+    type Env = EnvId;
+    type Demo = Trajectory;
+    type Belief = Belief;
+    type Summary = PosteriorSummary;
+
+    fn prior(&mut self, rng: &mut ChaCha8Rng) -> Result<Belief, String> {
+        let samples = (0..self.prior_samples).map(|_| self.birl.prior.sample(self.n_states, rng)).collect();
+        Belief::new(samples)
+    }
+
+    fn env_of<'d>(&self, demo: &'d Trajectory) -> &'d EnvId {
+        &demo.env
+    }
+
+    fn check(&self, demo: &Trajectory) -> Result<(), String> {
+        if !self.cache.borrow().contains_key(&demo.env) {
+            return Err(format!("unknown environment `{}`", demo.env));
+        }
+        demo.validate(self.n_states, self.n_actions)
+    }
+
+    fn update(
+        &mut self,
+        data: &[Trajectory],
+        previous: Option<&PosteriorSummary>,
+        seed: u64,
+    ) -> Result<(Belief, PosteriorSummary), String> {
+        let cache = self.cache.borrow();
+        let lik = Likelihood::new(self.gamma, self.n_states, self.n_actions, data, |id: &EnvId| {
+            cache.get(id).cloned().ok_or_else(|| format!("unknown environment `{id}`"))
+        })?;
+        let init = if self.warm_start { previous.map(|p| p.mean.as_slice()) } else { None };
+        let res = run_birl(&lik, self.birl, init, seed, self.progress).map_err(|e| e.to_string())?;
+        Ok((res.belief, res.summary))
+    }
+}
+
+/// An [`EnvironmentChooser`] as the engine's [`Designer`]: designs with a subsample of `design_samples` of the
+/// belief, scores choosers that do not (DR, fixed) by the regret of what they picked, and caches the picked
+/// environment's transitions for inference.
+pub struct ChooserDesigner<'a> {
+    pub chooser: &'a mut dyn EnvironmentChooser,
+    pub design_samples: usize,
+    pub gamma: f64,
+    pub initial: &'a [f64],
+    pub regret: RegretOptions,
+    pub cache: TransitionCache,
+}
+
+impl<'a, 'b> Designer<BirlLearner<'b>> for ChooserDesigner<'a> {
+    fn choose(&mut self, round: usize, belief: &Belief, rng: &mut ChaCha8Rng) -> Result<Design<EnvId>, String> {
+        let design_belief = belief.subsample(self.design_samples);
+        let choice = self.chooser.choose(round, &design_belief, self.gamma, self.initial, rng)?;
+        let regret = match choice.regret {
+            Some(r) => r,
+            None => bayesian_regret(&choice.transitions, &design_belief, self.gamma, self.initial, self.regret).regret,
+        };
+        self.cache.borrow_mut().insert(choice.env.clone(), choice.transitions);
+        Ok(Design { env: choice.env, regret: Some(regret) })
+    }
+}
+
+/// A tabular [`Expert`] as the engine's expert (it is handed the environment's transitions).
+struct ExpertAdapter<'a> {
+    expert: &'a mut dyn Expert,
+    cache: TransitionCache,
+}
+
+impl EngineExpert<EnvId, Trajectory> for ExpertAdapter<'_> {
+    fn demonstrate(&mut self, round: usize, env: &EnvId, n: usize) -> Result<Vec<Trajectory>, String> {
+        let t = self.cache.borrow().get(env).cloned().ok_or_else(|| format!("unknown environment `{env}`"))?;
+        self.expert.demonstrate(round, env, &t, n)
+    }
+}
+
+/// The engine's schedule of a [`LoopConfig`].
+pub fn schedule(cfg: &LoopConfig) -> Schedule {
+    Schedule { rounds: cfg.rounds, per_round: cfg.trajectories_per_round, first_round: cfg.first_round_trajectories }
+}
+
 /// The output of a loop: the records and the final belief.
 pub struct LoopResult {
     pub rounds: Vec<RoundRecord>,
@@ -248,9 +351,10 @@ pub fn run_loop(
     )
 }
 
-/// Run the loop with any [`EnvironmentChooser`]. `resume` holds rounds already completed (e.g. read back from
-/// disk): their environments and demonstrations are reused and the run continues with the next round.
-/// `on_round` is called after every round with the record and the new belief (to write results as they come).
+/// Run the loop with any [`EnvironmentChooser`] on the [`Engine`]. `resume` holds rounds already completed (e.g.
+/// read back from disk): their environments and demonstrations are reused and the run continues with the next
+/// round. `on_round` is called after every new round with the record and the new belief (to write results as
+/// they come).
 #[allow(clippy::too_many_arguments)]
 pub fn run_loop_with(
     chooser: &mut dyn EnvironmentChooser,
@@ -266,114 +370,47 @@ pub fn run_loop_with(
     on_round: &mut dyn FnMut(&RoundRecord, &Belief) -> Result<(), String>,
 ) -> Result<LoopResult, LoopError> {
     cfg.validate().map_err(LoopError::Config)?;
-    if resume.len() > cfg.rounds {
-        return Err(LoopError::Resume(format!(
-            "resume: {} rounds recorded but only {} configured",
-            resume.len(),
-            cfg.rounds
-        )));
+    let cache: TransitionCache = Rc::default();
+    for rec in resume {
+        let t = chooser.resolve(&rec.env).map_err(|e| LoopError::Resume(format!("round {}: {e}", rec.round)))?;
+        cache.borrow_mut().insert(rec.env.clone(), t);
     }
-    let mut cache: HashMap<EnvId, Arc<Transitions>> = HashMap::new();
-    fn resolve_cached(
-        cache: &mut HashMap<EnvId, Arc<Transitions>>,
-        id: &EnvId,
-        chooser: &dyn EnvironmentChooser,
-    ) -> Result<Arc<Transitions>, String> {
-        if let Some(t) = cache.get(id) {
-            return Ok(t.clone());
-        }
-        let t = chooser.resolve(id)?;
-        cache.insert(id.clone(), t.clone());
-        Ok(t)
-    }
-
-    // Round 0's belief: draws from the prior.
-    let mut prior_rng = seed::rng(seed, 999);
-    let prior_samples = (0..cfg.design_samples).map(|_| cfg.birl.prior.sample(ns, &mut prior_rng)).collect();
-    let mut belief = Belief::new(prior_samples).map_err(LoopError::Config)?;
-    let mut data: Vec<Trajectory> = Vec::new();
-    let mut records: Vec<RoundRecord> = Vec::new();
-    let mut last_mean: Option<Vec<f64>> = None;
-
-    let infer = |data: &[Trajectory],
-                 resolve: &mut dyn FnMut(&EnvId) -> Result<Arc<Transitions>, String>,
-                 round: usize,
-                 init: Option<&[f64]>|
-     -> Result<edirl_birl::mcmc::BirlResult, LoopError> {
-        let lik = Likelihood::new(gamma, ns, na, data, resolve).map_err(LoopError::Inference)?;
-        run_birl(&lik, &cfg.birl, init, seed::derive(seed, 2_000 + round as u64), progress)
-            .map_err(|e| LoopError::Inference(e.to_string()))
+    let learner = BirlLearner {
+        n_states: ns,
+        n_actions: na,
+        gamma,
+        birl: &cfg.birl,
+        prior_samples: cfg.design_samples,
+        warm_start: cfg.warm_start,
+        cache: cache.clone(),
+        progress,
     };
+    let designer = ChooserDesigner {
+        chooser,
+        design_samples: cfg.design_samples,
+        gamma,
+        initial,
+        regret: cfg.evi.regret,
+        cache: cache.clone(),
+    };
+    let mut engine = Engine::new(learner, designer, schedule(cfg), seed);
+    engine.resume(resume.to_vec()).map_err(LoopError::from)?;
+    let mut exp = ExpertAdapter { expert, cache };
+    engine.run(&mut exp, on_round).map_err(LoopError::from)?;
+    let belief = engine.belief().map_err(LoopError::from)?.clone();
+    Ok(LoopResult { rounds: engine.rounds().to_vec(), belief })
+}
 
-    for round in 1..=cfg.rounds {
-        if let Some(rec) = resume.get(round - 1) {
-            if rec.round != round {
-                return Err(LoopError::Resume(format!("record {} is for round {}", round - 1, rec.round)));
-            }
-            resolve_cached(&mut cache, &rec.env, &*chooser)
-                .map_err(|e| LoopError::Resume(format!("round {round}: {e}")))?;
-            data.extend(rec.demonstrations.iter().cloned());
-            records.push(rec.clone());
-            last_mean = Some(rec.posterior.mean.clone());
-            if round == resume.len() {
-                // Rebuild the belief the next round designs with (same seed, same samples).
-                let init =
-                    if cfg.warm_start && round > 1 { Some(resume[round - 2].posterior.mean.clone()) } else { None };
-                let res =
-                    infer(&data, &mut |id: &EnvId| resolve_cached(&mut cache, id, &*chooser), round, init.as_deref())?;
-                belief = res.belief;
-            }
-            continue;
+impl From<EngineError> for LoopError {
+    fn from(e: EngineError) -> Self {
+        match e {
+            EngineError::Resume(m) => LoopError::Resume(m),
+            EngineError::Design(m) => LoopError::Design(m),
+            EngineError::Expert(m) => LoopError::Expert(m),
+            EngineError::Inference(m) => LoopError::Inference(m),
+            EngineError::Output(m) => LoopError::Output(m),
+            // run_loop_with drives the engine in order; a state error here is a bug, reported as the design's.
+            EngineError::State(m) => LoopError::Design(m),
         }
-        let t0 = Instant::now();
-        let design_belief = belief.subsample(cfg.design_samples);
-        let mut rng = seed::rng(seed, 1_000 + round as u64);
-        let choice = chooser
-            .choose(round, &design_belief, gamma, initial, &mut rng)
-            .map_err(|e| LoopError::Design(format!("round {round}: design: {e}")))?;
-        let env = choice.env.clone();
-        cache.insert(env.clone(), choice.transitions.clone());
-        let t = choice.transitions;
-        let chosen_regret = match choice.regret {
-            Some(r) => r,
-            None => bayesian_regret(&t, &design_belief, gamma, initial, RegretOptions::default()).regret,
-        };
-        let design_seconds = t0.elapsed().as_secs_f64();
-
-        let n = if round == 1 {
-            cfg.first_round_trajectories.unwrap_or(cfg.trajectories_per_round)
-        } else {
-            cfg.trajectories_per_round
-        };
-        let demos = expert.demonstrate(round, &env, &t, n).map_err(LoopError::Expert)?;
-        for (i, d) in demos.iter().enumerate() {
-            if d.env != env {
-                return Err(LoopError::Expert(format!(
-                    "round {round}: demonstration {i} is tagged `{}` but was requested in `{env}`",
-                    d.env
-                )));
-            }
-            d.validate(ns, na).map_err(|e| LoopError::Expert(format!("round {round}: demonstration {i}: {e}")))?;
-        }
-        data.extend(demos.iter().cloned());
-
-        let t1 = Instant::now();
-        let init = if cfg.warm_start { last_mean.clone() } else { None };
-        let res = infer(&data, &mut |id: &EnvId| resolve_cached(&mut cache, id, &*chooser), round, init.as_deref())?;
-        let inference_seconds = t1.elapsed().as_secs_f64();
-        last_mean = Some(res.summary.mean.clone());
-        let rec = RoundRecord {
-            round,
-            env,
-            chosen_regret,
-            demonstrations: demos,
-            posterior: res.summary,
-            design_seconds,
-            inference_seconds,
-        };
-        belief = res.belief;
-        on_round(&rec, &belief).map_err(LoopError::Output)?;
-        records.push(rec);
     }
-    Ok(LoopResult { rounds: records, belief })
 }

@@ -569,7 +569,7 @@ pub fn run_method(
             round: rec.round,
             env: rec.env.clone(),
             maze: maze.to_text().lines().map(str::to_string).collect(),
-            regret: rec.chosen_regret,
+            regret: rec.chosen_regret.unwrap_or(f64::NAN),
             goals_recovered: rec_metrics.goals_recovered,
             lava_identified: rec_metrics.lava_identified,
             test_loss: test_loss(tests, &truth, &rec.posterior.mean, cfg, start),
@@ -594,7 +594,7 @@ pub fn run_method(
         &initial,
         &lcfg,
         &mut expert,
-        seed::derive(seed, 10 + method as u64),
+        seed::derive(seed, method.stream_tag()),
         resume,
         progress,
         &mut hook,
@@ -603,19 +603,7 @@ pub fn run_method(
     Ok(MethodRun { method, rounds, seconds: started.elapsed().as_secs_f64() })
 }
 
-/// Mean and standard error.
-pub fn mean_se(x: &[f64]) -> (f64, f64) {
-    let n = x.len() as f64;
-    if x.is_empty() {
-        return (f64::NAN, f64::NAN);
-    }
-    let m = x.iter().sum::<f64>() / n;
-    if x.len() < 2 {
-        return (m, 0.0);
-    }
-    let v = x.iter().map(|a| (a - m).powi(2)).sum::<f64>() / (n - 1.0);
-    (m, (v / n).sqrt())
-}
+pub use edirl_core::stats::mean_se;
 
 /// Per method and round, means and standard errors over seeds.
 #[derive(Debug, Clone, Serialize, Deserialize)]

@@ -147,7 +147,7 @@ impl<E: Env> VecEnv<E> {
         let slots = envs
             .into_iter()
             .enumerate()
-            .map(|(i, env)| Slot { env, seeds: edirl_birl::seed::rng(seed, i as u64), ret: 0.0, len: 0 })
+            .map(|(i, env)| Slot { env, seeds: edirl_core::seed::rng(seed, i as u64), ret: 0.0, len: 0 })
             .collect();
         let mut v = VecEnv { slots, obs: Vec::new(), obs_dim, action_space };
         v.reset();
@@ -424,7 +424,7 @@ mod tests {
                 |i| PointReach::new(PointReachDesign { target: [0.1 * i as f32, -0.2], ..Default::default() }),
                 42,
             );
-            let mut rng = edirl_birl::seed::rng(1, 2);
+            let mut rng = edirl_core::seed::rng(1, 2);
             let (mut obs, mut rewards, mut eps) = (Vec::new(), Vec::new(), Vec::new());
             for _ in 0..120 {
                 let a: Vec<f32> = (0..10).map(|_| rng.random_range(-1.5..1.5)).collect();

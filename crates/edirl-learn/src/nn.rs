@@ -236,7 +236,7 @@ impl Mlp {
     /// A network with orthogonal initialisation (gains from `init`), zero biases, seeded. Panics on invalid sizes.
     pub fn with_init(sizes: &[usize], activation: Activation, seed: u64, init: Init) -> Self {
         let n = param_count(sizes).unwrap_or_else(|e| panic!("{e}"));
-        let mut rng = edirl_birl::seed::rng(seed, 0x004d_4c50_494e_4954);
+        let mut rng = edirl_core::seed::rng(seed, 0x004d_4c50_494e_4954);
         let mut params = Vec::with_capacity(n);
         let n_layers = sizes.len() - 1;
         for (l, w) in sizes.windows(2).enumerate() {

@@ -17,7 +17,7 @@
 
 use std::path::Path;
 
-use edirl_birl::Progress;
+use edirl_core::Progress;
 use rand::seq::SliceRandom;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -108,7 +108,7 @@ pub enum PpoError {
     #[error("I/O error: {0}")]
     Io(#[from] std::io::Error),
     #[error(transparent)]
-    File(#[from] edirl_mdp::io::FileError),
+    File(#[from] edirl_core::files::FileError),
 }
 
 /// Running mean and (population) variance per feature, merged batch by batch with Chan et al.'s formula.
@@ -487,7 +487,7 @@ pub struct Checkpoint {
 impl Checkpoint {
     /// Writes the checkpoint as JSON through a temporary file and a rename, so a crash never leaves half a file.
     pub fn save_json(&self, path: impl AsRef<Path>) -> Result<(), PpoError> {
-        edirl_mdp::io::write_atomic(path.as_ref(), &serde_json::to_vec(self).map_err(NnError::from)?)?;
+        edirl_core::files::write_atomic(path.as_ref(), &serde_json::to_vec(self).map_err(NnError::from)?)?;
         Ok(())
     }
 
@@ -626,7 +626,7 @@ impl<E: Env> Trainer<E> {
     ) -> Result<Self, PpoError> {
         check_config(cfg)?;
         let n_envs = cfg.n_envs;
-        let venv = VecEnv::from_factory(n_envs, env_factory, edirl_birl::seed::derive(seed, TAG_ENVS));
+        let venv = VecEnv::from_factory(n_envs, env_factory, edirl_core::seed::derive(seed, TAG_ENVS));
         let action_space = venv.action_space().clone();
         if !matches!(action_space, ActionSpace::Box { .. }) {
             return Err(PpoError::UnsupportedActionSpace(action_space));
@@ -637,7 +637,7 @@ impl<E: Env> Trainer<E> {
         let sizes = |out: usize| [&[obs_dim][..], &cfg.hidden, &[out]].concat();
         let mean_init = Init { output_gain: 0.01, ..Init::default() };
         let mut policy = GaussianPolicy {
-            mean: Mlp::with_init(&sizes(a_dim), cfg.activation, edirl_birl::seed::derive(seed, TAG_POLICY), mean_init),
+            mean: Mlp::with_init(&sizes(a_dim), cfg.activation, edirl_core::seed::derive(seed, TAG_POLICY), mean_init),
             log_std: vec![cfg.log_std_init; a_dim],
             obs_norm: cfg.normalize_obs.then(|| RunningMeanStd::new(obs_dim)),
             clip_obs: cfg.clip_obs,
@@ -657,7 +657,7 @@ impl<E: Env> Trainer<E> {
             policy.action_space = action_space.clone();
         }
         let value =
-            Mlp::with_init(&sizes(1), cfg.activation, edirl_birl::seed::derive(seed, TAG_VALUE), Init::default());
+            Mlp::with_init(&sizes(1), cfg.activation, edirl_core::seed::derive(seed, TAG_VALUE), Init::default());
         let n_params = policy.mean.num_params() + a_dim + value.num_params();
         let adam = Adam::new(n_params, cfg.learning_rate).with_eps(cfg.adam_eps).with_max_grad_norm(cfg.max_grad_norm);
         Ok(Trainer {
@@ -668,8 +668,8 @@ impl<E: Env> Trainer<E> {
             policy,
             value,
             adam,
-            act_rng: edirl_birl::seed::rng(seed, TAG_ACTIONS),
-            shuffle_rng: edirl_birl::seed::rng(seed, TAG_SHUFFLE),
+            act_rng: edirl_core::seed::rng(seed, TAG_ACTIONS),
+            shuffle_rng: edirl_core::seed::rng(seed, TAG_SHUFFLE),
             ret_rms: RunningMeanStd::new(1),
             running_ret: vec![0.0; n_envs],
             indices: (0..n_envs * cfg.n_steps).collect(),
@@ -686,7 +686,7 @@ impl<E: Env> Trainer<E> {
     pub fn resume(env_factory: impl Fn(usize) -> E, ckpt: Checkpoint) -> Result<(Self, bool), PpoError> {
         let cfg = ckpt.config;
         check_config(&cfg)?;
-        let mut venv = VecEnv::from_factory(cfg.n_envs, env_factory, edirl_birl::seed::derive(ckpt.seed, TAG_ENVS));
+        let mut venv = VecEnv::from_factory(cfg.n_envs, env_factory, edirl_core::seed::derive(ckpt.seed, TAG_ENVS));
         let action_space = venv.action_space().clone();
         let (obs_dim, a_dim) = (venv.obs_dim(), action_space.dim());
         let p = &ckpt.policy;

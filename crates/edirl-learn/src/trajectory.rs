@@ -132,7 +132,7 @@ pub fn rollouts<E: Env>(
 /// Reads trajectories from JSON Lines (blank lines skipped). Every episode is validated and all must have the
 /// same observation and action sizes; errors are one line naming the file, the line and the field.
 pub fn read_jsonl(path: &Path) -> Result<Vec<Trajectory>, String> {
-    let text = edirl_mdp::io::read_text(path).map_err(|e| e.to_string())?;
+    let text = edirl_core::files::read_text(path).map_err(|e| e.to_string())?;
     let mut out: Vec<Trajectory> = Vec::new();
     for (k, line) in text.lines().enumerate() {
         if line.trim().is_empty() {
@@ -172,7 +172,7 @@ pub fn to_jsonl(trajectories: &[Trajectory]) -> String {
 
 /// Writes [`to_jsonl`] atomically (a crash never leaves half a file).
 pub fn write_jsonl(path: &Path, trajectories: &[Trajectory]) -> Result<(), String> {
-    edirl_mdp::io::write_atomic(path, to_jsonl(trajectories).as_bytes()).map_err(|e| e.to_string())
+    edirl_core::files::write_atomic(path, to_jsonl(trajectories).as_bytes()).map_err(|e| e.to_string())
 }
 
 /// One `.npy` file (format 1.0): magic, header padded to a multiple of 64 bytes, then C-order data.
@@ -284,7 +284,7 @@ pub fn to_npz(trajectories: &[Trajectory]) -> Result<Vec<u8>, String> {
 
 /// Writes [`to_npz`] atomically.
 pub fn write_npz(path: &Path, trajectories: &[Trajectory]) -> Result<(), String> {
-    edirl_mdp::io::write_atomic(path, &to_npz(trajectories)?).map_err(|e| e.to_string())
+    edirl_core::files::write_atomic(path, &to_npz(trajectories)?).map_err(|e| e.to_string())
 }
 
 #[cfg(test)]
