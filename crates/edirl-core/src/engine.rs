@@ -417,3 +417,176 @@ impl<L: Learner, D: Designer<L>> Engine<L, D> {
         self.seed
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::Rng;
+
+    /// Environments 0..4; a demonstration is (env, value); the "belief" is the sum of values plus a draw from
+    /// the update's stream, so any change of stream or data shows.
+    struct Toy {
+        updates: usize,
+    }
+    impl Learner for Toy {
+        type Env = u32;
+        type Demo = (u32, i64);
+        type Belief = (i64, u64);
+        type Summary = (i64, u64);
+        fn prior(&mut self, rng: &mut ChaCha8Rng) -> Result<(i64, u64), String> {
+            Ok((0, rng.random()))
+        }
+        fn env_of<'a>(&self, d: &'a (u32, i64)) -> &'a u32 {
+            &d.0
+        }
+        fn check(&self, d: &(u32, i64)) -> Result<(), String> {
+            if d.0 < 4 {
+                Ok(())
+            } else {
+                Err(format!("environment {} is out of range", d.0))
+            }
+        }
+        fn update(
+            &mut self,
+            data: &[(u32, i64)],
+            previous: Option<&(i64, u64)>,
+            seed: u64,
+        ) -> Result<((i64, u64), (i64, u64)), String> {
+            self.updates += 1;
+            let s = data.iter().map(|d| d.1).sum::<i64>() + previous.map_or(0, |p| p.0 % 7);
+            Ok(((s, seed), (s, seed)))
+        }
+    }
+    /// Picks environment (belief sum + a draw) mod 4.
+    struct Pick;
+    impl Designer<Toy> for Pick {
+        fn choose(&mut self, _round: usize, b: &(i64, u64), rng: &mut ChaCha8Rng) -> Result<Design<u32>, String> {
+            let r: u32 = rng.random_range(0..4);
+            Ok(Design { env: ((b.0.unsigned_abs() as u32) + r) % 4, regret: Some(b.0 as f64) })
+        }
+    }
+    /// Demonstrates `round * 10 + i` in the asked environment.
+    struct Echo;
+    impl Expert<u32, (u32, i64)> for Echo {
+        fn demonstrate(&mut self, round: usize, env: &u32, n: usize) -> Result<Vec<(u32, i64)>, String> {
+            Ok((0..n).map(|i| (*env, (round * 10 + i) as i64)).collect())
+        }
+    }
+    type Rec = Round<u32, (u32, i64), (i64, u64)>;
+    /// A record without its timings.
+    fn content(r: &[Rec]) -> Vec<(usize, u32, Option<f64>, Vec<(u32, i64)>, (i64, u64))> {
+        r.iter().map(|r| (r.round, r.env, r.chosen_regret, r.demonstrations.clone(), r.posterior)).collect()
+    }
+    fn schedule() -> Schedule {
+        Schedule { rounds: 4, per_round: 2, first_round: Some(3) }
+    }
+    fn engine() -> Engine<Toy, Pick> {
+        Engine::new(Toy { updates: 0 }, Pick, schedule(), 42)
+    }
+
+    #[test]
+    fn run_follows_the_schedule_and_streams() {
+        let mut e = engine();
+        let mut seen = Vec::new();
+        e.run(&mut Echo, &mut |r, b| {
+            seen.push((r.round, *b));
+            Ok(())
+        })
+        .unwrap();
+        let r = e.rounds();
+        assert_eq!(r.len(), 4);
+        assert_eq!(r[0].demonstrations.len(), 3, "first_round");
+        assert_eq!(r[1].demonstrations.len(), 2);
+        // Round k's update uses Stream::Inference(k); one update per round, none for the prior.
+        for (k, rec) in r.iter().enumerate() {
+            assert_eq!(rec.posterior.1, Stream::Inference(k + 1).seed(42));
+            assert_eq!(seen[k].0, k + 1);
+        }
+        assert_eq!(e.learner.updates, 4);
+        // Round 1 was designed with the prior: its regret is the prior belief's sum, 0.
+        assert_eq!(r[0].chosen_regret, Some(0.0));
+        assert!(e.is_done());
+        assert!(matches!(e.propose(), Err(EngineError::State(_))));
+    }
+
+    #[test]
+    fn resume_continues_exactly() {
+        let mut full = engine();
+        full.run(&mut Echo, &mut |_, _| Ok(())).unwrap();
+        for k in 0..=4 {
+            let mut e = engine();
+            e.resume(full.rounds()[..k].to_vec()).unwrap();
+            e.run(&mut Echo, &mut |_, _| Ok(())).unwrap();
+            assert_eq!(content(e.rounds()), content(full.rounds()), "resumed after {k} rounds");
+            // Resuming recomputes at most the one belief the next design needs.
+            assert_eq!(e.learner.updates, (4 - k) + usize::from(k > 0 && k < 4));
+        }
+        let mut bad = full.rounds().to_vec();
+        bad[1].round = 7;
+        assert!(matches!(engine().resume(bad), Err(EngineError::Resume(m)) if m.contains("record 1")));
+        let mut bad = full.rounds().to_vec();
+        bad[0].demonstrations[0].0 = 9;
+        assert!(matches!(engine().resume(bad), Err(EngineError::Resume(m)) if m.contains("round 1: demonstration 0")));
+    }
+
+    #[test]
+    fn stepping_by_hand_equals_run() {
+        let mut full = engine();
+        full.run(&mut Echo, &mut |_, _| Ok(())).unwrap();
+        let mut e = engine();
+        for k in 1..=4 {
+            let p = e.propose().unwrap().clone();
+            assert_eq!(e.propose().unwrap(), &p, "idempotent while open");
+            let demos = Echo.demonstrate(k, &p.env, p.n).unwrap();
+            // Several deliveries for one round (a person submitting one at a time) are one round.
+            for d in demos {
+                e.observe(vec![d]).unwrap();
+            }
+        }
+        // Round 4 is still open (propose closes the open round of the round before); close it by hand.
+        assert_eq!(e.rounds().len(), 3);
+        e.close_round().unwrap();
+        assert_eq!(content(e.rounds()), content(full.rounds()));
+        assert!(matches!(e.propose(), Err(EngineError::State(_))));
+    }
+
+    #[test]
+    fn bad_demonstrations_and_calls_out_of_order() {
+        let mut e = engine();
+        assert!(matches!(e.close_round(), Err(EngineError::State(_))));
+        // Before the first proposal: a prelude the first design already uses.
+        e.observe(vec![(1, 5)]).unwrap();
+        let p = e.propose().unwrap().clone();
+        assert_eq!(p.based_on, 1);
+        assert_eq!(p.regret, Some(5.0));
+        // One bad demonstration: nothing is taken.
+        let err = e.observe(vec![(0, 1), (8, 1)]).unwrap_err();
+        assert!(matches!(&err, EngineError::Expert(m) if m.starts_with("demonstration 1:")), "{err:?}");
+        assert_eq!(e.data().len(), 1);
+        // An expert that answers in the wrong environment.
+        struct Wrong;
+        impl Expert<u32, (u32, i64)> for Wrong {
+            fn demonstrate(&mut self, _: usize, env: &u32, _: usize) -> Result<Vec<(u32, i64)>, String> {
+                Ok(vec![((env + 1) % 4, 0)])
+            }
+        }
+        let err = engine().run(&mut Wrong, &mut |_, _| Ok(())).unwrap_err();
+        assert!(matches!(&err, EngineError::Expert(m) if m.contains("round 1: demonstration 0 is tagged")), "{err:?}");
+        let err = engine().run(&mut Echo, &mut |_, _| Err("out.json: disk full".into())).unwrap_err();
+        assert_eq!(err, EngineError::Output("out.json: disk full".into()));
+    }
+
+    #[test]
+    fn stream_tags_are_distinct() {
+        let mut tags: Vec<u64> = vec![Stream::Prior.tag()];
+        for k in 0..=999 {
+            tags.extend([Stream::Design(k).tag(), Stream::Inference(k).tag(), Stream::Expert(k).tag()]);
+        }
+        let n = tags.len();
+        tags.sort();
+        tags.dedup();
+        // Design(0) is never used (rounds are 1-based), so its tag may equal Prior's neighbour without harm; the
+        // rest must be distinct.
+        assert_eq!(tags.len(), n);
+    }
+}
