@@ -216,28 +216,54 @@ impl<L: Learner, D: Designer<L>> Engine<L, D> {
     /// summaries are taken as they are; the belief for the next round is recomputed only when it is needed,
     /// from the same stream, so the run continues exactly as an uninterrupted one. Call before any other step.
     pub fn resume(&mut self, records: Vec<Round<L::Env, L::Demo, L::Summary>>) -> Result<(), EngineError> {
+        self.restore(Vec::new(), records, None)
+    }
+
+    /// [`Engine::resume`] for a loop with a person: also the demonstrations given before the first proposal and
+    /// the open round (its proposal and what was observed for it so far).
+    pub fn restore(
+        &mut self,
+        prelude: Vec<L::Demo>,
+        records: Vec<Round<L::Env, L::Demo, L::Summary>>,
+        open: Option<(Proposal<L::Env>, Vec<L::Demo>)>,
+    ) -> Result<(), EngineError> {
         if !self.rounds.is_empty() || self.pending.is_some() || !self.prelude.is_empty() {
             return Err(EngineError::State("resume: the engine has already started".into()));
         }
-        if records.len() > self.schedule.rounds {
+        let n_rounds = records.len() + usize::from(open.is_some());
+        if n_rounds > self.schedule.rounds {
             return Err(EngineError::Resume(format!(
-                "resume: {} rounds recorded but only {} configured",
-                records.len(),
+                "resume: {n_rounds} rounds recorded but only {} configured",
                 self.schedule.rounds
             )));
         }
+        let check = |round: usize, demos: &[L::Demo]| -> Result<(), EngineError> {
+            for (j, d) in demos.iter().enumerate() {
+                self.learner.check(d).map_err(|e| EngineError::Resume(format!("round {round}: demonstration {j}: {e}")))?;
+            }
+            Ok(())
+        };
+        check(0, &prelude)?;
         for (i, rec) in records.iter().enumerate() {
             if rec.round != i + 1 {
                 return Err(EngineError::Resume(format!("record {i} is for round {}", rec.round)));
             }
-            for (j, d) in rec.demonstrations.iter().enumerate() {
-                self.learner
-                    .check(d)
-                    .map_err(|e| EngineError::Resume(format!("round {}: demonstration {j}: {e}", rec.round)))?;
+            check(rec.round, &rec.demonstrations)?;
+        }
+        if let Some((p, demos)) = &open {
+            if p.round != records.len() + 1 {
+                return Err(EngineError::Resume(format!(
+                    "the open round is round {} but {} rounds are recorded",
+                    p.round,
+                    records.len()
+                )));
             }
+            check(p.round, demos)?;
         }
         self.last_summary = records.last().map(|r| r.posterior.clone());
+        self.prelude = prelude;
         self.rounds = records;
+        self.pending = open;
         Ok(())
     }
 

@@ -25,7 +25,6 @@
 //! Maze ids: `base`, or `obstacles=12,13,40` (the full sorted obstacle set when it differs from the base's).
 
 use edirl_birl::{seed, Belief, BirlConfig, BoltzmannExpert, PosteriorSummary, Progress, Trajectory};
-use edirl_design::regret::RegretOptions;
 use edirl_design::{
     extended_value_iteration, run_loop_with, score_candidates, Choice, Chooser, EnvironmentChooser, EviOptions,
     LoopConfig, PolishOptions, RoundRecord, SimulatedExpert,
@@ -377,6 +376,8 @@ pub struct MazeChooser {
     pub base: MazeLayout,
     pub method: Chooser,
     pub cfg: MazeConfig,
+    /// Extended VI's and the regret solver's settings (from `cfg` unless set otherwise, as a session does).
+    pub evi: EviOptions,
     structure: Option<MazeStructure>,
     /// The mazes scored in the last ED round, with their regrets (for reports).
     pub last_scores: Vec<(EnvId, f64)>,
@@ -386,7 +387,7 @@ impl MazeChooser {
     pub fn new(base: MazeLayout, method: Chooser, cfg: MazeConfig) -> Self {
         let structure =
             (method == Chooser::Ed && cfg.design != DesignMode::Candidates).then(|| maze_structure(&base, cfg.slip));
-        MazeChooser { base, method, cfg, structure, last_scores: Vec::new() }
+        MazeChooser { base, method, evi: cfg.evi_options(), cfg, structure, last_scores: Vec::new() }
     }
 }
 
@@ -405,7 +406,7 @@ impl EnvironmentChooser for MazeChooser {
             Chooser::Ed => {
                 let mut pool: Vec<MazeLayout> = vec![self.base.clone()];
                 if let Some(st) = &self.structure {
-                    let res = extended_value_iteration(&st.set, belief, gamma, initial, self.cfg.evi_options());
+                    let res = extended_value_iteration(&st.set, belief, gamma, initial, self.evi);
                     pool.extend(st.to_mazes(&self.base, &res.choice));
                     // The relaxation's regret is not the maze's: keep extended VI's own choice's mazes too, so
                     // polishing can only add candidates.
@@ -427,7 +428,7 @@ impl EnvironmentChooser for MazeChooser {
                 let ts: Vec<(EnvId, Transitions)> =
                     pool.iter().map(|m| (maze_id(&self.base, m), m.transitions(slip))).collect();
                 let refs: Vec<(EnvId, &Transitions)> = ts.iter().map(|(id, t)| (id.clone(), t)).collect();
-                let (scored, best) = score_candidates(&refs, belief, gamma, initial, RegretOptions::default(), &());
+                let (scored, best) = score_candidates(&refs, belief, gamma, initial, self.evi.regret, &());
                 self.last_scores = scored.iter().map(|sc| (sc.id.clone(), sc.regret)).collect();
                 let (id, t) = ts.into_iter().nth(best).expect("best is an index of the pool");
                 return Ok(Choice { env: id, transitions: Arc::new(t), regret: Some(scored[best].regret) });

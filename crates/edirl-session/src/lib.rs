@@ -22,10 +22,11 @@
 //! corrupted or hand-edited file gives an error naming the file and the field; files larger than
 //! [`MAX_FILE_BYTES`] are refused.
 
-use edirl_birl::likelihood::Likelihood;
-use edirl_birl::mcmc::run_birl;
-use edirl_birl::{seed, Belief, BirlConfig, BoltzmannExpert, PosteriorSummary, Progress, Trajectory};
-use edirl_design::{Chooser, EnvironmentChooser, EviOptions, SetChooser};
+use edirl_birl::{seed, BirlConfig, BoltzmannExpert, PosteriorSummary, Progress, Trajectory};
+use edirl_core::engine::Proposal as EngineProposal;
+use edirl_core::{Engine, EngineError, Schedule};
+use edirl_design::edbirl::{BirlLearner, ChooserDesigner, TransitionCache};
+use edirl_design::{Chooser, EnvironmentChooser, EviOptions, RoundRecord, SetChooser};
 use edirl_envs::maze::{Cell, MazeLayout};
 use edirl_envset::{load_env_set, save_env_set, EnvId, EnvironmentSet};
 use edirl_experiments::maze::{parse_maze_id, DesignMode, MazeChooser, MazeConfig};
@@ -36,6 +37,7 @@ use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::io::Read;
 use std::path::{Path, PathBuf};
+use std::rc::Rc;
 use std::sync::Arc;
 
 pub const SESSION_FILE: &str = "session.json";
@@ -716,55 +718,26 @@ impl Session {
                     return Ok(p);
                 }
             }
-            (demos, self.history()?)
+            let history = self.history()?;
+            // Interrupted between writing the history and the proposal: the history's newest proposal stands.
+            if let Some(h) = history.last().filter(|h| h.proposal.n_demos == demos.len()) {
+                write_json_atomic(&file(&self.dir, PROPOSAL_FILE), &h.proposal)?;
+                return Ok(h.proposal.clone());
+            }
+            (demos, history)
         };
-        let round = history.len() + 1;
         let n = demos.len();
-        let (ns, na) = (self.n_states(), self.n_actions());
-        let gamma = self.gamma();
-        let initial = self.initial();
-        let (belief, summary) = if demos.is_empty() {
-            let mut rng = seed::rng(self.config.seed, 999);
-            let samples =
-                (0..self.config.design_samples).map(|_| self.config.birl.prior.sample(ns, &mut rng)).collect();
-            (Belief::new(samples).map_err(invalid)?, None)
-        } else {
-            let trajs: Vec<Trajectory> = demos.iter().map(|d| d.trajectory.clone()).collect();
-            let lik = Likelihood::new(gamma, ns, na, &trajs, |id| self.resolve(id).map_err(|e| e.to_string()))
-                .map_err(invalid)?;
-            let res = run_birl(&lik, &self.config.birl, None, seed::derive(self.config.seed, 100 + n as u64), progress)
-                .map_err(|e| invalid(e.to_string()))?;
-            (res.belief, Some(res.summary))
-        };
-        // Superseded already? Then skip design, which can take as long as inference.
+        let (proposal_env, regret, summary) = self.design_with_engine(&demos, &history, progress)?;
+        let round = history.len() + 1;
+        // Superseded meanwhile? Then nothing is written (checked again under the lock below).
         if !self.same_demos(&demos)? {
             return Err(SessionError::Superseded);
         }
-        let design = belief.subsample(self.config.design_samples);
-        let mut rng = seed::rng(self.config.seed, 1_000 + n as u64);
-        let choice = match &self.world {
-            World::Maze { base, slip, gamma, .. } => {
-                let cfg = MazeConfig {
-                    slip: *slip,
-                    gamma: *gamma,
-                    design: self.config.design,
-                    candidates: self.config.candidates,
-                    design_samples: self.config.design_samples,
-                    ..Default::default()
-                };
-                MazeChooser::new(base.clone(), Chooser::Ed, cfg).choose(round, &design, *gamma, &initial, &mut rng)
-            }
-            World::Files { set, .. } => {
-                SetChooser { set, method: Chooser::Ed, evi: self.config.evi, candidate_subset: None }
-                    .choose(round, &design, gamma, &initial, &mut rng)
-            }
-        }
-        .map_err(|e| invalid(format!("design: {e}")))?;
-        let maze = self.maze_of(&choice.env)?;
+        let maze = self.maze_of(&proposal_env)?;
         let proposal = Proposal {
             round,
-            env: choice.env,
-            regret: choice.regret.unwrap_or(f64::NAN),
+            env: proposal_env,
+            regret,
             n_demos: n,
             maze: maze.as_ref().map(|m| m.to_text().lines().map(str::to_string).collect()),
         };
@@ -811,6 +784,128 @@ impl Session {
         write_readable(&file(&self.dir, HISTORY_FILE), &hist_text)?;
         write_json_atomic(&file(&self.dir, PROPOSAL_FILE), &proposal)?;
         Ok(proposal)
+    }
+
+    /// Inference and design for the next proposal on the [`Engine`] that `edirl run` uses: the history's
+    /// proposals are its rounds, the demonstrations observed while a proposal was the newest are that round's
+    /// (in arrival order, whichever maze a walk was in), those before the first proposal its prelude. Round `k`'s
+    /// update and design use the engine's streams, so a session fed the demonstrations of an `edirl run` round by
+    /// round proposes what that run chose. Returns the environment, its regret and the posterior designed with.
+    fn design_with_engine(
+        &self,
+        demos: &[DemoRecord],
+        history: &[HistoryEntry],
+        progress: &dyn Progress,
+    ) -> Result<(EnvId, f64, Option<PosteriorSummary>)> {
+        let hist_file = file(&self.dir, HISTORY_FILE);
+        let hist_err = |i: usize, m: String| SessionError::File(FileError::new(&hist_file, format!("line {}: {m}", i + 1)));
+        // Where each proposal's round starts in the demonstrations.
+        let cuts: Vec<usize> = history.iter().map(|h| h.proposal.n_demos).collect();
+        for (i, w) in cuts.windows(2).enumerate() {
+            if w[1] <= w[0] && i + 1 < cuts.len() {
+                return Err(hist_err(i + 1, format!("proposal.n_demos: {} does not follow {}", w[1], w[0])));
+            }
+        }
+        if let Some((i, &c)) = cuts.iter().enumerate().find(|(_, &c)| c > demos.len()) {
+            return Err(hist_err(i, format!("proposal.n_demos: {c} but {} demonstrations are recorded", demos.len())));
+        }
+        let trajs: Vec<Trajectory> = demos.iter().map(|d| d.trajectory.clone()).collect();
+        let cache: TransitionCache = Rc::default();
+        for id in trajs.iter().map(|t| &t.env).chain(history.iter().map(|h| &h.proposal.env)) {
+            if !cache.borrow().contains_key(id) {
+                let t = self.resolve(id)?;
+                cache.borrow_mut().insert(id.clone(), t);
+            }
+        }
+        let mut records: Vec<RoundRecord> = Vec::new();
+        for (k, h) in history.iter().enumerate().take(history.len().saturating_sub(1)) {
+            let posterior = history[k + 1].posterior.clone().ok_or_else(|| {
+                hist_err(k + 1, "posterior: missing, but demonstrations came before this proposal".into())
+            })?;
+            records.push(RoundRecord {
+                round: k + 1,
+                env: h.proposal.env.clone(),
+                chosen_regret: Some(h.proposal.regret),
+                demonstrations: trajs[cuts[k]..cuts[k + 1]].to_vec(),
+                posterior,
+                design_seconds: 0.0,
+                inference_seconds: 0.0,
+            });
+        }
+        let open = history.last().map(|h| {
+            let p = EngineProposal {
+                round: history.len(),
+                env: h.proposal.env.clone(),
+                regret: Some(h.proposal.regret),
+                n: 1,
+                based_on: h.proposal.n_demos,
+                design_seconds: 0.0,
+            };
+            (p, trajs[h.proposal.n_demos..].to_vec())
+        });
+        let prelude = trajs[..cuts.first().copied().unwrap_or(trajs.len())].to_vec();
+
+        let (ns, na, gamma, initial) = (self.n_states(), self.n_actions(), self.gamma(), self.initial());
+        let learner = BirlLearner {
+            n_states: ns,
+            n_actions: na,
+            gamma,
+            birl: &self.config.birl,
+            prior_samples: self.config.design_samples,
+            warm_start: false,
+            cache: cache.clone(),
+            progress,
+        };
+        let mut maze_chooser;
+        let mut set_chooser;
+        let chooser: &mut dyn EnvironmentChooser = match &self.world {
+            World::Maze { base, slip, gamma, .. } => {
+                let cfg = MazeConfig {
+                    slip: *slip,
+                    gamma: *gamma,
+                    design: self.config.design,
+                    candidates: self.config.candidates,
+                    design_samples: self.config.design_samples,
+                    polish: self.config.evi.polish,
+                    ..Default::default()
+                };
+                maze_chooser = MazeChooser::new(base.clone(), Chooser::Ed, cfg);
+                maze_chooser.evi = self.config.evi;
+                &mut maze_chooser
+            }
+            World::Files { set, .. } => {
+                set_chooser = SetChooser { set, method: Chooser::Ed, evi: self.config.evi, candidate_subset: None };
+                &mut set_chooser
+            }
+        };
+        let designer = ChooserDesigner {
+            chooser,
+            design_samples: self.config.design_samples,
+            gamma,
+            initial: &initial,
+            regret: self.config.evi.regret,
+            cache,
+        };
+        let schedule = Schedule { rounds: usize::MAX, per_round: 1, first_round: None };
+        let mut engine = Engine::new(learner, designer, schedule, self.config.seed);
+        let engine_err = |e: EngineError| match e {
+            EngineError::Design(m) => invalid(m),
+            e => invalid(e.to_string()),
+        };
+        engine.restore(prelude, records, open).map_err(engine_err)?;
+        // Inference first (closing the open round, or on the prelude); superseded already? Then skip design,
+        // which can take as long as inference.
+        if engine.pending().is_some() {
+            engine.close_round().map_err(engine_err)?;
+        } else {
+            engine.belief().map_err(engine_err)?;
+        }
+        if !self.same_demos(demos)? {
+            return Err(SessionError::Superseded);
+        }
+        let p = engine.propose().map_err(engine_err)?.clone();
+        let regret = p.regret.ok_or_else(|| invalid("design: no regret computed"))?;
+        Ok((p.env, regret, engine.summary().cloned()))
     }
 
     /// Whether `demos.jsonl` still holds exactly `demos` (by id, in order; records are only ever appended, so
@@ -923,6 +1018,71 @@ mod tests {
         // Reopening gives the same state.
         let again = Session::open(&d).unwrap();
         assert_eq!(again.proposal().unwrap(), Some(p2));
+    }
+
+    /// A session is Algorithm 1 on the same engine as `edirl run`: fed an `edirl run`'s demonstrations round by
+    /// round, it proposes exactly what that run chose (environments and regrets), with the same settings and seed.
+    #[test]
+    fn a_session_fed_a_runs_demonstrations_proposes_what_the_run_chose() {
+        use edirl_design::{run_loop_with, LoopConfig, SimulatedExpert};
+        let settings = small();
+        let maze = MazeLayout::original();
+        let seed = 11;
+        let lcfg = LoopConfig {
+            rounds: 3,
+            trajectories_per_round: 2,
+            first_round_trajectories: None,
+            birl: settings.birl.clone(),
+            design_samples: settings.design_samples,
+            candidate_subset: None,
+            evi: settings.evi,
+            warm_start: false,
+        };
+        let mcfg = MazeConfig {
+            design: settings.design,
+            candidates: settings.candidates,
+            design_samples: settings.design_samples,
+            polish: settings.evi.polish,
+            ..Default::default()
+        };
+        let mut chooser = MazeChooser::new(maze.clone(), Chooser::Ed, mcfg.clone());
+        chooser.evi = settings.evi;
+        let initial = edirl_mdp::point_mass(maze.n_states(), maze.start_state());
+        let mut expert = SimulatedExpert {
+            expert: BoltzmannExpert { beta: 30.0, horizon: 18 },
+            reward: maze.reward(1.0, -1.0),
+            gamma: mcfg.gamma,
+            initial: initial.clone(),
+            seed: 5,
+        };
+        let run = run_loop_with(
+            &mut chooser,
+            maze.n_states(),
+            edirl_envs::maze::N_ACTIONS,
+            mcfg.gamma,
+            &initial,
+            &lcfg,
+            &mut expert,
+            seed,
+            &[],
+            &(),
+            &mut |_, _| Ok(()),
+        )
+        .unwrap();
+
+        let dir = tempfile::tempdir().unwrap();
+        let s = Session::create_maze(dir.path(), &maze, 1.0, -1.0, 0.0, settings, seed).unwrap();
+        for rec in &run.rounds {
+            let p = s.propose(&()).unwrap();
+            assert_eq!((p.round, &p.env), (rec.round, &rec.env), "round {}", rec.round);
+            assert_eq!(Some(p.regret), rec.chosen_regret, "round {}", rec.round);
+            // Explicit ids: two identical walks are two demonstrations, as in the run.
+            let items =
+                rec.demonstrations.iter().enumerate().map(|(i, t)| (t.clone(), Some(format!("r{}-{i}", rec.round))));
+            s.observe_all(items.collect(), Source::Simulated).unwrap();
+        }
+        s.propose(&()).unwrap();
+        assert_eq!(s.posterior().unwrap().unwrap(), run.rounds.last().unwrap().posterior);
     }
 
     #[test]
