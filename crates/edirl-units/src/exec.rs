@@ -457,7 +457,7 @@ fn execute_in(
     let start = Instant::now();
     let ran = resolve_inputs(store, spec).map_err(|e| e.to_string()).and_then(|inputs| {
         catch_unwind(AssertUnwindSafe(|| runner.run(spec, &inputs, scratch)))
-            .unwrap_or_else(|p| Err(format!("the runner panicked: {}", panic_message(&p))))
+            .unwrap_or_else(|p| Err(format!("the runner panicked: {}", panic_message(&*p))))
     });
     let seconds = start.elapsed().as_secs_f64();
     let ran = ran.and_then(|result| match [DONE, FAILED].into_iter().find(|f| scratch.join(f).exists()) {

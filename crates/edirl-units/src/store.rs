@@ -1,13 +1,4 @@
-//! The store: a folder holding the plan and one folder per finished unit.
-//!
-//! ```text
-//! DIR/plan.jsonl                 one {"id", "spec"} per line, in the order the units were added
-//! DIR/units/<id>/spec.json       the spec (for people; the plan is what counts)
-//! DIR/units/<id>/...             the unit's output files
-//! DIR/units/<id>/done.json       written last: a Record with status "ok" and every output's sha256
-//! DIR/units/<id>/failed.json     instead of done.json when the runner failed (a rerun retries the unit)
-//! DIR/units/.<id>.partial-<pid>-<seq>-<host>/   a run in progress (or killed); never taken as done
-//! ```
+//! The store: a folder holding the plan and one folder per finished unit (layout in [`Store`]'s docs).
 
 use std::collections::{BTreeMap, HashMap};
 use std::io::Write;
@@ -101,9 +92,18 @@ struct PlanLine {
     spec: UnitSpec,
 }
 
-/// A folder of units: the plan, the finished units' outputs and their records. See the [module docs](self) for
-/// the layout. Holds no state but the path, so several processes (or machines sharing the folder) can use one
-/// store; everything is read from disk on each call.
+/// A folder of units: the plan, the finished units' outputs and their records. Holds no state but the path, so
+/// several processes (or machines sharing the folder) can use one store; everything is read from disk on each
+/// call.
+///
+/// ```text
+/// DIR/plan.jsonl                 one {"id", "spec"} per line, in the order the units were added
+/// DIR/units/<id>/spec.json       the spec (for people; the plan is what counts)
+/// DIR/units/<id>/...             the unit's output files
+/// DIR/units/<id>/done.json       written last: a Record with status "ok" and every output's sha256
+/// DIR/units/<id>/failed.json     instead of done.json when the runner failed (a rerun retries the unit)
+/// DIR/units/.<id>.partial-<pid>-<seq>-<host>/   a run in progress (or killed); never taken as done
+/// ```
 #[derive(Clone, Debug)]
 pub struct Store {
     dir: PathBuf,
