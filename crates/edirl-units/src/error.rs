@@ -87,15 +87,16 @@ pub enum Error {
     /// A unit that should be done (to read its outputs) is not.
     #[error("unit {0} is not done")]
     NotDone(UnitId),
-    /// A unit's input names an output file that its input unit does not have.
-    #[error("input `{input}`: unit {unit} has no output file `{file}`")]
+    /// An output file that a done unit does not have (asked for by a unit's input, or by
+    /// [`Store::output`](crate::Store::output)).
+    #[error("unit {unit} has no output file `{file}`{}", input.as_ref().map_or(String::new(), |i| format!(" (input `{i}`)")))]
     MissingOutput {
-        /// The input's name.
-        input: String,
-        /// The input unit.
+        /// The unit that should have the file.
         unit: UnitId,
         /// The file asked for.
         file: String,
+        /// The input that asked for it, if it was an input.
+        input: Option<String>,
     },
     /// An input file's content is not the one its spec names.
     #[error("input file {}: sha256 is {actual}, the spec expects {expected}", path.display())]

@@ -414,7 +414,11 @@ pub fn resolve_inputs(store: &Store, spec: &UnitSpec) -> Result<ResolvedInputs, 
                     return Err(Error::NotDone(unit.clone()));
                 };
                 if !record.outputs.contains_key(file) {
-                    return Err(Error::MissingOutput { input: name.clone(), unit: unit.clone(), file: file.clone() });
+                    return Err(Error::MissingOutput {
+                        unit: unit.clone(),
+                        file: file.clone(),
+                        input: Some(name.clone()),
+                    });
                 }
                 store.unit_dir(unit).join(file)
             }

@@ -189,7 +189,7 @@ impl Store {
     pub fn output(&self, id: &UnitId, file: &str) -> Result<PathBuf, Error> {
         let record = self.done_record(id).ok_or_else(|| Error::NotDone(id.clone()))?;
         if !record.outputs.contains_key(file) {
-            return Err(Error::MissingOutput { input: file.to_string(), unit: id.clone(), file: file.to_string() });
+            return Err(Error::MissingOutput { unit: id.clone(), file: file.to_string(), input: None });
         }
         Ok(self.unit_dir(id).join(file))
     }

@@ -426,6 +426,22 @@ fn file_inputs_are_checked_against_their_hash() {
 }
 
 #[test]
+fn an_input_naming_a_missing_output_file_fails_that_unit() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = Store::open(dir.path()).unwrap();
+    let a = store.add(&unit("a", 1.0, &[])).unwrap();
+    let spec = UnitSpec::new("toy", 0, json!({ "name": "n", "x": 0 })).with_input("p", InputRef::unit(&a, "nope.json"));
+    let n = store.add(&spec).unwrap();
+    let summary = run_all(&store, &registry(toy()), &RunOptions::with_jobs(1), &mut quiet()).unwrap();
+    let Outcome::Failed { message } = &summary.units[1].outcome else { panic!("{:?}", summary.units[1]) };
+    assert!(message.contains("nope.json") && message.contains("`p`") && message.contains(a.as_str()), "{message}");
+    assert_eq!(state_of(&store, &n), State::Failed);
+    let err = store.output(&a, "nope.json").unwrap_err().to_string();
+    assert!(err.contains("nope.json") && err.contains(a.as_str()), "{err}");
+    assert!(matches!(store.output(&n, "out.json"), Err(Error::NotDone(id)) if id == n));
+}
+
+#[test]
 fn adding_is_idempotent_and_input_units_must_be_in_the_plan() {
     let dir = tempfile::tempdir().unwrap();
     let store = Store::open(dir.path()).unwrap();
