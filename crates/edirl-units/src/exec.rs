@@ -130,6 +130,17 @@ pub enum Outcome {
     },
 }
 
+impl fmt::Display for Outcome {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Outcome::Done => f.write_str("done"),
+            Outcome::AlreadyDone => f.write_str("already done"),
+            Outcome::Failed { message } => write!(f, "failed: {message}"),
+            Outcome::Blocked { by } => write!(f, "blocked by failed unit {by}"),
+        }
+    }
+}
+
 /// One unit's line in a [`Summary`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct UnitReport {
@@ -526,6 +537,12 @@ impl State {
             State::Done => "done",
             State::Failed => "failed",
         }
+    }
+}
+
+impl fmt::Display for State {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
     }
 }
 

@@ -55,12 +55,12 @@
 //!             if let [id] = rest {
 //!                 // One unit, for an outside scheduler (Ray, a job array...).
 //!                 let report = run_one(&store, registry, &id.parse::<UnitId>()?)?;
-//!                 println!("{}: {:?}", report.id, report.outcome);
+//!                 println!("{}: {}", report.id, report.outcome);
 //!             } else {
 //!                 let summary = run_all(&store, registry, &RunOptions::default(), &mut |e| {
 //!                     // An indicatif bar goes here: set_length(to_run) on Planned, inc(1) on Finished.
 //!                     if let Event::Finished { report, progress } = e {
-//!                         eprintln!("{}/{} {} {:?} eta {:?}", progress.finished, progress.to_run, report.id,
+//!                         eprintln!("{}/{} {} {} eta {:?}", progress.finished, progress.to_run, report.id,
 //!                             report.outcome, progress.eta_seconds);
 //!                     }
 //!                 })?;
@@ -80,6 +80,8 @@
 //! unit id or by hash. Another machine with the store's folder (or a copy of the input units' folders) computes
 //! the same ids and can [`run_one`]; committing is a rename, so two machines racing on one unit both end with one
 //! done folder. Scratch folders carry the host's name and only those of this host are cleaned up.
+
+#![warn(missing_docs)]
 
 mod error;
 mod exec;

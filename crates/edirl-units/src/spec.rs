@@ -207,7 +207,9 @@ impl UnitSpec {
     ///
     /// Sorting is done here rather than left to `serde_json::Map`, whose order becomes insertion order when any
     /// crate in a build enables its `preserve_order` feature. Note that `1` and `1.0` are different JSON and
-    /// give different ids.
+    /// give different ids. Python's `json.dumps(spec, sort_keys=True, separators=(",", ":"), ensure_ascii=False)`
+    /// gives the same text for integers, strings and plain decimals, but not always for floats with an exponent
+    /// (`1e+20` against `1e20`): outside tools should take ids from this crate.
     pub fn canonical_json(&self) -> String {
         let mut inputs = serde_json::Map::new();
         for (name, input) in &self.inputs {

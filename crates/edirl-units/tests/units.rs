@@ -240,6 +240,7 @@ fn a_failed_unit_is_recorded_blocks_its_dependents_and_is_retried() {
     assert!(!first.all_done());
     assert_eq!(first.units[1].outcome, Outcome::Failed { message: "flaky failed on purpose".into() });
     assert_eq!(first.units[3].outcome, Outcome::Blocked { by: b.clone() });
+    assert_eq!(first.units[3].outcome.to_string(), format!("blocked by failed unit {b}"));
     assert!(store.unit_dir(&b).join("failed.json").exists() && !store.unit_dir(&b).join("done.json").exists());
     let states: Vec<State> = list(&store).unwrap().iter().map(|u| u.state).collect();
     assert_eq!(states, [State::Done, State::Failed, State::Pending, State::Pending, State::Done]);
