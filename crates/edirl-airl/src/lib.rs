@@ -5,13 +5,18 @@
 //!   and its closed-form gradients;
 //! - [`airl`]: AIRL-ME, one shared `g`, one shaping `h_k` and one PPO generator per design (AIRL = one design;
 //!   GAIL = the unshaped discriminator), with replay, snapshots and exact checkpoints;
-//! - [`reward`]: the learned reward (the mean of the last snapshots of `g`) and its use as a policy's reward.
+//! - [`reward`]: the learned reward (the mean of the last snapshots of `g`) and its use as a policy's reward;
+//! - [`units`]: the expensive steps (experts, AIRL runs, policy optimisations, evaluations) as units of work;
+//! - [`ed`]: ED-AIRL's learner and designer on the Algorithm-1 engine that ED-BIRL uses.
 
 pub mod airl;
 pub mod bc;
 pub mod discriminator;
+pub mod ed;
+pub mod experiment;
 pub mod evaluate;
 pub mod reward;
+pub mod units;
 
 pub use airl::{stats_csv, AirlCheckpoint, AirlConfig, AirlMe, ExpertData, InputMode, IterStats, RewardMode};
 pub use bc::{behavioural_cloning, BcConfig, BcOutput};

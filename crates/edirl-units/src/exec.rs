@@ -123,6 +123,8 @@ pub enum Outcome {
         /// The runner's message.
         message: String,
     },
+    /// It was not done and not asked for ([`RunOptions::only`]): left for a later run.
+    NotRequested,
     /// It did not run because a unit it depends on (directly or not) failed in this run.
     Blocked {
         /// The failed unit.
@@ -135,6 +137,7 @@ impl fmt::Display for Outcome {
         match self {
             Outcome::Done => f.write_str("done"),
             Outcome::AlreadyDone => f.write_str("already done"),
+            Outcome::NotRequested => f.write_str("not requested"),
             Outcome::Failed { message } => write!(f, "failed: {message}"),
             Outcome::Blocked { by } => write!(f, "blocked by failed unit {by}"),
         }
@@ -188,7 +191,7 @@ impl Summary {
 
     /// Whether every unit of the plan is done.
     pub fn all_done(&self) -> bool {
-        self.units.iter().all(|u| matches!(u.outcome, Outcome::Done | Outcome::AlreadyDone))
+        self.units.iter().all(|u| matches!(u.outcome, Outcome::Done | Outcome::AlreadyDone | Outcome::NotRequested))
     }
 }
 
@@ -253,18 +256,27 @@ pub enum Event {
 pub struct RunOptions {
     /// Units run at once, each on its own thread (1 to [`MAX_JOBS`]). Default: the number of cores.
     pub jobs: usize,
+    /// Run only these units and the units they depend on (`None`: every unit of the plan). A driver that adds
+    /// units as it goes (an ED-AIRL round needs some, not all) asks for exactly what it needs now.
+    pub only: Option<Vec<UnitId>>,
 }
 
 impl RunOptions {
     /// Options with `jobs` jobs.
     pub fn with_jobs(jobs: usize) -> RunOptions {
-        RunOptions { jobs }
+        RunOptions { jobs, only: None }
+    }
+
+    /// These options, restricted to `ids` and what they depend on.
+    pub fn only(mut self, ids: Vec<UnitId>) -> RunOptions {
+        self.only = Some(ids);
+        self
     }
 }
 
 impl Default for RunOptions {
     fn default() -> Self {
-        RunOptions { jobs: std::thread::available_parallelism().map_or(1, |n| n.get()).min(MAX_JOBS) }
+        RunOptions { jobs: std::thread::available_parallelism().map_or(1, |n| n.get()).min(MAX_JOBS), only: None }
     }
 }
 
@@ -293,6 +305,27 @@ pub fn run_all(
         if let Check::Done(r) = store.check(id) {
             done[i] = true;
             reports[i] = Some(report(id, spec, Outcome::AlreadyDone, Some(r.seconds)));
+        }
+    }
+    if let Some(only) = &options.only {
+        // The requested units and everything they depend on; the rest waits for a later run.
+        let mut needed = vec![false; n];
+        let mut stack = Vec::new();
+        for id in only {
+            let i = plan.index.get(id).copied().ok_or_else(|| Error::UnknownUnit(id.clone()))?;
+            stack.push(i);
+        }
+        while let Some(i) = stack.pop() {
+            if !needed[i] {
+                needed[i] = true;
+                stack.extend(plan.deps(i));
+            }
+        }
+        for i in 0..n {
+            if !needed[i] && !done[i] {
+                done[i] = true;
+                reports[i] = Some(report(&plan.units[i].0, &plan.units[i].1, Outcome::NotRequested, None));
+            }
         }
     }
     let to_run: Vec<usize> = (0..n).filter(|&i| !done[i]).collect();

@@ -1,0 +1,416 @@
+//! ED-AIRL (paper Algorithm 2 with the arbitrary-set variant of Appendix B, reference notes §3) on the
+//! [`edirl_core::Engine`] that runs ED-BIRL: an AIRL [`Learner`] whose belief is uniform over point estimates
+//! (one AIRL per selected design, on that design's demonstrations only) with AIRL-ME on everything as the best
+//! guess, and a [`Designer`] that scores candidate designs by an estimate of their maximin regret.
+//!
+//! Everything expensive is a unit of work ([`crate::units`]): the learner only *names* its AIRL runs (specs are
+//! cheap and content-addressed); the designer runs what its choice needs, in parallel, and a policy already
+//! trained for the same design, reward, settings and seed is never trained again (across rounds, methods and
+//! reruns after `kill -9`).
+
+use crate::airl::AirlConfig;
+use crate::reward::LearnedReward;
+use crate::units::World;
+use edirl_core::engine::Expert as EngineExpert;
+use edirl_core::{Design, Designer, Learner};
+use edirl_learn::trajectory::{self, Trajectory};
+use edirl_learn::PpoConfig;
+use edirl_units::{run_all, Event, InputRef, Registry, RunOptions, Store, UnitId, UnitSpec};
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+use std::collections::HashMap;
+use std::sync::Arc;
+
+/// A 64-bit FNV-1a hash of a string, for seeds that follow a design key (not for security).
+fn fnv(s: &str) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in s.bytes() {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    h
+}
+
+/// The belief: point estimates per selected design (in the order selected) and the best guess, as units.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AirlBelief {
+    /// The designs with demonstrations, in the order they were first demonstrated in.
+    pub designs: Vec<String>,
+    /// `estimates[j]`: AIRL on `designs[j]`'s demonstrations only (empty when the learner does not keep them).
+    pub estimates: Vec<UnitId>,
+    /// AIRL-ME on every demonstration (AIRL while there is one design); `None` before any demonstration.
+    pub best: Option<UnitId>,
+}
+
+/// Runs units and tells an observer (a progress bar) about them.
+pub struct Executor<'a> {
+    pub store: &'a Store,
+    pub registry: &'a Registry,
+    pub jobs: usize,
+    pub observer: &'a (dyn Fn(&Event) + Sync),
+}
+
+impl Executor<'_> {
+    /// Runs `ids` (and what they depend on) unless done; an error names the first unit that failed.
+    pub fn run(&self, ids: Vec<UnitId>) -> Result<(), String> {
+        if ids.is_empty() {
+            return Ok(());
+        }
+        let opts = RunOptions::with_jobs(self.jobs).only(ids);
+        let summary = run_all(self.store, self.registry, &opts, &mut |e| (self.observer)(e)).map_err(|e| e.to_string())?;
+        if let Some(u) = summary.units.iter().find(|u| {
+            !matches!(
+                u.outcome,
+                edirl_units::Outcome::Done | edirl_units::Outcome::AlreadyDone | edirl_units::Outcome::NotRequested
+            )
+        }) {
+            return Err(format!("unit {} ({}): {}", u.id, u.kind, u.outcome));
+        }
+        Ok(())
+    }
+}
+
+/// The demonstrations as a content-addressed file input of the store (`inputs/<sha>.jsonl`).
+pub fn demo_input(store: &Store, demos: &[Trajectory]) -> Result<InputRef, String> {
+    let text = trajectory::to_jsonl(demos);
+    let sha = edirl_units::sha256_bytes(text.as_bytes());
+    let rel = format!("inputs/{sha}.jsonl");
+    let path = store.dir().join(&rel);
+    if !path.exists() {
+        edirl_core::files::write_atomic(&path, text.as_bytes()).map_err(|e| e.to_string())?;
+    }
+    store.file_input(&rel).map_err(|e| e.to_string())
+}
+
+/// The spec of an AIRL (one design) or AIRL-ME (several) run on these designs' demonstrations.
+pub fn airl_spec(
+    store: &Store,
+    task: &str,
+    groups: &[(String, Vec<Trajectory>)],
+    cfg: &AirlConfig,
+    seed: u64,
+) -> Result<UnitSpec, String> {
+    let designs: Vec<&String> = groups.iter().map(|(d, _)| d).collect();
+    let mut spec = UnitSpec::new("airl", seed, json!({"task": task, "designs": designs, "config": cfg}));
+    for (k, (_, demos)) in groups.iter().enumerate() {
+        spec = spec.with_input(format!("demos-{k}"), demo_input(store, demos)?);
+    }
+    Ok(spec)
+}
+
+/// ED-AIRL's reward learner (and DR-AIRL's and AIRL's, which keep no point estimates).
+pub struct AirlLearner<'a, W: World> {
+    pub world: &'a W,
+    pub store: &'a Store,
+    /// The run's seed: point estimates and best guesses are seeded from it and the designs they cover, so the
+    /// same estimate in another round (or another method with the same seed) is the same unit.
+    pub seed: u64,
+    /// The point estimates' (and a one-design best guess's) AIRL settings.
+    pub airl: AirlConfig,
+    /// The best guess's AIRL-ME settings (two or more designs).
+    pub airl_me: AirlConfig,
+    /// The best guess's settings while there is one design: the paper's AIRL-ME with one design (ED), or the
+    /// AIRL baseline's AIRL. Its own run, seeded apart from the point estimate, so ED's first regret estimate
+    /// compares two independent fits (as the authors' second AIRL run does).
+    pub best_single: AirlConfig,
+    /// Keep a point estimate per design (ED needs them; DR and AIRL do not).
+    pub estimates: bool,
+}
+
+impl<W: World> AirlLearner<'_, W> {
+    fn add(&self, spec: &UnitSpec) -> Result<UnitId, String> {
+        self.store.add(spec).map_err(|e| e.to_string())
+    }
+}
+
+impl<W: World> Learner for AirlLearner<'_, W> {
+    type Env = String;
+    type Demo = Trajectory;
+    type Belief = AirlBelief;
+    type Summary = AirlBelief;
+
+    fn prior(&mut self, _rng: &mut ChaCha8Rng) -> Result<AirlBelief, String> {
+        Ok(AirlBelief { designs: Vec::new(), estimates: Vec::new(), best: None })
+    }
+
+    fn env_of<'d>(&self, demo: &'d Trajectory) -> &'d String {
+        &demo.design
+    }
+
+    fn check(&self, demo: &Trajectory) -> Result<(), String> {
+        demo.validate()?;
+        if demo.task != self.world.task() {
+            return Err(format!("task: {:?}, but this run is for {:?}", demo.task, self.world.task()));
+        }
+        self.world.make(&demo.design, 0).map(|_| ()).map_err(|e| format!("design: {:?}: {e}", demo.design))
+    }
+
+    fn update(
+        &mut self,
+        data: &[Trajectory],
+        _previous: Option<&AirlBelief>,
+        _seed: u64,
+    ) -> Result<(AirlBelief, AirlBelief), String> {
+        let mut groups: Vec<(String, Vec<Trajectory>)> = Vec::new();
+        for t in data {
+            match groups.iter_mut().find(|(d, _)| *d == t.design) {
+                Some((_, g)) => g.push(t.clone()),
+                None => groups.push((t.design.clone(), vec![t.clone()])),
+            }
+        }
+        let task = self.world.task().to_string();
+        let estimate = |j: usize| -> Result<UnitSpec, String> {
+            airl_spec(self.store, &task, &groups[j..=j], &self.airl, edirl_core::seed::derive(self.seed, fnv(&groups[j].0)))
+        };
+        let estimates = if self.estimates {
+            (0..groups.len()).map(|j| estimate(j).and_then(|s| self.add(&s))).collect::<Result<Vec<_>, _>>()?
+        } else {
+            Vec::new()
+        };
+        let key = groups.iter().map(|(d, _)| d.as_str()).collect::<Vec<_>>().join("|");
+        let best_seed = edirl_core::seed::derive(self.seed, fnv(&key) ^ 0x6265_7374);
+        let cfg = if groups.len() == 1 { &self.best_single } else { &self.airl_me };
+        let best = airl_spec(self.store, &task, &groups, cfg, best_seed)?;
+        let best = Some(self.add(&best)?);
+        let b = AirlBelief { designs: groups.into_iter().map(|(d, _)| d).collect(), estimates, best };
+        Ok((b.clone(), b))
+    }
+}
+
+/// How a designer picks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Rule {
+    /// Maximin regret over a random subset of the remaining designs (ED-AIRL).
+    Ed,
+    /// Uniformly among the remaining designs (DR-AIRL).
+    Dr,
+    /// The base design every round (AIRL).
+    Fixed,
+}
+
+/// One candidate's regret estimate in a round.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Candidate {
+    pub design: String,
+    /// `Δ_j`: the value gap under estimate `j` (absolute while there is one estimate).
+    pub gaps: Vec<f64>,
+    /// `Σ_j Δ_j` over the round's value range.
+    pub regret: f64,
+}
+
+/// Picks the next design: the base first, then by [`Rule`] among the designs not yet chosen (disabled ones
+/// stay in the pool, as in the paper).
+pub struct AirlDesigner<'a, W: World> {
+    pub rule: Rule,
+    pub world: &'a W,
+    pub exec: Executor<'a>,
+    pub base: String,
+    /// The demo set's designs (the base may be among them; it is never chosen twice).
+    pub pool: Vec<String>,
+    /// Candidates scored per ED round.
+    pub subset: usize,
+    /// The policy optimisation of the regret estimate (the expert's PPO settings with a smaller budget).
+    pub inner_ppo: PpoConfig,
+    /// Stochastic rollouts per policy for the values.
+    pub rollouts: usize,
+    pub seed: u64,
+    /// Per round (1-based index into this), the candidates scored (ED only).
+    pub scored: HashMap<usize, Vec<Candidate>>,
+}
+
+/// The spec of a policy optimised on a reward unit's `reward.json` in `design`, seeded by the design and the
+/// reward (so it is cached across rounds). Its rollouts start from states seeded by the design alone: every
+/// policy of a candidate is valued on the same start states (common random numbers), so a design where actions
+/// change nothing (a disabled one) has a value gap of exactly zero.
+pub fn policy_spec(task: &str, design: &str, reward: &UnitId, ppo: &PpoConfig, rollouts: usize, seed: u64) -> UnitSpec {
+    let rollout_seed = edirl_core::seed::derive(seed, fnv(design));
+    let seed = edirl_core::seed::derive(seed, fnv(design) ^ fnv(reward.as_str()));
+    let params = json!({"task": task, "design": design, "ppo": ppo, "rollouts": rollouts, "rollout_seed": rollout_seed});
+    UnitSpec::new("policy", seed, params).with_input("reward", InputRef::unit(reward, "reward.json"))
+}
+
+/// Per trajectory, `Σ_t R(s_t)` over the states actions were taken in (raw `g`, undiscounted, as the authors).
+pub fn values(reward: &LearnedReward, trajs: &[Trajectory]) -> Vec<f64> {
+    trajs
+        .iter()
+        .map(|t| {
+            let flat: Vec<f32> = t.obs[..t.len()].iter().flatten().copied().collect();
+            reward.eval(&flat).iter().map(|&v| v as f64).sum()
+        })
+        .collect()
+}
+
+/// The regret estimate of reference notes §3, steps 4-5: per candidate and estimate `j`, `Δ_j = mean V*_j −
+/// mean V̄_j` (`V*_j`: values under `R_j` of the policy optimal for `R_j`; `V̄_j`: of the policy for the best
+/// guess), absolute while there is one estimate; the regret is `Σ_j Δ_j` divided by the range (max − min) of
+/// every value of the round. `star[c][j]` and `bar[c][j]` hold per-trajectory values.
+pub fn regret_estimates(star: &[Vec<Vec<f64>>], bar: &[Vec<Vec<f64>>]) -> Vec<(Vec<f64>, f64)> {
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    let all = star.iter().chain(bar).flatten().flatten().copied();
+    let (lo, hi) = all.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
+    let range = if hi > lo { hi - lo } else { 1.0 };
+    star.iter()
+        .zip(bar)
+        .map(|(s, b)| {
+            let one = s.len() == 1;
+            let gaps: Vec<f64> = s
+                .iter()
+                .zip(b)
+                .map(|(vs, vb)| {
+                    let d = mean(vs) - mean(vb);
+                    if one {
+                        d.abs()
+                    } else {
+                        d
+                    }
+                })
+                .collect();
+            let regret = gaps.iter().sum::<f64>() / range;
+            (gaps, regret)
+        })
+        .collect()
+}
+
+impl<W: World> AirlDesigner<'_, W> {
+    fn load_reward(&self, id: &UnitId) -> Result<LearnedReward, String> {
+        let p = self.exec.store.output(id, "reward.json").map_err(|e| e.to_string())?;
+        LearnedReward::load_json(&p)
+    }
+
+    fn trajectories(&self, id: &UnitId) -> Result<Vec<Trajectory>, String> {
+        let p = self.exec.store.output(id, "trajectories.jsonl").map_err(|e| e.to_string())?;
+        trajectory::read_jsonl(&p)
+    }
+
+    fn ed(&mut self, round: usize, belief: &AirlBelief, remaining: &[String], rng: &mut ChaCha8Rng) -> Result<Design<String>, String> {
+        let k = self.subset.min(remaining.len());
+        let mut picked = rand::seq::index::sample(rng, remaining.len(), k).into_vec();
+        picked.sort_unstable();
+        let cands: Vec<&String> = picked.iter().map(|&i| &remaining[i]).collect();
+        let best = belief.best.clone().ok_or("ED needs a best guess after round 1")?;
+        if belief.estimates.is_empty() {
+            return Err("ED needs point estimates (the learner keeps none)".into());
+        }
+        let task = self.world.task().to_string();
+        let mut units = Vec::new();
+        let mut bar_ids = Vec::new();
+        let mut star_ids = Vec::new();
+        for c in &cands {
+            let b = self.exec.store.add(&policy_spec(&task, c, &best, &self.inner_ppo, self.rollouts, self.seed)).map_err(|e| e.to_string())?;
+            units.push(b.clone());
+            bar_ids.push(b);
+            let mut row = Vec::new();
+            for est in &belief.estimates {
+                let s = self.exec.store.add(&policy_spec(&task, c, est, &self.inner_ppo, self.rollouts, self.seed)).map_err(|e| e.to_string())?;
+                units.push(s.clone());
+                row.push(s);
+            }
+            star_ids.push(row);
+        }
+        self.exec.run(units)?;
+        let rewards: Vec<LearnedReward> = belief.estimates.iter().map(|e| self.load_reward(e)).collect::<Result<_, _>>()?;
+        let mut star = Vec::new();
+        let mut bar = Vec::new();
+        for (c, b) in bar_ids.iter().enumerate() {
+            let tb = self.trajectories(b)?;
+            bar.push(rewards.iter().map(|r| values(r, &tb)).collect::<Vec<_>>());
+            let mut row = Vec::new();
+            for (j, r) in rewards.iter().enumerate() {
+                row.push(values(r, &self.trajectories(&star_ids[c][j])?));
+            }
+            star.push(row);
+        }
+        let est = regret_estimates(&star, &bar);
+        let scored: Vec<Candidate> = cands
+            .iter()
+            .zip(est)
+            .map(|(d, (gaps, regret))| Candidate { design: (*d).clone(), gaps, regret })
+            .collect();
+        // The first of the largest (ties broken by pool order).
+        let best_c = scored.iter().enumerate().fold(0, |bi, (i, c)| if c.regret > scored[bi].regret { i } else { bi });
+        let choice = Design { env: scored[best_c].design.clone(), regret: Some(scored[best_c].regret) };
+        self.scored.insert(round, scored);
+        Ok(choice)
+    }
+}
+
+impl<'b, W: World> Designer<AirlLearner<'b, W>> for AirlDesigner<'_, W> {
+    fn choose(&mut self, round: usize, belief: &AirlBelief, rng: &mut ChaCha8Rng) -> Result<Design<String>, String> {
+        if round == 1 || self.rule == Rule::Fixed {
+            return Ok(Design { env: self.base.clone(), regret: None });
+        }
+        let remaining: Vec<String> =
+            self.pool.iter().filter(|d| **d != self.base && !belief.designs.contains(d)).cloned().collect();
+        if remaining.is_empty() {
+            return Err("every design of the pool has been chosen; use fewer rounds".into());
+        }
+        match self.rule {
+            Rule::Dr => Ok(Design { env: remaining[rng.random_range(0..remaining.len())].clone(), regret: None }),
+            Rule::Ed => {
+                if let Some(b) = &belief.best {
+                    let mut need = vec![b.clone()];
+                    need.extend(belief.estimates.iter().cloned());
+                    self.exec.run(need)?;
+                }
+                self.ed(round, belief, &remaining, rng)
+            }
+            Rule::Fixed => unreachable!("handled above"),
+        }
+    }
+}
+
+/// An expert that hands out recorded demonstrations: per design, the next `n` not handed out yet.
+pub struct RecordedExpert {
+    pub demos: HashMap<String, Arc<Vec<Trajectory>>>,
+    pub used: HashMap<String, usize>,
+}
+
+impl RecordedExpert {
+    /// Counts `given` (e.g. a resumed run's demonstrations) as handed out already.
+    pub fn mark_used(&mut self, given: &[Trajectory]) {
+        for t in given {
+            *self.used.entry(t.design.clone()).or_default() += 1;
+        }
+    }
+}
+
+impl EngineExpert<String, Trajectory> for RecordedExpert {
+    fn demonstrate(&mut self, _round: usize, env: &String, n: usize) -> Result<Vec<Trajectory>, String> {
+        let all = self.demos.get(env).ok_or_else(|| format!("no demonstrations recorded for design {env:?}"))?;
+        let used = self.used.entry(env.clone()).or_default();
+        if *used + n > all.len() {
+            return Err(format!("design {env:?}: {n} more demonstrations asked for, {} left", all.len() - *used));
+        }
+        let out = all[*used..*used + n].to_vec();
+        *used += n;
+        Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn regret_estimate_by_hand() {
+        // Two candidates, one estimate: |Δ| over the range of all values (0..=10).
+        let star = vec![vec![vec![10.0, 8.0]], vec![vec![5.0, 5.0]]];
+        let bar = vec![vec![vec![0.0, 2.0]], vec![vec![6.0, 4.0]]];
+        let r = regret_estimates(&star, &bar);
+        assert_eq!(r[0].0, vec![8.0]);
+        assert!((r[0].1 - 0.8).abs() < 1e-12);
+        assert_eq!(r[1].0, vec![0.0]);
+        // Two estimates: signed gaps, summed.
+        let star = vec![vec![vec![4.0], vec![1.0]]];
+        let bar = vec![vec![vec![2.0], vec![3.0]]];
+        let r = regret_estimates(&star, &bar);
+        assert_eq!(r[0].0, vec![2.0, -2.0]);
+        assert_eq!(r[0].1, 0.0);
+        // A flat round has range 1, not a division by zero.
+        let r = regret_estimates(&[vec![vec![1.0]]], &[vec![vec![1.0]]]);
+        assert_eq!(r[0].1, 0.0);
+    }
+}
