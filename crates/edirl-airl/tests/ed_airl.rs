@@ -1,0 +1,227 @@
+//! ED-AIRL and its baselines end to end on a toy world of PointReach designs (tiny budgets: seconds, not a
+//! result): the engine, the units, the regret estimate, the caches, the tables, and a rerun after `kill -9`.
+
+use edirl_airl::experiment::{run_experiment, table_markdown, Method, Plan, Profile, Report, Sets};
+use edirl_airl::units::World;
+use edirl_airl::{AirlConfig, BcConfig};
+use edirl_learn::{PointReach, PointReachDesign, PpoConfig};
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Arc;
+
+struct Reach {
+    designs: BTreeMap<String, PointReachDesign>,
+}
+
+impl Reach {
+    fn new() -> Self {
+        let d = |x: f32, y: f32| PointReachDesign { target: [x, y], ..PointReachDesign::default() };
+        let mut designs = BTreeMap::new();
+        designs.insert("base".to_string(), d(0.5, 0.5));
+        designs.insert("d1".to_string(), d(-0.8, 0.5));
+        designs.insert("d2".to_string(), d(0.5, -0.8));
+        designs.insert("d3".to_string(), d(-0.8, -0.8));
+        designs.insert("t1".to_string(), d(0.0, 0.8));
+        designs.insert("t2".to_string(), d(0.8, 0.0));
+        // Disabled: the force moves nothing (the paper's disabled design has an empty action box).
+        designs.insert("off".to_string(), PointReachDesign { mass: 1e12, ..d(0.5, 0.5) });
+        Reach { designs }
+    }
+}
+
+impl World for Reach {
+    type E = PointReach;
+    fn task(&self) -> &str {
+        "point_reach"
+    }
+    fn make(&self, key: &str, _copy: usize) -> Result<PointReach, String> {
+        let mut e = PointReach::new(PointReachDesign::default());
+        e.horizon = 30;
+        let d = self.designs.get(key).ok_or_else(|| format!("unknown design {key:?}"))?;
+        e.set_design_checked(*d)?;
+        Ok(e)
+    }
+    fn disabled(&self, key: &str) -> bool {
+        key == "off"
+    }
+}
+
+trait SetDesign {
+    fn set_design_checked(&mut self, d: PointReachDesign) -> Result<(), String>;
+}
+impl SetDesign for PointReach {
+    fn set_design_checked(&mut self, d: PointReachDesign) -> Result<(), String> {
+        edirl_learn::Env::set_design(self, d)
+    }
+}
+
+fn ppo(steps: u64) -> PpoConfig {
+    PpoConfig { total_timesteps: steps, n_envs: 2, n_steps: 240, anneal_lr: true, ..PpoConfig::default() }
+}
+
+fn airl(iterations: usize) -> AirlConfig {
+    AirlConfig { iterations, ppo: ppo(0), disc_batch: 128, disc_steps: 4, snapshots: 2, ..AirlConfig::default() }
+}
+
+fn profile() -> Profile {
+    Profile {
+        name: "tiny".into(),
+        rounds: 3,
+        per_round: 2,
+        subset: 4,
+        airl: airl(3),
+        airl_me: airl(2),
+        airl_baseline: airl(3),
+        gail: AirlConfig { kind: edirl_airl::Kind::Gail, ..airl(3) },
+        bc: BcConfig { epochs: 2, ..BcConfig::default() },
+        inner_ppo: ppo(960),
+        rollouts: 3,
+        eval_ppo: ppo(960),
+        eval_episodes: 2,
+        expert_ppo: ppo(4_800),
+        demos_per_design: 6,
+    }
+}
+
+fn plan(methods: Vec<Method>, demo: &[&str]) -> Plan {
+    Plan {
+        methods,
+        seeds: vec![0],
+        profile: profile(),
+        sets: Sets {
+            base: "base".into(),
+            demo: demo.iter().map(|s| s.to_string()).collect(),
+            test: vec!["t1".into(), "t2".into()],
+        },
+        budget: false,
+    }
+}
+
+fn run(plan: &Plan, out: &Path, started: &AtomicUsize) -> Report {
+    let obs = |e: &edirl_units::Event| {
+        if matches!(e, edirl_units::Event::Started { .. }) {
+            started.fetch_add(1, Ordering::Relaxed);
+        }
+    };
+    run_experiment(Arc::new(Reach::new()), plan, out, 2, &obs, &|m| eprintln!("{m}")).unwrap()
+}
+
+#[test]
+fn every_method_end_to_end_and_a_rerun_recomputes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = plan(vec![Method::Ed, Method::Dr, Method::Airl, Method::Gail, Method::Bc], &["base", "d1", "d2", "off"]);
+    let n = AtomicUsize::new(0);
+    let a = run(&p, dir.path(), &n);
+    assert!(n.load(Ordering::Relaxed) > 0);
+    for m in &p.methods {
+        for set in ["demo", "test"] {
+            let r = a.rows.iter().find(|r| r.method == *m && r.set == set).unwrap_or_else(|| panic!("{m:?} {set}"));
+            assert!(r.mean.is_finite() && r.runs == 1, "{r:?}");
+        }
+    }
+    // The disabled design is never scored; every enabled one is.
+    let ed = a.runs.iter().find(|r| r.method == Method::Ed).unwrap();
+    let demo: Vec<&str> = ed.sets["demo"].iter().map(|x| x.0.as_str()).collect();
+    assert_eq!(demo, ["base", "d1", "d2"]);
+    // ED and DR: the base design first, three distinct designs.
+    for tag in ["ed/seed-0", "dr/seed-0"] {
+        let s = &a.selections[tag];
+        assert_eq!(s.len(), 3);
+        assert_eq!(s[0], "base");
+        assert!(s[1] != s[2] && !s[1..].contains(&"base".to_string()), "{s:?}");
+    }
+    assert!(table_markdown(&a).contains("| ED-AIRL |"));
+    assert!(dir.path().join("ed/seed-0/rounds.jsonl").exists() && dir.path().join("units.csv").exists());
+
+    let again = AtomicUsize::new(0);
+    let b = run(&p, dir.path(), &again);
+    assert_eq!(again.load(Ordering::Relaxed), 0, "every unit was done");
+    assert_eq!(table_markdown(&a), table_markdown(&b));
+    assert_eq!(a.rows, b.rows);
+}
+
+/// In round 2 there is one estimate: a design where actions change nothing has a value gap of exactly zero
+/// (common start states), an informative one does not, and ED picks the informative one.
+#[test]
+fn ed_picks_an_informative_design_over_a_disabled_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut p = plan(vec![Method::Ed], &["base", "off", "d1"]);
+    p.profile.rounds = 2;
+    p.profile.demos_per_design = 4;
+    let n = AtomicUsize::new(0);
+    let a = run(&p, dir.path(), &n);
+    let scored = &a.candidates["ed/seed-0"][&2];
+    let off = scored.iter().find(|c| c.design == "off").unwrap();
+    let d1 = scored.iter().find(|c| c.design == "d1").unwrap();
+    assert_eq!(off.regret, 0.0, "{scored:?}");
+    assert!(d1.regret > 0.0, "{scored:?}");
+    assert_eq!(a.selections["ed/seed-0"], ["base", "d1"]);
+}
+
+/// A policy for (design, reward, settings, seed) is trained once: in round 3 the policies optimal for the
+/// round-1 estimate on the candidates of round 2 are reused.
+#[test]
+fn inner_policies_are_cached_across_rounds() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = plan(vec![Method::Ed], &["base", "d1", "d2", "d3"]);
+    let n = AtomicUsize::new(0);
+    let a = run(&p, dir.path(), &n);
+    let c = &a.candidates["ed/seed-0"];
+    // Round 2: 3 candidates x (best guess + 1 estimate); round 3: 2 candidates x (best guess + 2 estimates).
+    assert_eq!((c[&2].len(), c[&3].len()), (3, 2));
+    let requested = 3 * 2 + 2 * 3;
+    let store = edirl_units::Store::open(dir.path().join("units")).unwrap();
+    let policies = store.plan().unwrap().iter().filter(|(_, s)| s.kind == "policy").count();
+    // The two round-3 candidates' policies for estimate 1 were trained in round 2.
+    assert_eq!(policies, requested - 2);
+    assert_eq!(a.cost["policy"].0, requested - 2);
+}
+
+/// Interrupted by `kill -9` in the middle of the units, rerun: the same tables as an uninterrupted run.
+#[test]
+fn kill_9_during_a_unit_then_rerun_gives_the_same_tables() {
+    let killed = tempfile::tempdir().unwrap();
+    let exe = std::env::current_exe().unwrap();
+    let mut child = std::process::Command::new(exe)
+        .args(["--exact", "child_runs_the_experiment", "--ignored", "--nocapture"])
+        .env("EDIRL_ED_AIRL_CHILD_OUT", killed.path())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Wait for a few finished units (experts), then kill in the middle of the next ones.
+    let units = killed.path().join("units").join("units");
+    let t0 = std::time::Instant::now();
+    loop {
+        let done = std::fs::read_dir(&units)
+            .map(|d| d.flatten().filter(|e| e.path().join("done.json").exists()).count())
+            .unwrap_or(0);
+        if done >= 4 || t0.elapsed().as_secs() > 120 {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    assert!(child.try_wait().unwrap().is_none(), "the child finished before it could be killed");
+    child.kill().unwrap(); // SIGKILL on Unix
+    child.wait().unwrap();
+    let store = edirl_units::Store::open(killed.path().join("units")).unwrap();
+    let listed = edirl_units::list(&store).unwrap();
+    let done = listed.iter().filter(|u| u.state == edirl_units::State::Done).count();
+    assert!(done >= 4 && done < listed.len(), "killed with {done} of {} units done", listed.len());
+    let p = plan(vec![Method::Ed, Method::Airl], &["base", "d1", "d2"]);
+    let n = AtomicUsize::new(0);
+    let resumed = run(&p, killed.path(), &n);
+    let fresh_dir = tempfile::tempdir().unwrap();
+    let fresh = run(&p, fresh_dir.path(), &AtomicUsize::new(0));
+    assert_eq!(resumed.rows, fresh.rows);
+    assert_eq!(resumed.selections, fresh.selections);
+}
+
+#[test]
+#[ignore = "run by kill_9_during_a_unit_then_rerun_gives_the_same_tables as a child process"]
+fn child_runs_the_experiment() {
+    let Ok(out) = std::env::var("EDIRL_ED_AIRL_CHILD_OUT") else { return };
+    let p = plan(vec![Method::Ed, Method::Airl], &["base", "d1", "d2"]);
+    run(&p, Path::new(&out), &AtomicUsize::new(0));
+}
