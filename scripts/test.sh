@@ -7,4 +7,4 @@ cd "$(dirname "$0")/.."
 cargo test --workspace
 bash scripts/setup-mujoco.sh
 (cd mujoco && cargo test)
-cargo test -p edirl-cli --features mujoco --test expert --test airl
+cargo test -p edirl-cli --features mujoco --test expert --test airl --test continuous

@@ -194,7 +194,7 @@ pub fn airl_preset(task: ExpertTask) -> AirlConfig {
 
 /// Merges a JSON object of overrides into `base`'s JSON (one level deep for objects such as `ppo`), refusing
 /// unknown fields with their path.
-fn merge(base: &mut Value, over: &Value, path: &str) -> Result<(), String> {
+pub(crate) fn merge(base: &mut Value, over: &Value, path: &str) -> Result<(), String> {
     let (Value::Object(b), Value::Object(o)) = (base, over) else {
         return Err(format!("{path}: expected a JSON object"));
     };

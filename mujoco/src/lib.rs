@@ -12,6 +12,7 @@
 
 pub mod airl_cli;
 pub mod cli;
+pub mod continuous;
 pub mod design;
 pub mod env;
 pub mod eval_cli;

@@ -91,6 +91,27 @@ enum Cmd {
     #[cfg(feature = "mujoco")]
     #[command(subcommand)]
     Bc(edirl_mujoco::eval_cli::BcCommand),
+    /// The paper's continuous experiment: ED-AIRL vs DR-AIRL vs AIRL (and GAIL, BC) on the maze or a MuJoCo task,
+    /// Table 1 / Table 3 layout, selection and budget figures; resumable units of work. Needs the `mujoco` feature.
+    #[cfg(feature = "mujoco")]
+    Continuous(edirl_mujoco::continuous::ContinuousArgs),
+    /// The units of work of a `continuous` output folder: list them, or run them (all, or one for an outside
+    /// scheduler). Needs the `mujoco` feature.
+    #[cfg(feature = "mujoco")]
+    #[command(subcommand)]
+    Units(edirl_mujoco::continuous::UnitsCommand),
+    /// The paper's continuous experiment (needs MuJoCo: this build has it switched off).
+    #[cfg(not(feature = "mujoco"))]
+    Continuous {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
+        args: Vec<String>,
+    },
+    /// Units of work of a continuous experiment (needs MuJoCo: this build has it switched off).
+    #[cfg(not(feature = "mujoco"))]
+    Units {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
+        args: Vec<String>,
+    },
     /// Scores learned rewards and policies on the continuous tasks (needs MuJoCo: switched off in this build).
     #[cfg(not(feature = "mujoco"))]
     Evaluate {
@@ -180,6 +201,16 @@ fn main() -> ExitCode {
         }
         #[cfg(feature = "mujoco")]
         Cmd::Bc(c) => edirl_mujoco::eval_cli::run_bc(c, g.seed, g.quiet, g.json).map_err(anyhow::Error::msg),
+        #[cfg(feature = "mujoco")]
+        Cmd::Continuous(a) => {
+            edirl_mujoco::continuous::run_continuous(a, g.seed, g.quiet, g.json).map_err(anyhow::Error::msg)
+        }
+        #[cfg(feature = "mujoco")]
+        Cmd::Units(c) => edirl_mujoco::continuous::run_units(c, g.quiet).map_err(anyhow::Error::msg),
+        #[cfg(not(feature = "mujoco"))]
+        Cmd::Continuous { .. } => Err(no_mujoco("continuous")),
+        #[cfg(not(feature = "mujoco"))]
+        Cmd::Units { .. } => Err(no_mujoco("units")),
         #[cfg(not(feature = "mujoco"))]
         Cmd::Evaluate { .. } => Err(no_mujoco("evaluate")),
         #[cfg(not(feature = "mujoco"))]

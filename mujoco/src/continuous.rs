@@ -1,0 +1,518 @@
+//! `edirl continuous`: the paper's continuous experiment (Table 1 / Table 3, the budget and selection figures)
+//! on the point-mass maze or a MuJoCo task, and `edirl units list|run` for an outside scheduler.
+//!
+//! The output folder holds everything: `sets/` (copies of the demo and test design files), `world.json` (which
+//! task and sets the unit keys refer to, so `edirl units run OUT` on another machine rebuilds the same world),
+//! `units/` (the content-addressed units: experts, AIRL runs, inner policies, evaluations), per method and seed
+//! `rounds.jsonl`, and the tables and figures. `kill -9` at any moment and rerunning the same command loses at most
+//! the units in flight.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use edirl_airl::experiment::{
+    run_experiment, selection_counts, table_csv, table_markdown, Method, Plan, Profile, Report, Sets,
+};
+use edirl_airl::units::World;
+use edirl_airl::{AirlConfig, BcConfig, Kind};
+use edirl_learn::PpoConfig;
+use edirl_units::{Event, Store, UnitId};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::{Deserialize, Serialize};
+use serde_json::{json, Value};
+
+use crate::airl_cli::{airl_preset, merge};
+use crate::cli::ExpertTask;
+use crate::eval_cli::evaluation_ppo;
+use crate::learn::{LearnEnv, MazeLearnEnv};
+use crate::pointmaze::{parse_maze_designs, MazeDesign};
+use crate::{Design, EnvOptions, Task};
+
+/// Arguments of `edirl continuous`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ContinuousArgs {
+    /// maze | hopper | halfcheetah | swimmer | ant | walker
+    #[arg(long, default_value = "maze")]
+    pub task: String,
+    /// Comma-separated: ed, dr, airl, gail, bc.
+    #[arg(long, default_value = "ed,dr,airl")]
+    pub methods: String,
+    /// Runs per method (seeds SEED..SEED+N-1), 1..=1000.
+    #[arg(long, default_value_t = 3)]
+    pub seeds: u64,
+    /// tiny (seconds: a check, not a result) | small (the maze comparison in under 2 hours on 2 cores) | paper.
+    #[arg(long, default_value = "small")]
+    pub profile: String,
+    /// JSON overrides of the profile's fields (nested objects merge; unknown fields are errors).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// The demo set (default: the authors' set of the task, shipped in assets/env-sets/).
+    #[arg(long)]
+    pub demo_set: Option<PathBuf>,
+    /// The test set (default: the authors').
+    #[arg(long)]
+    pub test_set: Option<PathBuf>,
+    /// Also score ED's best guess after every round and AIRL with as many demonstrations (the budget figure).
+    #[arg(long)]
+    pub budget: bool,
+    /// Units run at once (default: the number of cores), 1..=1024.
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Print the resolved profile and exit.
+    #[arg(long)]
+    pub print_profile: bool,
+    #[arg(long, short, default_value = "edirl-continuous")]
+    pub out: PathBuf,
+}
+
+/// `edirl units`.
+#[derive(Debug, Clone, clap::Subcommand)]
+pub enum UnitsCommand {
+    /// Every unit of an output folder and where it stands.
+    List { dir: PathBuf },
+    /// Run the units that are not done (all, or one by id, for an outside scheduler).
+    Run {
+        dir: PathBuf,
+        /// One unit's id (its inputs must be done).
+        id: Option<String>,
+        #[arg(long)]
+        jobs: Option<usize>,
+    },
+}
+
+/// Which task and design files the unit keys (`demo:7`, `test:21`) refer to, relative to the output folder.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WorldSpec {
+    pub task: String,
+    /// Set name -> design file.
+    pub sets: BTreeMap<String, String>,
+}
+
+/// The maze's designs by key.
+pub struct MazeWorld {
+    designs: BTreeMap<String, MazeDesign>,
+}
+
+impl World for MazeWorld {
+    type E = MazeLearnEnv;
+    fn task(&self) -> &str {
+        "maze"
+    }
+    fn make(&self, key: &str, _copy: usize) -> Result<MazeLearnEnv, String> {
+        MazeLearnEnv::new(self.designs.get(key).ok_or_else(|| format!("unknown design {key:?}"))?)
+    }
+    fn disabled(&self, key: &str) -> bool {
+        self.designs.get(key).is_some_and(|d| d.disabled)
+    }
+}
+
+/// A MuJoCo task's designs by key.
+pub struct MujocoWorld {
+    task: Task,
+    designs: BTreeMap<String, Design>,
+    opts: EnvOptions,
+}
+
+impl World for MujocoWorld {
+    type E = LearnEnv;
+    fn task(&self) -> &str {
+        self.task.name()
+    }
+    fn make(&self, key: &str, _copy: usize) -> Result<LearnEnv, String> {
+        LearnEnv::new(self.task, self.designs.get(key).ok_or_else(|| format!("unknown design {key:?}"))?, self.opts.clone())
+    }
+    fn disabled(&self, key: &str) -> bool {
+        self.designs.get(key).is_some_and(|d| d.disabled)
+    }
+}
+
+/// Reads a world spec's sets (paths relative to `dir`): per set, its keys in file order.
+fn load_keys(task: ExpertTask, dir: &Path, spec: &WorldSpec) -> Result<BTreeMap<String, Vec<String>>, String> {
+    let mut out = BTreeMap::new();
+    for (name, file) in &spec.sets {
+        let keys = crate::cli::set_design_keys(task, &dir.join(file))?;
+        out.insert(name.clone(), keys.into_iter().map(|(k, _)| format!("{name}:{k}")).collect());
+    }
+    Ok(out)
+}
+
+fn maze_world(dir: &Path, spec: &WorldSpec) -> Result<MazeWorld, String> {
+    let mut designs = BTreeMap::new();
+    for (name, file) in &spec.sets {
+        for (k, d) in parse_maze_designs(&dir.join(file)).map_err(|e| e.to_string())? {
+            designs.insert(format!("{name}:{k}"), d);
+        }
+    }
+    Ok(MazeWorld { designs })
+}
+
+fn mujoco_world(task: Task, dir: &Path, spec: &WorldSpec) -> Result<MujocoWorld, String> {
+    let mut designs = BTreeMap::new();
+    for (name, file) in &spec.sets {
+        for d in task.parse_designs(&dir.join(file)).map_err(|e| e.to_string())? {
+            designs.insert(format!("{name}:{}", d.key), d.design);
+        }
+    }
+    // Fixed-horizon episodes for the tasks that end on falling (variable horizons bias AIRL).
+    let opts = EnvOptions { terminate_when_unhealthy: false, ..EnvOptions::default() };
+    Ok(MujocoWorld { task, designs, opts })
+}
+
+/// The profiles: `paper` (the paper's budgets, reference notes §3-§5), `small` (reference notes §6's plan for the
+/// maze; the MuJoCo tasks scaled alike, untested at this size) and `tiny` (a seconds-long check of the pipeline:
+/// its scores mean nothing).
+pub fn profile(task: ExpertTask, name: &str) -> Result<Profile, String> {
+    let preset = airl_preset(task);
+    let expert = task.ppo_defaults();
+    let with_iters = |n: usize| AirlConfig { iterations: n, ..preset.clone() };
+    let maze = task == ExpertTask::Maze;
+    let bc = BcConfig::default();
+    Ok(match name {
+        "paper" => {
+            // (AIRL point estimate, AIRL-ME, AIRL baseline) iterations; inner RL iterations x expert batch;
+            // expert steps.
+            let (a, me, base, rl, batch, expert_steps): (usize, usize, usize, u64, u64, u64) = match task {
+                ExpertTask::Maze => (45, 15, 35, 35, 80_000, 3_000_000),
+                ExpertTask::Mujoco(Task::Hopper | Task::Walker2d) => (120, 120, 120, 200, 160_000, 17_000_000),
+                ExpertTask::Mujoco(Task::HalfCheetah) => (220, 350, 220, 220, 48_371, 8_000_000),
+                ExpertTask::Mujoco(Task::Swimmer) => (55, 35, 55, 200, 160_000, 18_000_000),
+                ExpertTask::Mujoco(Task::Ant) => (220, 220, 220, 50, 8_192, 6_000_000),
+            };
+            Profile {
+                name: "paper".into(),
+                rounds: if maze { 10 } else { 5 },
+                per_round: if maze { 5 } else { 10 },
+                subset: if maze { 10 } else { 5 },
+                airl: with_iters(a),
+                airl_me: with_iters(me),
+                airl_baseline: with_iters(base),
+                gail: AirlConfig { kind: Kind::Gail, ..with_iters(base) },
+                bc,
+                inner_ppo: PpoConfig { total_timesteps: rl * batch, ..expert.clone() },
+                rollouts: 100,
+                eval_ppo: evaluation_ppo(task),
+                eval_episodes: 10,
+                expert_ppo: PpoConfig { total_timesteps: expert_steps, ..expert },
+                demos_per_design: 50,
+            }
+        }
+        "small" => {
+            // Reference notes §6: N = 5 rounds x 5 demonstrations, S = 5; AIRL 0.4M steps, AIRL-ME 0.3M per
+            // design; inner policies 0.25M steps in 10k batches + 20 rollouts; evaluation 0.15M steps; experts 1M.
+            let gen = PpoConfig { n_envs: 2, n_steps: 10_000, batch_size: 4_000, ..preset.ppo.clone() };
+            let airl = |n| AirlConfig { iterations: n, ppo: gen.clone(), ..preset.clone() };
+            let inner = PpoConfig {
+                total_timesteps: 250_000,
+                n_envs: 2,
+                n_steps: 5_000,
+                batch_size: 1_024,
+                n_epochs: 10,
+                ..expert.clone()
+            };
+            let eval = PpoConfig { total_timesteps: 150_000, n_envs: 2, n_steps: 5_000, batch_size: 1_024, n_epochs: 10, ..evaluation_ppo(task) };
+            Profile {
+                name: "small".into(),
+                rounds: 5,
+                per_round: 5,
+                subset: 5,
+                airl: airl(20),
+                airl_me: airl(15),
+                airl_baseline: airl(20),
+                gail: AirlConfig { kind: Kind::Gail, ..airl(20) },
+                bc,
+                inner_ppo: inner,
+                rollouts: 20,
+                eval_ppo: eval,
+                eval_episodes: 10,
+                expert_ppo: PpoConfig { total_timesteps: 1_000_000, ..expert },
+                demos_per_design: 25,
+            }
+        }
+        "tiny" => {
+            let steps = if maze { 250 } else { 100 };
+            let small = |total: u64| PpoConfig {
+                total_timesteps: total,
+                n_envs: 2,
+                n_steps: steps,
+                batch_size: steps,
+                n_epochs: 2,
+                ..expert.clone()
+            };
+            let airl = |n| AirlConfig {
+                iterations: n,
+                ppo: small(0),
+                disc_batch: 64,
+                disc_steps: 2,
+                snapshots: 1,
+                replay_batches: 1,
+                ..preset.clone()
+            };
+            let per = 2 * steps as u64;
+            Profile {
+                name: "tiny".into(),
+                rounds: 2,
+                per_round: 1,
+                subset: 2,
+                airl: airl(2),
+                airl_me: airl(1),
+                airl_baseline: airl(2),
+                gail: AirlConfig { kind: Kind::Gail, ..airl(2) },
+                bc: BcConfig { epochs: 1, ..bc },
+                inner_ppo: small(per),
+                rollouts: 2,
+                eval_ppo: small(per),
+                eval_episodes: 1,
+                expert_ppo: small(2 * per),
+                demos_per_design: 2,
+            }
+        }
+        other => return Err(format!("--profile: {other:?} (expected tiny, small or paper)")),
+    })
+}
+
+fn write(path: &Path, bytes: &[u8]) -> Result<(), String> {
+    edirl_mdp::io::write_atomic(path, bytes).map_err(|e| e.to_string())
+}
+
+/// A bar over units: the unit running, units done of those planned so far, and an ETA from the mean unit cost.
+fn unit_bar(quiet: bool) -> ProgressBar {
+    let pb = if quiet { ProgressBar::hidden() } else { ProgressBar::new(0) };
+    pb.set_style(
+        ProgressStyle::with_template("{bar:30} {pos}/{len} units | {msg} | elapsed {elapsed}")
+            .expect("a valid template"),
+    );
+    pb
+}
+
+fn observe(pb: &ProgressBar, e: &Event) {
+    match e {
+        Event::Planned { to_run, .. } => pb.inc_length(*to_run as u64),
+        Event::Started { kind, id } => pb.set_message(format!("running {kind} {}", &id.as_str()[..8])),
+        Event::Finished { report, progress } => {
+            pb.inc(1);
+            let eta = progress.eta_seconds.map_or("-".into(), |s| format!("{:.0} s", s));
+            pb.set_message(format!("{} {}: {} | eta this batch {eta}", report.kind, &report.id.as_str()[..8], report.outcome));
+        }
+    }
+}
+
+/// Runs `edirl continuous`.
+pub fn run_continuous(a: ContinuousArgs, seed: u64, quiet: bool, print_json: bool) -> Result<(), String> {
+    let task = ExpertTask::parse(&a.task)?;
+    if a.seeds == 0 || a.seeds > 1000 {
+        return Err(format!("--seeds: {}; it must be in 1..=1000", a.seeds));
+    }
+    let seeds: Vec<u64> = (0..a.seeds).map(|i| seed.checked_add(i).ok_or("--seed: SEED + seeds overflows 2^64")).collect::<Result<_, _>>()?;
+    let jobs = a.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    if jobs == 0 || jobs > edirl_units::MAX_JOBS {
+        return Err(format!("--jobs: {jobs}; it must be in 1..={}", edirl_units::MAX_JOBS));
+    }
+    let mut methods = Vec::new();
+    for m in a.methods.split(',').map(str::trim).filter(|m| !m.is_empty()) {
+        let m = Method::parse(m).map_err(|e| format!("--methods: {e}"))?;
+        if methods.contains(&m) {
+            return Err(format!("--methods: {} is listed twice", m.name()));
+        }
+        methods.push(m);
+    }
+    if methods.is_empty() {
+        return Err("--methods: name at least one of ed, dr, airl, gail, bc".into());
+    }
+    let mut prof = profile(task, &a.profile)?;
+    if let Some(path) = &a.config {
+        let text = edirl_mdp::io::read_text(path).map_err(|e| format!("--config: {e}"))?;
+        let over: Value = serde_json::from_str(&text).map_err(|e| format!("--config: {}: {e}", path.display()))?;
+        let mut base = serde_json::to_value(&prof).map_err(|e| e.to_string())?;
+        merge(&mut base, &over, "").map_err(|e| format!("--config: {}: {e}", path.display()))?;
+        prof = serde_json::from_value(base).map_err(|e| format!("--config: {}: {e}", path.display()))?;
+    }
+    prof.validate().map_err(|e| match &a.config {
+        Some(p) => format!("--config: {}: {e}", p.display()),
+        None => format!("profile {}: {e}", prof.name),
+    })?;
+    if a.print_profile {
+        println!("{}", serde_json::to_string_pretty(&prof).expect("serialises"));
+        return Ok(());
+    }
+
+    // The sets, copied into the output folder (the units' keys refer to these copies).
+    let shipped = crate::assets_dir().join("env-sets").join(task.name());
+    let demo_src = a.demo_set.clone().unwrap_or_else(|| shipped.join("demo.json"));
+    let test_src = a.test_set.clone().unwrap_or_else(|| shipped.join("test.json"));
+    let out = &a.out;
+    std::fs::create_dir_all(out.join("sets")).map_err(|e| format!("--out: {}: {e}", out.display()))?;
+    for (name, src, flag) in [("demo", &demo_src, "--demo-set"), ("test", &test_src, "--test-set")] {
+        let text = edirl_mdp::io::read_text(src).map_err(|e| format!("{flag}: {e}"))?;
+        crate::cli::set_design_keys(task, src).map_err(|e| format!("{flag}: {e}"))?;
+        let dst = out.join("sets").join(format!("{name}.json"));
+        if dst.exists() {
+            let old = edirl_mdp::io::read_text(&dst).map_err(|e| e.to_string())?;
+            if old != text {
+                return Err(format!(
+                    "{flag}: {} differs from the set this output folder was started with ({}); use another --out",
+                    src.display(),
+                    dst.display()
+                ));
+            }
+        } else {
+            write(&dst, text.as_bytes())?;
+        }
+    }
+    let spec = WorldSpec {
+        task: task.name().into(),
+        sets: [("demo", "sets/demo.json"), ("test", "sets/test.json")].map(|(a, b)| (a.to_string(), b.to_string())).into(),
+    };
+    write(&out.join("world.json"), &serde_json::to_vec_pretty(&spec).expect("serialises"))?;
+    let keys = load_keys(task, out, &spec)?;
+    let demo = keys["demo"].clone();
+    let sets = Sets { base: demo.first().cloned().ok_or("--demo-set: no designs")?, demo, test: keys["test"].clone() };
+    let plan = Plan { methods, seeds, profile: prof, sets, budget: a.budget };
+    write(&out.join("plan.json"), &serde_json::to_vec_pretty(&plan).expect("serialises"))?;
+
+    let pb = unit_bar(quiet);
+    let obs = |e: &Event| observe(&pb, e);
+    let say = |m: String| {
+        if !quiet {
+            pb.suspend(|| eprintln!("{m}"));
+        }
+    };
+    let started = std::time::Instant::now();
+    let report = match task {
+        ExpertTask::Maze => run_experiment(Arc::new(maze_world(out, &spec)?), &plan, out, jobs, &obs, &say)?,
+        ExpertTask::Mujoco(t) => run_experiment(Arc::new(mujoco_world(t, out, &spec)?), &plan, out, jobs, &obs, &say)?,
+    };
+    pb.finish_and_clear();
+    write_outputs(out, &report, started.elapsed().as_secs_f64())?;
+    if !quiet {
+        eprint!("{}", table_markdown(&report));
+        eprintln!("{}: table.md, table.csv, report.json, selection.csv, units.csv", out.display());
+    }
+    if print_json {
+        println!("{}", serde_json::to_string(&report).expect("serialises"));
+    }
+    Ok(())
+}
+
+fn write_outputs(out: &Path, report: &Report, seconds: f64) -> Result<(), String> {
+    let p = &report.plan;
+    let mut md = format!(
+        "# {} on {}: profile {}, {} run(s) per method\n\nNormalised scores (100 = the design's expert, 0 = its untrained \
+         policy), mean ± standard error across runs; 25% / 75%: per-run quantiles across designs, averaged.\n\n",
+        p.methods.iter().map(|m| m.label()).collect::<Vec<_>>().join(", "),
+        report.levels.keys().next().map_or("", |_| "the demo and test sets"),
+        p.profile.name,
+        p.seeds.len()
+    );
+    md.push_str(&table_markdown(report));
+    md.push_str(&format!("\nWall-clock of this invocation: {seconds:.0} s (units done earlier are not recomputed).\n\n"));
+    md.push_str("| unit kind | units | seconds |\n|---|---|---|\n");
+    for (k, (n, s)) in &report.cost {
+        md.push_str(&format!("| {k} | {n} | {s:.0} |\n"));
+    }
+    write(&out.join("table.md"), md.as_bytes())?;
+    write(&out.join("table.csv"), table_csv(report).as_bytes())?;
+    write(&out.join("report.json"), &serde_json::to_vec_pretty(report).expect("serialises"))?;
+    let counts = selection_counts(report);
+    let mut csv = String::from("method,design,times_chosen\n");
+    for (m, c) in &counts {
+        for d in &p.sets.demo {
+            csv.push_str(&format!("{m},{d},{}\n", c.get(d).copied().unwrap_or(0)));
+        }
+    }
+    write(&out.join("selection.csv"), csv.as_bytes())?;
+    if !counts.is_empty() {
+        let x: Vec<f64> = (0..p.sets.demo.len()).map(|i| i as f64).collect();
+        let series: Vec<edirl_plot::Series> = counts
+            .iter()
+            .map(|(m, c)| edirl_plot::Series {
+                name: m.clone(),
+                x: x.clone(),
+                mean: p.sets.demo.iter().map(|d| c.get(d).copied().unwrap_or(0) as f64).collect(),
+                se: None,
+            })
+            .collect();
+        edirl_plot::line_plot_png(
+            &out.join("selection.png"),
+            "How often each demo-set design was chosen (rounds 2..N, all runs)",
+            "design (index in the demo set)",
+            "times chosen",
+            &series,
+        )
+        .map_err(|e| e.to_string())?;
+    }
+    if !report.budget.is_empty() {
+        let series: Vec<edirl_plot::Series> = report
+            .budget
+            .iter()
+            .map(|(m, pts)| edirl_plot::Series {
+                name: m.clone(),
+                x: pts.iter().map(|p| p.0 as f64).collect(),
+                mean: pts.iter().map(|p| p.1).collect(),
+                se: Some(pts.iter().map(|p| p.2).collect()),
+            })
+            .collect();
+        edirl_plot::line_plot_png(&out.join("budget.png"), "Demo-set score against demonstrations", "demonstrations", "normalised score", &series)
+            .map_err(|e| e.to_string())?;
+        let mut csv = String::from("method,demonstrations,mean,se\n");
+        for (m, pts) in &report.budget {
+            for (n, mean, se) in pts {
+                csv.push_str(&format!("{m},{n},{mean},{se}\n"));
+            }
+        }
+        write(&out.join("budget.csv"), csv.as_bytes())?;
+    }
+    Ok(())
+}
+
+/// Runs `edirl units`.
+pub fn run_units(cmd: UnitsCommand, quiet: bool) -> Result<(), String> {
+    match cmd {
+        UnitsCommand::List { dir } => {
+            let store = open_store(&dir)?;
+            print!("{}", edirl_units::list_table(&store).map_err(|e| e.to_string())?);
+            Ok(())
+        }
+        UnitsCommand::Run { dir, id, jobs } => {
+            let store = open_store(&dir)?;
+            let spec: WorldSpec = edirl_mdp::io::read_json(&dir.join("world.json")).map_err(|e| e.to_string())?;
+            let task = ExpertTask::parse(&spec.task).map_err(|e| format!("{}: task: {e}", dir.join("world.json").display()))?;
+            let registry = match task {
+                ExpertTask::Maze => edirl_airl::units::registry(Arc::new(maze_world(&dir, &spec)?)),
+                ExpertTask::Mujoco(t) => edirl_airl::units::registry(Arc::new(mujoco_world(t, &dir, &spec)?)),
+            };
+            match id {
+                Some(id) => {
+                    let id: UnitId = id.parse().map_err(|e: edirl_units::Error| e.to_string())?;
+                    let r = edirl_units::run_one(&store, &registry, &id).map_err(|e| e.to_string())?;
+                    println!("{}: {} ({})", r.id, r.outcome, r.kind);
+                    if matches!(r.outcome, edirl_units::Outcome::Failed { .. }) {
+                        return Err(format!("unit {} failed", r.id));
+                    }
+                }
+                None => {
+                    let jobs = jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+                    let pb = unit_bar(quiet);
+                    let opts = edirl_units::RunOptions::with_jobs(jobs);
+                    let s = edirl_units::run_all(&store, &registry, &opts, &mut |e| observe(&pb, e))
+                        .map_err(|e| e.to_string())?;
+                    pb.finish_and_clear();
+                    println!("{}", json!({"ran": s.ran(), "already_done": s.already_done(), "failed": s.failed(), "blocked": s.blocked()}));
+                    if !s.all_done() {
+                        return Err(format!("{} unit(s) failed, {} blocked", s.failed(), s.blocked()));
+                    }
+                }
+            }
+            Ok(())
+        }
+    }
+}
+
+fn open_store(dir: &Path) -> Result<Store, String> {
+    let units = dir.join("units");
+    if !units.join("plan.jsonl").exists() {
+        return Err(format!("{}: no units here (expected the output folder of `edirl continuous`)", dir.display()));
+    }
+    Store::open(units).map_err(|e| e.to_string())
+}
