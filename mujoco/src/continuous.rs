@@ -121,7 +121,11 @@ impl World for MujocoWorld {
         self.task.name()
     }
     fn make(&self, key: &str, _copy: usize) -> Result<LearnEnv, String> {
-        LearnEnv::new(self.task, self.designs.get(key).ok_or_else(|| format!("unknown design {key:?}"))?, self.opts.clone())
+        LearnEnv::new(
+            self.task,
+            self.designs.get(key).ok_or_else(|| format!("unknown design {key:?}"))?,
+            self.opts.clone(),
+        )
     }
     fn disabled(&self, key: &str) -> bool {
         self.designs.get(key).is_some_and(|d| d.disabled)
@@ -211,7 +215,14 @@ pub fn profile(task: ExpertTask, name: &str) -> Result<Profile, String> {
                 n_epochs: 10,
                 ..expert.clone()
             };
-            let eval = PpoConfig { total_timesteps: 150_000, n_envs: 2, n_steps: 5_000, batch_size: 1_024, n_epochs: 10, ..evaluation_ppo(task) };
+            let eval = PpoConfig {
+                total_timesteps: 150_000,
+                n_envs: 2,
+                n_steps: 5_000,
+                batch_size: 1_024,
+                n_epochs: 10,
+                ..evaluation_ppo(task)
+            };
             Profile {
                 name: "small".into(),
                 rounds: 5,
@@ -293,7 +304,12 @@ fn observe(pb: &ProgressBar, e: &Event) {
         Event::Finished { report, progress } => {
             pb.inc(1);
             let eta = progress.eta_seconds.map_or("-".into(), |s| format!("{:.0} s", s));
-            pb.set_message(format!("{} {}: {} | eta this batch {eta}", report.kind, &report.id.as_str()[..8], report.outcome));
+            pb.set_message(format!(
+                "{} {}: {} | eta this batch {eta}",
+                report.kind,
+                &report.id.as_str()[..8],
+                report.outcome
+            ));
         }
     }
 }
@@ -304,7 +320,9 @@ pub fn run_continuous(a: ContinuousArgs, seed: u64, quiet: bool, print_json: boo
     if a.seeds == 0 || a.seeds > 1000 {
         return Err(format!("--seeds: {}; it must be in 1..=1000", a.seeds));
     }
-    let seeds: Vec<u64> = (0..a.seeds).map(|i| seed.checked_add(i).ok_or("--seed: SEED + seeds overflows 2^64")).collect::<Result<_, _>>()?;
+    let seeds: Vec<u64> = (0..a.seeds)
+        .map(|i| seed.checked_add(i).ok_or("--seed: SEED + seeds overflows 2^64"))
+        .collect::<Result<_, _>>()?;
     let jobs = a.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     if jobs == 0 || jobs > edirl_units::MAX_JOBS {
         return Err(format!("--jobs: {jobs}; it must be in 1..={}", edirl_units::MAX_JOBS));
@@ -362,7 +380,9 @@ pub fn run_continuous(a: ContinuousArgs, seed: u64, quiet: bool, print_json: boo
     }
     let spec = WorldSpec {
         task: task.name().into(),
-        sets: [("demo", "sets/demo.json"), ("test", "sets/test.json")].map(|(a, b)| (a.to_string(), b.to_string())).into(),
+        sets: [("demo", "sets/demo.json"), ("test", "sets/test.json")]
+            .map(|(a, b)| (a.to_string(), b.to_string()))
+            .into(),
     };
     write(&out.join("world.json"), &serde_json::to_vec_pretty(&spec).expect("serialises"))?;
     let keys = load_keys(task, out, &spec)?;
@@ -406,7 +426,9 @@ fn write_outputs(out: &Path, report: &Report, seconds: f64) -> Result<(), String
         p.seeds.len()
     );
     md.push_str(&table_markdown(report));
-    md.push_str(&format!("\nWall-clock of this invocation: {seconds:.0} s (units done earlier are not recomputed).\n\n"));
+    md.push_str(&format!(
+        "\nWall-clock of this invocation: {seconds:.0} s (units done earlier are not recomputed).\n\n"
+    ));
     md.push_str("| unit kind | units | seconds |\n|---|---|---|\n");
     for (k, (n, s)) in &report.cost {
         md.push_str(&format!("| {k} | {n} | {s:.0} |\n"));
@@ -453,8 +475,14 @@ fn write_outputs(out: &Path, report: &Report, seconds: f64) -> Result<(), String
                 se: Some(pts.iter().map(|p| p.2).collect()),
             })
             .collect();
-        edirl_plot::line_plot_png(&out.join("budget.png"), "Demo-set score against demonstrations", "demonstrations", "normalised score", &series)
-            .map_err(|e| e.to_string())?;
+        edirl_plot::line_plot_png(
+            &out.join("budget.png"),
+            "Demo-set score against demonstrations",
+            "demonstrations",
+            "normalised score",
+            &series,
+        )
+        .map_err(|e| e.to_string())?;
         let mut csv = String::from("method,demonstrations,mean,se\n");
         for (m, pts) in &report.budget {
             for (n, mean, se) in pts {
@@ -477,7 +505,8 @@ pub fn run_units(cmd: UnitsCommand, quiet: bool) -> Result<(), String> {
         UnitsCommand::Run { dir, id, jobs } => {
             let store = open_store(&dir)?;
             let spec: WorldSpec = edirl_mdp::io::read_json(&dir.join("world.json")).map_err(|e| e.to_string())?;
-            let task = ExpertTask::parse(&spec.task).map_err(|e| format!("{}: task: {e}", dir.join("world.json").display()))?;
+            let task = ExpertTask::parse(&spec.task)
+                .map_err(|e| format!("{}: task: {e}", dir.join("world.json").display()))?;
             let registry = match task {
                 ExpertTask::Maze => edirl_airl::units::registry(Arc::new(maze_world(&dir, &spec)?)),
                 ExpertTask::Mujoco(t) => edirl_airl::units::registry(Arc::new(mujoco_world(t, &dir, &spec)?)),
@@ -498,7 +527,10 @@ pub fn run_units(cmd: UnitsCommand, quiet: bool) -> Result<(), String> {
                     let s = edirl_units::run_all(&store, &registry, &opts, &mut |e| observe(&pb, e))
                         .map_err(|e| e.to_string())?;
                     pb.finish_and_clear();
-                    println!("{}", json!({"ran": s.ran(), "already_done": s.already_done(), "failed": s.failed(), "blocked": s.blocked()}));
+                    println!(
+                        "{}",
+                        json!({"ran": s.ran(), "already_done": s.already_done(), "failed": s.failed(), "blocked": s.blocked()})
+                    );
                     if !s.all_done() {
                         return Err(format!("{} unit(s) failed, {} blocked", s.failed(), s.blocked()));
                     }

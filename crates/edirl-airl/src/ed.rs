@@ -42,6 +42,18 @@ pub struct AirlBelief {
     pub estimates: Vec<UnitId>,
     /// AIRL-ME on every demonstration (AIRL while there is one design); `None` before any demonstration.
     pub best: Option<UnitId>,
+    /// The specs behind the ids: the learner only names units; whoever needs one adds it to the store
+    /// ([`AirlBelief::add`]), so units nobody needs (the last round's point estimate) are never planned.
+    #[serde(skip)]
+    pub specs: HashMap<UnitId, UnitSpec>,
+}
+
+impl AirlBelief {
+    /// Adds the unit `id` of this belief to the store's plan (a no-op if it is there).
+    pub fn add(&self, store: &Store, id: &UnitId) -> Result<UnitId, String> {
+        let spec = self.specs.get(id).ok_or_else(|| format!("unit {id} is not one of this belief's"))?;
+        store.add(spec).map_err(|e| e.to_string())
+    }
 }
 
 /// Runs units and tells an observer (a progress bar) about them.
@@ -59,7 +71,8 @@ impl Executor<'_> {
             return Ok(());
         }
         let opts = RunOptions::with_jobs(self.jobs).only(ids);
-        let summary = run_all(self.store, self.registry, &opts, &mut |e| (self.observer)(e)).map_err(|e| e.to_string())?;
+        let summary =
+            run_all(self.store, self.registry, &opts, &mut |e| (self.observer)(e)).map_err(|e| e.to_string())?;
         if let Some(u) = summary.units.iter().find(|u| {
             !matches!(
                 u.outcome,
@@ -119,12 +132,6 @@ pub struct AirlLearner<'a, W: World> {
     pub estimates: bool,
 }
 
-impl<W: World> AirlLearner<'_, W> {
-    fn add(&self, spec: &UnitSpec) -> Result<UnitId, String> {
-        self.store.add(spec).map_err(|e| e.to_string())
-    }
-}
-
 impl<W: World> Learner for AirlLearner<'_, W> {
     type Env = String;
     type Demo = Trajectory;
@@ -132,7 +139,7 @@ impl<W: World> Learner for AirlLearner<'_, W> {
     type Summary = AirlBelief;
 
     fn prior(&mut self, _rng: &mut ChaCha8Rng) -> Result<AirlBelief, String> {
-        Ok(AirlBelief { designs: Vec::new(), estimates: Vec::new(), best: None })
+        Ok(AirlBelief { designs: Vec::new(), estimates: Vec::new(), best: None, specs: HashMap::new() })
     }
 
     fn env_of<'d>(&self, demo: &'d Trajectory) -> &'d String {
@@ -162,19 +169,30 @@ impl<W: World> Learner for AirlLearner<'_, W> {
         }
         let task = self.world.task().to_string();
         let estimate = |j: usize| -> Result<UnitSpec, String> {
-            airl_spec(self.store, &task, &groups[j..=j], &self.airl, edirl_core::seed::derive(self.seed, fnv(&groups[j].0)))
+            airl_spec(
+                self.store,
+                &task,
+                &groups[j..=j],
+                &self.airl,
+                edirl_core::seed::derive(self.seed, fnv(&groups[j].0)),
+            )
+        };
+        let mut specs = HashMap::new();
+        let mut name = |spec: UnitSpec| {
+            let id = spec.id();
+            specs.insert(id.clone(), spec);
+            id
         };
         let estimates = if self.estimates {
-            (0..groups.len()).map(|j| estimate(j).and_then(|s| self.add(&s))).collect::<Result<Vec<_>, _>>()?
+            (0..groups.len()).map(|j| estimate(j).map(&mut name)).collect::<Result<Vec<_>, _>>()?
         } else {
             Vec::new()
         };
         let key = groups.iter().map(|(d, _)| d.as_str()).collect::<Vec<_>>().join("|");
         let best_seed = edirl_core::seed::derive(self.seed, fnv(&key) ^ 0x6265_7374);
         let cfg = if groups.len() == 1 { &self.best_single } else { &self.airl_me };
-        let best = airl_spec(self.store, &task, &groups, cfg, best_seed)?;
-        let best = Some(self.add(&best)?);
-        let b = AirlBelief { designs: groups.into_iter().map(|(d, _)| d).collect(), estimates, best };
+        let best = Some(name(airl_spec(self.store, &task, &groups, cfg, best_seed)?));
+        let b = AirlBelief { designs: groups.into_iter().map(|(d, _)| d).collect(), estimates, best, specs };
         Ok((b.clone(), b))
     }
 }
@@ -228,7 +246,8 @@ pub struct AirlDesigner<'a, W: World> {
 pub fn policy_spec(task: &str, design: &str, reward: &UnitId, ppo: &PpoConfig, rollouts: usize, seed: u64) -> UnitSpec {
     let rollout_seed = edirl_core::seed::derive(seed, fnv(design));
     let seed = edirl_core::seed::derive(seed, fnv(design) ^ fnv(reward.as_str()));
-    let params = json!({"task": task, "design": design, "ppo": ppo, "rollouts": rollouts, "rollout_seed": rollout_seed});
+    let params =
+        json!({"task": task, "design": design, "ppo": ppo, "rollouts": rollouts, "rollout_seed": rollout_seed});
     UnitSpec::new("policy", seed, params).with_input("reward", InputRef::unit(reward, "reward.json"))
 }
 
@@ -285,7 +304,13 @@ impl<W: World> AirlDesigner<'_, W> {
         trajectory::read_jsonl(&p)
     }
 
-    fn ed(&mut self, round: usize, belief: &AirlBelief, remaining: &[String], rng: &mut ChaCha8Rng) -> Result<Design<String>, String> {
+    fn ed(
+        &mut self,
+        round: usize,
+        belief: &AirlBelief,
+        remaining: &[String],
+        rng: &mut ChaCha8Rng,
+    ) -> Result<Design<String>, String> {
         let k = self.subset.min(remaining.len());
         let mut picked = rand::seq::index::sample(rng, remaining.len(), k).into_vec();
         picked.sort_unstable();
@@ -299,19 +324,28 @@ impl<W: World> AirlDesigner<'_, W> {
         let mut bar_ids = Vec::new();
         let mut star_ids = Vec::new();
         for c in &cands {
-            let b = self.exec.store.add(&policy_spec(&task, c, &best, &self.inner_ppo, self.rollouts, self.seed)).map_err(|e| e.to_string())?;
+            let b = self
+                .exec
+                .store
+                .add(&policy_spec(&task, c, &best, &self.inner_ppo, self.rollouts, self.seed))
+                .map_err(|e| e.to_string())?;
             units.push(b.clone());
             bar_ids.push(b);
             let mut row = Vec::new();
             for est in &belief.estimates {
-                let s = self.exec.store.add(&policy_spec(&task, c, est, &self.inner_ppo, self.rollouts, self.seed)).map_err(|e| e.to_string())?;
+                let s = self
+                    .exec
+                    .store
+                    .add(&policy_spec(&task, c, est, &self.inner_ppo, self.rollouts, self.seed))
+                    .map_err(|e| e.to_string())?;
                 units.push(s.clone());
                 row.push(s);
             }
             star_ids.push(row);
         }
         self.exec.run(units)?;
-        let rewards: Vec<LearnedReward> = belief.estimates.iter().map(|e| self.load_reward(e)).collect::<Result<_, _>>()?;
+        let rewards: Vec<LearnedReward> =
+            belief.estimates.iter().map(|e| self.load_reward(e)).collect::<Result<_, _>>()?;
         let mut star = Vec::new();
         let mut bar = Vec::new();
         for (c, b) in bar_ids.iter().enumerate() {
@@ -324,11 +358,8 @@ impl<W: World> AirlDesigner<'_, W> {
             star.push(row);
         }
         let est = regret_estimates(&star, &bar);
-        let scored: Vec<Candidate> = cands
-            .iter()
-            .zip(est)
-            .map(|(d, (gaps, regret))| Candidate { design: (*d).clone(), gaps, regret })
-            .collect();
+        let scored: Vec<Candidate> =
+            cands.iter().zip(est).map(|(d, (gaps, regret))| Candidate { design: (*d).clone(), gaps, regret }).collect();
         // The first of the largest (ties broken by pool order).
         let best_c = scored.iter().enumerate().fold(0, |bi, (i, c)| if c.regret > scored[bi].regret { i } else { bi });
         let choice = Design { env: scored[best_c].design.clone(), regret: Some(scored[best_c].regret) };
@@ -351,8 +382,10 @@ impl<'b, W: World> Designer<AirlLearner<'b, W>> for AirlDesigner<'_, W> {
             Rule::Dr => Ok(Design { env: remaining[rng.random_range(0..remaining.len())].clone(), regret: None }),
             Rule::Ed => {
                 if let Some(b) = &belief.best {
-                    let mut need = vec![b.clone()];
-                    need.extend(belief.estimates.iter().cloned());
+                    let mut need = vec![belief.add(self.exec.store, b)?];
+                    for e in &belief.estimates {
+                        need.push(belief.add(self.exec.store, e)?);
+                    }
                     self.exec.run(need)?;
                 }
                 self.ed(round, belief, &remaining, rng)

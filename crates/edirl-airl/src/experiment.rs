@@ -5,7 +5,9 @@
 
 use crate::airl::AirlConfig;
 use crate::bc::BcConfig;
-use crate::ed::{airl_spec, demo_input, AirlBelief, AirlDesigner, AirlLearner, Candidate, Executor, RecordedExpert, Rule};
+use crate::ed::{
+    airl_spec, demo_input, AirlBelief, AirlDesigner, AirlLearner, Candidate, Executor, RecordedExpert, Rule,
+};
 use crate::evaluate::{normalised_score, quantile};
 use crate::units::{Level, UnitEvaluation, World};
 use edirl_core::{Engine, Round, Schedule};
@@ -112,7 +114,12 @@ impl Profile {
                 self.rounds * self.per_round
             ));
         }
-        for (f, c) in [("airl", &self.airl), ("airl_me", &self.airl_me), ("airl_baseline", &self.airl_baseline), ("gail", &self.gail)] {
+        for (f, c) in [
+            ("airl", &self.airl),
+            ("airl_me", &self.airl_me),
+            ("airl_baseline", &self.airl_baseline),
+            ("gail", &self.gail),
+        ] {
             c.validate().map_err(|e| format!("{f}.{e}"))?;
         }
         self.bc.validate().map_err(|e| format!("bc.{e}"))?;
@@ -319,12 +326,14 @@ pub fn run_experiment<W: World>(
                     if method == Method::Ed {
                         candidates.insert(tag.clone(), engine.designer.scored.clone().into_iter().collect());
                     }
-                    let fin = rounds.last().and_then(|r| r.posterior.best.clone()).ok_or("no best guess")?;
-                    scored.push((method, seed, budget, Scored::Reward(fin)));
+                    let best_of = |r: &Round<String, Trajectory, AirlBelief>| -> Result<UnitId, String> {
+                        r.posterior.add(&store, r.posterior.best.as_ref().ok_or("no best guess")?)
+                    };
+                    let last = rounds.last().ok_or("no rounds")?;
+                    scored.push((method, seed, budget, Scored::Reward(best_of(last)?)));
                     if plan.budget && method == Method::Ed {
                         for r in &rounds[..rounds.len() - 1] {
-                            let id = r.posterior.best.clone().ok_or("no best guess")?;
-                            scored.push((method, seed, r.round * p.per_round, Scored::Reward(id)));
+                            scored.push((method, seed, r.round * p.per_round, Scored::Reward(best_of(r)?)));
                         }
                     }
                 }
@@ -378,10 +387,12 @@ pub fn run_experiment<W: World>(
                         json!({"task": task, "design": d, "ppo": p.eval_ppo, "episodes": p.eval_episodes}),
                     )
                     .with_input("reward", InputRef::unit(r, "reward.json")),
-                    Scored::Policy(u, file) => {
-                        UnitSpec::new("deploy", eval_seed, json!({"task": task, "design": d, "episodes": p.eval_episodes}))
-                            .with_input("policy", InputRef::unit(u, *file))
-                    }
+                    Scored::Policy(u, file) => UnitSpec::new(
+                        "deploy",
+                        eval_seed,
+                        json!({"task": task, "design": d, "episodes": p.eval_episodes}),
+                    )
+                    .with_input("policy", InputRef::unit(u, *file)),
                 };
                 let id = add(&spec)?;
                 all_evals.push(id.clone());
@@ -480,7 +491,8 @@ enum Scored {
 
 /// Table 1's layout: one row per method, `mean ± se` per set; and Table 3's quantiles.
 pub fn table_markdown(report: &Report) -> String {
-    let mut s = String::from("| method | demo | test | demo 25% / 75% | test 25% / 75% | runs |\n|---|---|---|---|---|---|\n");
+    let mut s =
+        String::from("| method | demo | test | demo 25% / 75% | test 25% / 75% | runs |\n|---|---|---|---|---|---|\n");
     for &m in &report.plan.methods {
         let cell = |set: &str| report.rows.iter().find(|r| r.method == m && r.set == set);
         let f = |r: Option<&Row>| r.map_or("-".to_string(), |r| format!("{:.0} ± {:.0}", r.mean, r.se));

@@ -13,8 +13,8 @@ pub mod airl;
 pub mod bc;
 pub mod discriminator;
 pub mod ed;
-pub mod experiment;
 pub mod evaluate;
+pub mod experiment;
 pub mod reward;
 pub mod units;
 

@@ -198,7 +198,8 @@ impl<W: World> Runner<W> {
         // noise of `rollout_seed`, shared by every policy valued in this design.
         let rollout_seed: u64 = param(spec, "rollout_seed")?;
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(rollout_seed);
-        let trajs = trajectory::rollouts(&mut env, &policy, n, rollout_seed, self.world.task(), &design, Some(&mut rng));
+        let trajs =
+            trajectory::rollouts(&mut env, &policy, n, rollout_seed, self.world.task(), &design, Some(&mut rng));
         trajectory::write_jsonl(&out.join("trajectories.jsonl"), &trajs)?;
         write_json(out, "policy.json", &policy)?;
         let true_return = trajs.iter().map(|t| t.ret).sum::<f64>() / trajs.len().max(1) as f64;

@@ -134,6 +134,11 @@ fn every_method_end_to_end_and_a_rerun_recomputes_nothing() {
     assert!(table_markdown(&a).contains("| ED-AIRL |"));
     assert!(dir.path().join("ed/seed-0/rounds.jsonl").exists() && dir.path().join("units.csv").exists());
 
+    // Nothing was planned that nobody needed.
+    let store = edirl_units::Store::open(dir.path().join("units")).unwrap();
+    let pending: Vec<_> =
+        edirl_units::list(&store).unwrap().into_iter().filter(|u| u.state != edirl_units::State::Done).collect();
+    assert!(pending.is_empty(), "{pending:?}");
     let again = AtomicUsize::new(0);
     let b = run(&p, dir.path(), &again);
     assert_eq!(again.load(Ordering::Relaxed), 0, "every unit was done");

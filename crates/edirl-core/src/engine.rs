@@ -182,16 +182,22 @@ pub enum EngineError {
     State(String),
 }
 
+/// A finished round of learner `L`.
+pub type RoundOf<L> = Round<<L as Learner>::Env, <L as Learner>::Demo, <L as Learner>::Summary>;
+
+/// An open round of learner `L`: its proposal and what was observed for it so far.
+pub type OpenRound<L> = (Proposal<<L as Learner>::Env>, Vec<<L as Learner>::Demo>);
+
 /// The step-able loop (see the module docs).
 pub struct Engine<L: Learner, D> {
     pub learner: L,
     pub designer: D,
     schedule: Schedule,
     seed: u64,
-    rounds: Vec<Round<L::Env, L::Demo, L::Summary>>,
+    rounds: Vec<RoundOf<L>>,
     /// Demonstrations given before the first proposal (a person may start on their own).
     prelude: Vec<L::Demo>,
-    pending: Option<(Proposal<L::Env>, Vec<L::Demo>)>,
+    pending: Option<OpenRound<L>>,
     /// The belief for the next design and how many demonstrations it was built from (`None`: not computed).
     belief: Option<(L::Belief, usize)>,
     last_summary: Option<L::Summary>,
@@ -215,7 +221,7 @@ impl<L: Learner, D: Designer<L>> Engine<L, D> {
     /// Continue after rounds already recorded (read back from disk): their environments, demonstrations and
     /// summaries are taken as they are; the belief for the next round is recomputed only when it is needed,
     /// from the same stream, so the run continues exactly as an uninterrupted one. Call before any other step.
-    pub fn resume(&mut self, records: Vec<Round<L::Env, L::Demo, L::Summary>>) -> Result<(), EngineError> {
+    pub fn resume(&mut self, records: Vec<RoundOf<L>>) -> Result<(), EngineError> {
         self.restore(Vec::new(), records, None)
     }
 
@@ -224,8 +230,8 @@ impl<L: Learner, D: Designer<L>> Engine<L, D> {
     pub fn restore(
         &mut self,
         prelude: Vec<L::Demo>,
-        records: Vec<Round<L::Env, L::Demo, L::Summary>>,
-        open: Option<(Proposal<L::Env>, Vec<L::Demo>)>,
+        records: Vec<RoundOf<L>>,
+        open: Option<OpenRound<L>>,
     ) -> Result<(), EngineError> {
         if !self.rounds.is_empty() || self.pending.is_some() || !self.prelude.is_empty() {
             return Err(EngineError::State("resume: the engine has already started".into()));
@@ -239,7 +245,9 @@ impl<L: Learner, D: Designer<L>> Engine<L, D> {
         }
         let check = |round: usize, demos: &[L::Demo]| -> Result<(), EngineError> {
             for (j, d) in demos.iter().enumerate() {
-                self.learner.check(d).map_err(|e| EngineError::Resume(format!("round {round}: demonstration {j}: {e}")))?;
+                self.learner
+                    .check(d)
+                    .map_err(|e| EngineError::Resume(format!("round {round}: demonstration {j}: {e}")))?;
             }
             Ok(())
         };
@@ -268,7 +276,7 @@ impl<L: Learner, D: Designer<L>> Engine<L, D> {
     }
 
     /// Rounds finished so far.
-    pub fn rounds(&self) -> &[Round<L::Env, L::Demo, L::Summary>] {
+    pub fn rounds(&self) -> &[RoundOf<L>] {
         &self.rounds
     }
 
@@ -378,7 +386,7 @@ impl<L: Learner, D: Designer<L>> Engine<L, D> {
     }
 
     /// Finish the open round: update the belief on everything observed and record the round.
-    pub fn close_round(&mut self) -> Result<&Round<L::Env, L::Demo, L::Summary>, EngineError> {
+    pub fn close_round(&mut self) -> Result<&RoundOf<L>, EngineError> {
         let Some((p, demos)) = self.pending.take() else {
             return Err(EngineError::State("no round is open".into()));
         };
@@ -412,7 +420,7 @@ impl<L: Learner, D: Designer<L>> Engine<L, D> {
     pub fn run(
         &mut self,
         expert: &mut dyn Expert<L::Env, L::Demo>,
-        on_round: &mut dyn FnMut(&Round<L::Env, L::Demo, L::Summary>, &L::Belief) -> Result<(), String>,
+        on_round: &mut dyn FnMut(&RoundOf<L>, &L::Belief) -> Result<(), String>,
     ) -> Result<(), EngineError> {
         while !self.is_done() {
             let p = self.propose()?.clone();

@@ -714,7 +714,8 @@ mod tests {
         // regret, the chosen ones have the highest in their pools.
         let walled_in = base.with_obstacles(&[11, 19]).transitions(0.0);
         let init = point_mass(81, base.start_state());
-        let r0 = edirl_design::bayesian_regret(&walled_in, &b, 0.9, &init, edirl_design::RegretOptions::default()).regret;
+        let r0 =
+            edirl_design::bayesian_regret(&walled_in, &b, 0.9, &init, edirl_design::RegretOptions::default()).regret;
         assert!(r0.abs() < 1e-5, "{r0}");
         for (env, regret, pool) in &with {
             assert!(regret.unwrap() > 0.1, "{env}: {regret:?}");

@@ -798,7 +798,8 @@ impl Session {
         progress: &dyn Progress,
     ) -> Result<(EnvId, f64, Option<PosteriorSummary>)> {
         let hist_file = file(&self.dir, HISTORY_FILE);
-        let hist_err = |i: usize, m: String| SessionError::File(FileError::new(&hist_file, format!("line {}: {m}", i + 1)));
+        let hist_err =
+            |i: usize, m: String| SessionError::File(FileError::new(&hist_file, format!("line {}: {m}", i + 1)));
         // Where each proposal's round starts in the demonstrations.
         let cuts: Vec<usize> = history.iter().map(|h| h.proposal.n_demos).collect();
         for (i, w) in cuts.windows(2).enumerate() {

@@ -592,3 +592,23 @@ fn kill_9_during_a_unit_loses_only_that_unit() {
     run_all(&clean, &registry(self::toy()), &RunOptions::with_jobs(1), &mut quiet()).unwrap();
     assert_eq!(snapshot(&store, &ids), snapshot(&clean, &ids));
 }
+
+#[test]
+fn only_runs_the_requested_units_and_what_they_depend_on() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = Store::open(dir.path()).unwrap();
+    let ids = dag(&store, "", json!({}));
+    let toy = toy();
+    // c (ids[2]) depends on a and flaky (see `dag`); d and e must not run.
+    let s =
+        run_all(&store, &registry(toy), &RunOptions::with_jobs(2).only(vec![ids[2].clone()]), &mut quiet()).unwrap();
+    assert!(s.all_done(), "{s}");
+    let ran: Vec<&UnitId> = s.units.iter().filter(|u| u.outcome == Outcome::Done).map(|u| &u.id).collect();
+    assert_eq!(ran, [&ids[0], &ids[1], &ids[2]]);
+    assert_eq!(s.units.iter().filter(|u| u.outcome == Outcome::NotRequested).count(), 2);
+    assert_eq!(toy.calls.load(Ordering::SeqCst), 3);
+    let rest = run_all(&store, &registry(toy), &RunOptions::with_jobs(2), &mut quiet()).unwrap();
+    assert_eq!((rest.ran(), rest.already_done()), (2, 3));
+    let unknown: UnitId = "00000000000000000000000000000000".parse().unwrap();
+    assert!(run_all(&store, &registry(toy), &RunOptions::with_jobs(1).only(vec![unknown]), &mut quiet()).is_err());
+}
