@@ -1,0 +1,529 @@
+//! Exact `V*` by policy iteration ([`PolicySolver`]), warm-started from the previous policy, with Woodbury
+//! low-rank updates of a cached inverse: the solver for sequences of nearby rewards on stochastic transition
+//! functions. Holds its linear algebra (the inverse, the Woodbury correction, small dense solves).
+
+use super::q_policies::{greedy_policy, q_values, TIE_TOLERANCE};
+use super::sweeps::all_products;
+use super::value_iteration::{value_iteration, ViOptions};
+use crate::transitions::Transitions;
+
+/// Exact `V*` by policy iteration, warm-started from the previous policy: the solver for MCMC over rewards on
+/// stochastic transition functions.
+///
+/// Successive rewards in a Markov chain differ little, so the previous optimal policy is usually optimal or
+/// nearly so. Each policy evaluation `V = (I - gamma P_pi)^{-1} r` uses a cached inverse `A = M_0^{-1}`,
+/// `M_0 = I - gamma P_{pi_0}`, of a *base* policy `pi_0`: when `pi` differs from `pi_0` in the `k` states `C`,
+/// `M = M_0 - U D` with `U` the unit columns of `C` and `D` the `k` rows `gamma (P_pi - P_{pi_0})` there, and
+/// the Woodbury identity gives
+/// `V = A r + A U (I_k - D A U)^{-1} D A r`: one `O(S^2)` product `A r` (shared by all iterations of a solve)
+/// plus `O(k^2 S + k^3)`, where refactorising costs `O(S^3)`. This is exact, not an approximation, and well
+/// conditioned: `(I_k - D A U)^{-1} = I_k + D M^{-1} U` with `|D| <= 2 gamma` and `|M^{-1}| <= 1 / (1 - gamma)`
+/// (infinity norms), so both it and its inverse are bounded by `(1 + gamma) / (1 - gamma)`. The base is
+/// re-inverted from scratch (Gauss-Jordan, no pivoting needed: `M^T` is strictly diagonally dominant by
+/// columns) when `k` exceeds [`PolicySolver::max_rank`], so rounding errors never accumulate over updates.
+/// Each evaluation is followed by an improvement check (`O(S^2 A)`, the cost of one value-iteration sweep).
+/// The result is exact up to rounding. Improvement switches an action only when it beats the current one by more
+/// than [`TIE_TOLERANCE`] (relative), so the iteration cannot cycle on ties.
+///
+/// A solver belongs to one transition function and discount (the inverse is rebuilt if the discount changes).
+/// Cloning is cheap (the inverse is shared), so a proposal can start from the current state's solver.
+#[derive(Debug, Default)]
+pub struct PolicySolver {
+    policy: Vec<usize>,
+    base: Option<std::sync::Arc<PolicyInverse>>,
+    /// `P . V` at every state and action for the last returned values (`[s * A + a]`).
+    products: Vec<f64>,
+    scratch: Scratch,
+}
+
+/// The inverse of `I - gamma P_pi` for one policy, column-major (`inv[c * S + j] = A[j][c]`).
+#[derive(Debug)]
+struct PolicyInverse {
+    policy: Vec<usize>,
+    gamma: f64,
+    inv: Vec<f64>,
+}
+
+/// Work space of [`PolicySolver::solve`] (not cloned).
+#[derive(Debug, Default)]
+struct Scratch {
+    v0: Vec<f64>,
+    changed: Vec<usize>,
+    x: Vec<f64>,
+    k: Vec<f64>,
+    y: Vec<f64>,
+}
+
+impl Clone for PolicySolver {
+    fn clone(&self) -> Self {
+        PolicySolver {
+            policy: self.policy.clone(),
+            base: self.base.clone(),
+            products: self.products.clone(),
+            scratch: Scratch::default(),
+        }
+    }
+
+    fn clone_from(&mut self, source: &Self) {
+        self.policy.clone_from(&source.policy);
+        self.base.clone_from(&source.base);
+        self.products.clone_from(&source.products);
+    }
+}
+
+/// Largest state count for which [`PolicySolver::suits`] recommends policy iteration (dense inverse, `O(S^3)`).
+pub const POLICY_SOLVER_MAX_STATES: usize = 400;
+
+impl PolicySolver {
+    /// Whether policy iteration is the better solver for `t` in a sequence of nearby rewards: stochastic
+    /// transitions and at most [`POLICY_SOLVER_MAX_STATES`] states. Deterministic ones (mazes) converge in a
+    /// few value-iteration sweeps from a lower bound.
+    pub fn suits(t: &Transitions) -> bool {
+        t.n_states() <= POLICY_SOLVER_MAX_STATES && !t.is_deterministic()
+    }
+
+    /// The largest number of states in which the policy may differ from the base policy of the cached inverse
+    /// before the inverse is rebuilt for the current policy: `max(4, S / 4)`. The update costs `O(k^2 S)` per
+    /// evaluation, the rebuild `O(S^3)` once.
+    pub fn max_rank(n_states: usize) -> usize {
+        (n_states / 4).max(4)
+    }
+
+    /// Take `other`'s cached inverse if its base policy is closer to this solver's policy than this solver's own
+    /// (same transition function and discount assumed), so that work done for a rejected proposal is not lost.
+    /// Values stay exact either way; only the cost of later solves changes.
+    pub fn adopt_closer_base(&mut self, other: &PolicySolver) {
+        let (Some(theirs), ns) = (&other.base, self.policy.len()) else { return };
+        if theirs.policy.len() != ns || self.base.as_ref().is_some_and(|b| std::sync::Arc::ptr_eq(b, theirs)) {
+            return;
+        }
+        let dist = |b: &PolicyInverse| (0..ns).filter(|&s| b.policy[s] != self.policy[s]).count();
+        let closer = match &self.base {
+            Some(ours) if ours.policy.len() == ns && ours.gamma == theirs.gamma => dist(theirs) < dist(ours),
+            _ => true,
+        };
+        if closer {
+            self.base = Some(theirs.clone());
+        }
+    }
+
+    /// The current policy (empty before the first solve).
+    pub fn policy(&self) -> &[usize] {
+        &self.policy
+    }
+
+    /// `sum_s' T(s'|s,a) V(s')` at every state and action (`[s * A + a]`) for the values of the last
+    /// [`PolicySolver::solve`] (empty before the first solve or after a fallback on value iteration).
+    pub fn products(&self) -> &[f64] {
+        &self.products
+    }
+
+    /// Solve `V*` for `reward` into `v`; returns the number of policy evaluations. `v` on entry is only used to
+    /// pick the first policy when there is none yet. Falls back on value iteration (from the last evaluation) if
+    /// an evaluation is not finite (a singular system, `gamma >= 1`, non-finite rewards) or after `max_iters`
+    /// evaluations.
+    pub fn solve(&mut self, t: &Transitions, reward: &[f64], gamma: f64, v: &mut [f64], max_iters: usize) -> usize {
+        let (ns, na) = (t.n_states(), t.n_actions());
+        assert_eq!(reward.len(), ns, "reward length");
+        assert_eq!(v.len(), ns, "value length");
+        if self.policy.len() != ns {
+            self.policy = greedy_policy(&q_values(t, reward, gamma, v), na);
+            self.base = None;
+        }
+        let fallback = |v: &mut [f64], products: &mut Vec<f64>| {
+            value_iteration(t, reward, gamma, ViOptions::with_tol(1e-12), v);
+            products.clear();
+        };
+        let stale = |b: &Option<std::sync::Arc<PolicyInverse>>| match b {
+            Some(b) => b.gamma != gamma || b.policy.len() != ns,
+            None => true,
+        };
+        let mut iters = 0;
+        let mut have_v0 = false;
+        let mut sc = std::mem::take(&mut self.scratch);
+        sc.v0.resize(ns, 0.0);
+        self.products.resize(ns * na, 0.0);
+        let result = loop {
+            if iters >= max_iters {
+                fallback(v, &mut self.products);
+                break iters;
+            }
+            if !stale(&self.base) {
+                let base = self.base.as_ref().expect("base");
+                sc.changed.clear();
+                sc.changed.extend((0..ns).filter(|&s| self.policy[s] != base.policy[s]));
+            }
+            if stale(&self.base) || sc.changed.len() > Self::max_rank(ns) {
+                match invert_policy_matrix(t, &self.policy, gamma) {
+                    Some(inv) => {
+                        self.base = Some(std::sync::Arc::new(PolicyInverse { policy: self.policy.clone(), gamma, inv }))
+                    }
+                    None => {
+                        self.base = None;
+                        fallback(v, &mut self.products);
+                        break iters;
+                    }
+                }
+                sc.changed.clear();
+                have_v0 = false;
+            }
+            let base = self.base.as_ref().expect("base");
+            if !have_v0 {
+                col_major_mat_vec(&base.inv, ns, reward, &mut sc.v0);
+                have_v0 = true;
+            }
+            v.copy_from_slice(&sc.v0);
+            if !sc.changed.is_empty() {
+                woodbury_correction(t, gamma, base, &self.policy, &mut sc, v);
+            }
+            if !v.iter().all(|x| x.is_finite()) {
+                fallback(v, &mut self.products);
+                break iters;
+            }
+            iters += 1;
+            all_products(t, v, &mut self.products);
+            let mut changed = false;
+            for ((row, &rs), pi) in self.products.chunks_exact(na).zip(reward).zip(self.policy.iter_mut()) {
+                let q = |a: usize| rs + gamma * row[a];
+                let cur = q(*pi);
+                let (mut best_a, mut best) = (*pi, cur);
+                for a in 0..na {
+                    let x = q(a);
+                    if x > best {
+                        (best_a, best) = (a, x);
+                    }
+                }
+                if best > cur + TIE_TOLERANCE * (1.0 + cur.abs()) {
+                    *pi = best_a;
+                    changed = true;
+                }
+            }
+            if !changed {
+                break iters;
+            }
+        };
+        self.scratch = sc;
+        result
+    }
+}
+
+/// `out = A x` for a column-major `n x n` matrix `a` (`a[c * n + j] = A[j][c]`).
+fn col_major_mat_vec(a: &[f64], n: usize, x: &[f64], out: &mut [f64]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked just above).
+            return unsafe { col_major_mat_vec_avx2(a, n, x, out) };
+        }
+    }
+    col_major_mat_vec_impl(a, n, x, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn col_major_mat_vec_avx2(a: &[f64], n: usize, x: &[f64], out: &mut [f64]) {
+    col_major_mat_vec_impl(a, n, x, out)
+}
+
+#[inline(always)]
+fn col_major_mat_vec_impl(a: &[f64], n: usize, x: &[f64], out: &mut [f64]) {
+    let out = &mut out[..n];
+    out.iter_mut().for_each(|o| *o = 0.0);
+    for (col, &xc) in a.chunks_exact(n).zip(x) {
+        for (o, &p) in out.iter_mut().zip(col) {
+            *o += p * xc;
+        }
+    }
+}
+
+/// Add the Woodbury correction for the states `sc.changed`, where `policy` differs from the base policy, to
+/// `v = A r` (see [`PolicySolver`]). Same AVX2 dispatch as [`sweep_dense`](super::sweeps::sweep_dense).
+fn woodbury_correction(
+    t: &Transitions,
+    gamma: f64,
+    base: &PolicyInverse,
+    policy: &[usize],
+    sc: &mut Scratch,
+    v: &mut [f64],
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked just above).
+            return unsafe { woodbury_correction_avx2(t, gamma, base, policy, sc, v) };
+        }
+    }
+    woodbury_correction_impl(t, gamma, base, policy, sc, v)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn woodbury_correction_avx2(
+    t: &Transitions,
+    gamma: f64,
+    base: &PolicyInverse,
+    policy: &[usize],
+    sc: &mut Scratch,
+    v: &mut [f64],
+) {
+    woodbury_correction_impl(t, gamma, base, policy, sc, v)
+}
+
+#[inline(always)]
+fn woodbury_correction_impl(
+    t: &Transitions,
+    gamma: f64,
+    base: &PolicyInverse,
+    policy: &[usize],
+    sc: &mut Scratch,
+    v: &mut [f64],
+) {
+    let ns = t.n_states();
+    let k = sc.changed.len();
+    // Rows x_i = gamma (P(.|c_i, pi(c_i)) - P(.|c_i, pi_0(c_i))), dense.
+    if sc.x.len() < k * ns {
+        sc.x.resize(k * ns, 0.0);
+    }
+    for (i, &c) in sc.changed.iter().enumerate() {
+        let xi = &mut sc.x[i * ns..(i + 1) * ns];
+        match (t.row(c, policy[c]), t.row(c, base.policy[c])) {
+            (crate::transitions::Row::Dense(pn), crate::transitions::Row::Dense(po)) => {
+                for ((x, &a), &b) in xi.iter_mut().zip(pn).zip(po) {
+                    *x = gamma * (a - b);
+                }
+            }
+            _ => {
+                xi.iter_mut().for_each(|x| *x = 0.0);
+                for (j, p) in row_entries(t, c, policy[c]) {
+                    xi[j] += gamma * p;
+                }
+                for (j, p) in row_entries(t, c, base.policy[c]) {
+                    xi[j] -= gamma * p;
+                }
+            }
+        }
+    }
+    // K = I - X A U (k x k, row-major) and the right-hand side X A r, then K y = X A r.
+    sc.k.clear();
+    sc.k.resize(k * k, 0.0);
+    sc.y.clear();
+    for i in 0..k {
+        let xi = &sc.x[i * ns..(i + 1) * ns];
+        sc.y.push(crate::transitions::dense_dot(xi, &sc.v0));
+        for (j, &c) in sc.changed.iter().enumerate() {
+            let col = &base.inv[c * ns..(c + 1) * ns];
+            sc.k[i * k + j] = f64::from(u8::from(i == j)) - crate::transitions::dense_dot(xi, col);
+        }
+    }
+    if !solve_small(&mut sc.k, &mut sc.y, k) {
+        v.iter_mut().for_each(|x| *x = f64::NAN);
+        return;
+    }
+    for (&c, &yc) in sc.changed.iter().zip(&sc.y) {
+        let col = &base.inv[c * ns..(c + 1) * ns];
+        for (o, &p) in v.iter_mut().zip(col) {
+            *o += p * yc;
+        }
+    }
+}
+
+/// The non-zero entries of the row `T(.|s, a)` without allocating.
+fn row_entries(t: &Transitions, s: usize, a: usize) -> impl Iterator<Item = (usize, f64)> + '_ {
+    let (dense, sparse) = match t.row(s, a) {
+        crate::transitions::Row::Dense(p) => (Some(p.iter().enumerate().map(|(j, &x)| (j, x))), None),
+        crate::transitions::Row::Sparse(c, p) => (None, Some(c.iter().zip(p).map(|(&j, &x)| (j as usize, x)))),
+    };
+    dense.into_iter().flatten().chain(sparse.into_iter().flatten())
+}
+
+/// Solve the `k x k` system `m y = b` in place (Gaussian elimination with partial pivoting); `false` if singular.
+fn solve_small(m: &mut [f64], b: &mut [f64], k: usize) -> bool {
+    for c in 0..k {
+        let piv = (c..k).max_by(|&i, &j| m[i * k + c].abs().total_cmp(&m[j * k + c].abs())).expect("rows");
+        let pv = m[piv * k + c];
+        if pv == 0.0 || pv.is_nan() {
+            return false;
+        }
+        if piv != c {
+            for j in 0..k {
+                m.swap(c * k + j, piv * k + j);
+            }
+            b.swap(c, piv);
+        }
+        let d = m[c * k + c];
+        for i in c + 1..k {
+            let f = m[i * k + c] / d;
+            if f != 0.0 {
+                for j in c..k {
+                    m[i * k + j] -= f * m[c * k + j];
+                }
+                b[i] -= f * b[c];
+            }
+        }
+    }
+    for c in (0..k).rev() {
+        let mut x = b[c];
+        for j in c + 1..k {
+            x -= m[c * k + j] * b[j];
+        }
+        b[c] = x / m[c * k + c];
+    }
+    b.iter().all(|x| x.is_finite())
+}
+
+/// `(I - gamma P_policy)^{-1}`, column-major; `None` if a pivot vanishes or the result is not finite.
+///
+/// Gauss-Jordan inversion of `B = (I - gamma P)^T` in place, without pivoting: for `gamma < 1` and stochastic
+/// rows, `I - gamma P` is strictly diagonally dominant by rows (`1 - gamma p_ss > gamma (1 - p_ss)`), so `B` is
+/// by columns, and elimination without pivoting is stable for it (the pivots stay dominant). `B^{-1}` row-major
+/// is `(I - gamma P)^{-1}` column-major.
+fn invert_policy_matrix(t: &Transitions, policy: &[usize], gamma: f64) -> Option<Vec<f64>> {
+    let n = t.n_states();
+    let mut b = vec![0.0; n * n];
+    for s in 0..n {
+        b[s * n + s] = 1.0;
+    }
+    for (s, &a) in policy.iter().enumerate() {
+        // Row s of I - gamma P is column s of B.
+        for (j, p) in row_entries(t, s, a) {
+            b[j * n + s] -= gamma * p;
+        }
+    }
+    let ok = gauss_jordan(&mut b, n);
+    (ok && b.iter().all(|x| x.is_finite())).then_some(b)
+}
+
+fn gauss_jordan(b: &mut [f64], n: usize) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked just above).
+            return unsafe { gauss_jordan_avx2(b, n) };
+        }
+    }
+    gauss_jordan_impl(b, n)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn gauss_jordan_avx2(b: &mut [f64], n: usize) -> bool {
+    gauss_jordan_impl(b, n)
+}
+
+/// In-place Gauss-Jordan inversion of a row-major `n x n` matrix without pivoting.
+#[inline(always)]
+fn gauss_jordan_impl(b: &mut [f64], n: usize) -> bool {
+    let mut pivot_row = vec![0.0; n];
+    for k in 0..n {
+        let p = b[k * n + k];
+        // Also catches a NaN pivot.
+        if p.abs().partial_cmp(&f64::MIN_POSITIVE) != Some(std::cmp::Ordering::Greater) {
+            return false;
+        }
+        let inv = 1.0 / p;
+        b[k * n + k] = 1.0;
+        for (o, x) in pivot_row.iter_mut().zip(&mut b[k * n..(k + 1) * n]) {
+            *x *= inv;
+            *o = *x;
+        }
+        for (i, row) in b.chunks_exact_mut(n).enumerate() {
+            if i == k {
+                continue;
+            }
+            let f = row[k];
+            if f == 0.0 {
+                continue;
+            }
+            row[k] = 0.0;
+            for (x, &pk) in row.iter_mut().zip(&pivot_row) {
+                *x -= f * pk;
+            }
+        }
+    }
+    true
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::solve::{policy_evaluation, solve, EvalMethod, Policy};
+
+    #[test]
+    fn policy_solver_matches_value_iteration_and_reuses_its_policy() {
+        let t =
+            Transitions::sparse(2, 2, vec![vec![(0, 0.5), (1, 0.5)], vec![(1, 1.0)], vec![(0, 1.0)], vec![(1, 1.0)]])
+                .unwrap();
+        let mut ps = PolicySolver::default();
+        let mut v = vec![0.0; 2];
+        ps.solve(&t, &[0.0, 1.0], 0.9, &mut v, 100);
+        let want = solve(&t, &[0.0, 1.0], 0.9, ViOptions::with_tol(1e-13)).values;
+        for (a, b) in v.iter().zip(&want) {
+            assert!((a - b).abs() < 1e-10, "{a} vs {b}");
+        }
+        // A small change of reward keeps the policy: one evaluation.
+        assert_eq!(ps.solve(&t, &[0.05, 1.1], 0.9, &mut v, 100), 1);
+        // A large one changes it (stay in 0 once it pays): still exact.
+        ps.solve(&t, &[5.0, 0.0], 0.9, &mut v, 100);
+        let want = solve(&t, &[5.0, 0.0], 0.9, ViOptions::with_tol(1e-13)).values;
+        assert!((v[0] - want[0]).abs() < 1e-9 && (v[1] - want[1]).abs() < 1e-9);
+    }
+
+    #[test]
+    fn policy_solver_woodbury_updates_and_rebuilds_stay_exact() {
+        // A 30-state, 3-action random MDP (dense and sparse storage) and a random walk of rewards: the solves
+        // must use both the low-rank update (0 < k <= max_rank) and re-inversion, and stay exact.
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let (ns, na, gamma) = (30, 3, 0.9);
+        let rows: Vec<Vec<(usize, f64)>> = (0..ns * na)
+            .map(|_| {
+                let w: Vec<f64> = (0..ns).map(|_| rng.random::<f64>().powi(6)).collect();
+                let z: f64 = w.iter().sum();
+                w.iter().enumerate().map(|(j, x)| (j, x / z)).collect()
+            })
+            .collect();
+        for t in [Transitions::from_rows(ns, na, rows.clone()).unwrap(), Transitions::sparse(ns, na, rows).unwrap()] {
+            let mut r: Vec<f64> = (0..ns).map(|_| rng.random::<f64>()).collect();
+            let mut ps = PolicySolver::default();
+            let mut v = vec![0.0; ns];
+            let (mut updated, mut rebuilt) = (0, 0);
+            let mut last_base: Option<std::sync::Arc<PolicyInverse>> = None;
+            for _ in 0..300 {
+                for x in r.iter_mut() {
+                    if rng.random::<f64>() < 0.3 {
+                        *x = (*x + if rng.random::<bool>() { 0.1 } else { -0.1 }).clamp(0.0, 1.0);
+                    }
+                }
+                ps.solve(&t, &r, gamma, &mut v, 100);
+                let base = ps.base.clone().expect("an inverse");
+                let k = (0..ns).filter(|&s| base.policy[s] != ps.policy[s]).count();
+                assert!(k <= PolicySolver::max_rank(ns));
+                updated += usize::from(k > 0);
+                rebuilt += usize::from(last_base.as_ref().is_some_and(|b| !std::sync::Arc::ptr_eq(b, &base)));
+                last_base = Some(base);
+                let pe = policy_evaluation(&t, &r, gamma, &Policy::Deterministic(ps.policy.clone()), EvalMethod::Exact)
+                    .unwrap();
+                let err = v.iter().zip(&pe).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+                assert!(err < 1e-11, "error {err}");
+                let q = q_values(&t, &r, gamma, &v);
+                for s in 0..ns {
+                    let m = q[s * na..(s + 1) * na].iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+                    assert!(m <= v[s] + 1e-9 * (1.0 + v[s].abs()), "policy not optimal at {s}");
+                }
+            }
+            assert!(updated > 50 && rebuilt > 5, "updated {updated}, rebuilt {rebuilt}");
+        }
+    }
+
+    #[test]
+    fn policy_solver_falls_back_on_value_iteration_when_singular() {
+        // gamma = 1 on a two-state cycle makes I - P singular (a vanishing pivot): value iteration takes over.
+        let t = Transitions::deterministic(2, 1, &[1, 0]).unwrap();
+        let mut ps = PolicySolver::default();
+        let mut v = vec![0.0; 2];
+        ps.solve(&t, &[0.0, 0.0], 1.0, &mut v, 10);
+        assert_eq!(v, vec![0.0, 0.0]);
+        assert!(ps.products().is_empty());
+        assert!(ps.base.is_none());
+    }
+}
