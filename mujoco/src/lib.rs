@@ -16,6 +16,7 @@ pub mod continuous;
 pub mod design;
 pub mod env;
 pub mod eval_cli;
+mod expert;
 pub mod learn;
 pub mod pointmaze;
 mod rng;
