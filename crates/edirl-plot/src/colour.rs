@@ -4,7 +4,7 @@
 use edirl_envs::maze::Cell;
 use plotters::prelude::*;
 
-/// How [`heatmap_png`] maps values to the colour scale `[0, 1]` of [`heat_colour`].
+/// How [`heatmap_png`](crate::heatmap_png) maps values to the colour scale `[0, 1]` of [`heat_colour`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum HeatScale {
     /// The paper's convention: min-max scale the values of the non-wall cells to `[0, 1]` and round to one

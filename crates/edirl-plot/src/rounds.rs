@@ -35,7 +35,7 @@ pub struct RoundPanel {
 /// ([`HeatScale::Raw`] from 0 to the largest finite sd of all panels; the column appears if any panel has an
 /// sd, and is left blank in rows without one). Row labels come from [`RoundPanel::label`]; the columns are
 /// headed "Chosen maze", "Estimated rewards" and "Posterior sd". No panels gives a figure with the title only.
-/// Errors: as for [`maze_png`] and [`heatmap_png`], per panel.
+/// Errors: as for [`maze_png`](crate::maze_png) and [`heatmap_png`](crate::heatmap_png), per panel.
 pub fn rounds_figure_png(path: &Path, title: &str, panels: &[RoundPanel]) -> Result<(), PlotError> {
     for (i, p) in panels.iter().enumerate() {
         check_maze(&p.maze)
