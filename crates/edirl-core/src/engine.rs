@@ -188,6 +188,9 @@ pub type RoundOf<L> = Round<<L as Learner>::Env, <L as Learner>::Demo, <L as Lea
 /// An open round of learner `L`: its proposal and what was observed for it so far.
 pub type OpenRound<L> = (Proposal<<L as Learner>::Env>, Vec<<L as Learner>::Demo>);
 
+/// What [`Engine::run`] calls after each round: the record and the belief after it.
+pub type OnRound<'a, L> = dyn FnMut(&RoundOf<L>, &<L as Learner>::Belief) -> Result<(), String> + 'a;
+
 /// The step-able loop (see the module docs).
 pub struct Engine<L: Learner, D> {
     pub learner: L,
@@ -420,7 +423,7 @@ impl<L: Learner, D: Designer<L>> Engine<L, D> {
     pub fn run(
         &mut self,
         expert: &mut dyn Expert<L::Env, L::Demo>,
-        on_round: &mut dyn FnMut(&RoundOf<L>, &L::Belief) -> Result<(), String>,
+        on_round: &mut OnRound<'_, L>,
     ) -> Result<(), EngineError> {
         while !self.is_done() {
             let p = self.propose()?.clone();
@@ -508,7 +511,8 @@ mod tests {
     }
     type Rec = Round<u32, (u32, i64), (i64, u64)>;
     /// A record without its timings.
-    fn content(r: &[Rec]) -> Vec<(usize, u32, Option<f64>, Vec<(u32, i64)>, (i64, u64))> {
+    type Content = (usize, u32, Option<f64>, Vec<(u32, i64)>, (i64, u64));
+    fn content(r: &[Rec]) -> Vec<Content> {
         r.iter().map(|r| (r.round, r.env, r.chosen_regret, r.demonstrations.clone(), r.posterior)).collect()
     }
     fn schedule() -> Schedule {
