@@ -413,6 +413,14 @@ impl Session {
         if config.design_samples == 0 {
             return Err(FileError::new(&cfg_path, "design_samples: need at least one").into());
         }
+        {
+            use edirl_design::limits::*;
+            let bad = |m: String| SessionError::from(FileError::new(&cfg_path, m));
+            check_beta("expert.beta", config.expert.beta).map_err(bad)?;
+            check_count("expert.horizon", config.expert.horizon, MAX_HORIZON).map_err(bad)?;
+            check_count("candidates", config.candidates, MAX_CANDIDATES).map_err(bad)?;
+            config.evi.validate().map_err(|e| bad(format!("evi.{e}")))?;
+        }
         let world = match &config.problem {
             Problem::Maze { grid, goal_reward, lava_reward, slip, gamma } => {
                 let base =
@@ -1084,6 +1092,28 @@ mod tests {
         }
         s.propose(&()).unwrap();
         assert_eq!(s.posterior().unwrap().unwrap(), run.rounds.last().unwrap().posterior);
+    }
+
+    /// Every setting is checked when a session is opened (`expert.beta <= 0` used to be accepted).
+    #[test]
+    fn bad_settings_are_refused_with_the_field() {
+        use serde_json::Value;
+        for (edit, field) in [
+            (Box::new(|c: &mut Value| c["expert"]["beta"] = 0.0.into()) as Box<dyn Fn(&mut Value)>, "expert.beta"),
+            (Box::new(|c: &mut Value| c["expert"]["beta"] = (-3.0).into()), "expert.beta"),
+            (Box::new(|c: &mut Value| c["expert"]["horizon"] = 0.into()), "expert.horizon"),
+            (Box::new(|c: &mut Value| c["candidates"] = 0.into()), "candidates"),
+            (Box::new(|c: &mut Value| c["evi"]["regret"]["vi_tol"] = 0.0.into()), "evi.regret.vi_tol"),
+        ] {
+            let dir = tempfile::tempdir().unwrap();
+            Session::create_maze(dir.path(), &MazeLayout::original(), 1.0, -1.0, 0.0, small(), 3).unwrap();
+            let p = dir.path().join(SESSION_FILE);
+            let mut cfg: Value = serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+            edit(&mut cfg);
+            std::fs::write(&p, cfg.to_string()).unwrap();
+            let e = Session::open(dir.path()).err().unwrap().to_string();
+            assert!(e.contains("session.json") && e.contains(field), "{field}: {e}");
+        }
     }
 
     #[test]
