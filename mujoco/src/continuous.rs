@@ -405,6 +405,9 @@ pub fn run_continuous(a: ContinuousArgs, seed: u64, quiet: bool, print_json: boo
     };
     pb.finish_and_clear();
     write_outputs(out, &report, started.elapsed().as_secs_f64())?;
+    if task == ExpertTask::Maze {
+        maze_heatmaps(out, &report)?;
+    }
     if !quiet {
         eprint!("{}", table_markdown(&report));
         eprintln!("{}: table.md, table.csv, report.json, selection.csv, units.csv", out.display());
@@ -492,6 +495,68 @@ fn write_outputs(out: &Path, report: &Report, seconds: f64) -> Result<(), String
         write(&out.join("budget.csv"), csv.as_bytes())?;
     }
     Ok(())
+}
+
+/// The maze's learned rewards as heatmaps, like the paper's `heatmaptree` figures: `g(x, y, d0, d1, d2)` on a 20 x
+/// 20 grid over the arena `[-0.1, 0.6]²` for each of the 8 discovered-flag combinations, per method (the first
+/// seed's final learned reward of ED, DR and AIRL): `heatmaps/<method>-seed-<s>-flags-<d0d1d2>.png` and one CSV with
+/// every value (`heatmaps/g.csv`). The cell marked S holds the ball's start (0.3, 0). Colours span each reward's
+/// own range over all 8 panels.
+fn maze_heatmaps(out: &Path, report: &Report) -> Result<(), String> {
+    const N: usize = 20;
+    let (lo, hi) = (-0.1f32, 0.6f32);
+    let step = (hi - lo) / N as f32;
+    let centre = |i: usize| lo + (i as f32 + 0.5) * step;
+    // Row r (top first) is y = centre(N - 1 - r); the start (0.3, 0) falls in column 11, row 17.
+    let (sx, sy) = (((0.3 - lo) / step) as usize, N - 1 - ((0.0 - lo) / step) as usize);
+    let grid: Vec<String> =
+        (0..N).map(|r| (0..N).map(|c| if (c, r) == (sx, sy) { 'S' } else { '.' }).collect()).collect();
+    let layout = edirl_envs::maze::MazeLayout::from_grid(&grid).map_err(|e| e.to_string())?;
+    let store = Store::open(out.join("units")).map_err(|e| e.to_string())?;
+    let dir = out.join("heatmaps");
+    let mut csv = String::from("method,seed,d0,d1,d2,x,y,g\n");
+    let mut seen = std::collections::BTreeSet::new();
+    for run in &report.runs {
+        if !matches!(run.method, Method::Ed | Method::Dr | Method::Airl) || !seen.insert(run.method) {
+            continue;
+        }
+        let path = store.output(&run.unit, "reward.json").map_err(|e| e.to_string())?;
+        let reward = edirl_airl::LearnedReward::load_json(&path)?;
+        let mut panels = Vec::new();
+        for flags in 0..8u8 {
+            let f = [flags >> 2 & 1, flags >> 1 & 1, flags & 1].map(|b| b as f32);
+            let mut obs = Vec::with_capacity(N * N * 5);
+            for r in 0..N {
+                for c in 0..N {
+                    obs.extend([centre(c), centre(N - 1 - r), f[0], f[1], f[2]]);
+                }
+            }
+            let g: Vec<f64> = reward.eval(&obs).into_iter().map(f64::from).collect();
+            for r in 0..N {
+                for c in 0..N {
+                    let (m, s) = (run.method.name(), run.seed);
+                    let (x, y, v) = (centre(c), centre(N - 1 - r), g[r * N + c]);
+                    csv.push_str(&format!("{m},{s},{},{},{},{x:.4},{y:.4},{v}\n", f[0], f[1], f[2]));
+                }
+            }
+            panels.push((f, g));
+        }
+        let all = panels.iter().flat_map(|p| p.1.iter().copied());
+        let (mn, mx) = all.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
+        for (f, g) in &panels {
+            let name = format!("{}-seed-{}-flags-{}{}{}.png", run.method.name(), run.seed, f[0], f[1], f[2]);
+            let title = format!(
+                "{} g(x, y), targets found d0 d1 d2 = {} {} {}",
+                run.method.label(),
+                f[0] as u8,
+                f[1] as u8,
+                f[2] as u8
+            );
+            edirl_plot::heatmap_png(&dir.join(name), &layout, g, Some(&title), edirl_plot::HeatScale::Raw { lo: mn, hi: mx })
+                .map_err(|e| e.to_string())?;
+        }
+    }
+    write(&dir.join("g.csv"), csv.as_bytes())
 }
 
 /// Runs `edirl units`.

@@ -156,6 +156,8 @@ pub struct RunScores {
     pub seed: u64,
     /// Demonstrations it was learned from.
     pub demos: usize,
+    /// The unit scored: an `airl` unit (its `reward.json`), or the unit whose policy was deployed.
+    pub unit: UnitId,
     /// Per set name (`demo`, `test`), per design: (return, normalised score).
     pub sets: BTreeMap<String, Vec<(String, f64, f64)>>,
 }
@@ -408,7 +410,7 @@ pub fn run_experiment<W: World>(
     // 4. Scores and tables.
     let mut runs = Vec::new();
     let mut budget_runs = Vec::new();
-    for ((method, seed, n, _), row) in scored.iter().zip(&evals) {
+    for ((method, seed, n, what), row) in scored.iter().zip(&evals) {
         let mut by_set: BTreeMap<String, Vec<(String, f64, f64)>> = BTreeMap::new();
         for (set, d, id) in row {
             let path = store.output(id, "evaluation.json").map_err(|e| e.to_string())?;
@@ -417,7 +419,10 @@ pub fn run_experiment<W: World>(
             let ret = e.scored_return();
             by_set.entry(set.clone()).or_default().push((d.clone(), ret, normalised_score(ret, l.random, l.expert)));
         }
-        let r = RunScores { method: *method, seed: *seed, demos: *n, sets: by_set };
+        let unit = match what {
+            Scored::Reward(u) | Scored::Policy(u, _) => u.clone(),
+        };
+        let r = RunScores { method: *method, seed: *seed, demos: *n, unit, sets: by_set };
         if *n == budget {
             runs.push(r.clone());
         }
