@@ -17,5 +17,5 @@ fi
 "$venv/bin/python" -m pip install --quiet "maturin>=1.7,<2" numpy pytest
 # A local folder is always rebuilt and reinstalled (cargo recompiles only what changed).
 "$venv/bin/python" -m pip install --quiet ./python
-cd "$root/python"
-exec "$venv/bin/python" -m pytest -q tests "$@"
+# From the root, so that python/edirl (the sources, without the compiled module) does not shadow the install.
+exec "$venv/bin/python" -m pytest -q python/tests "$@"

@@ -1,19 +1,19 @@
 """Type stubs of the compiled extension ``edirl._edirl`` (re-exported by ``edirl``)."""
 
-from typing import Any, Mapping, Optional, Sequence, Tuple, TypedDict, Union
+from typing import Any, Mapping, Optional, Sequence, Tuple, TypedDict, Union, final
 
 import numpy as np
 import numpy.typing as npt
 
 __version__: str
 
-ArrayLike = npt.ArrayLike
-TransitionsLike = Union["Transitions", npt.ArrayLike]
+_TransitionsLike = Union["Transitions", npt.ArrayLike]
 
+@final
 class Transitions:
     """A transition function ``T[s, a, s']``; every row a probability distribution (tolerance 1e-6)."""
 
-    def __init__(self, probs: npt.ArrayLike) -> None:
+    def __new__(cls, probs: npt.ArrayLike) -> "Transitions":
         """Dense ``[S, A, S]`` probabilities. Raises ``ValueError`` naming the bad entry."""
     @staticmethod
     def from_rows(rows: Sequence[Sequence[Sequence[Tuple[int, float]]]]) -> "Transitions":
@@ -31,6 +31,7 @@ class Transitions:
     def to_dense(self) -> npt.NDArray[np.float64]:
         """The ``[S, A, S]`` array."""
 
+@final
 class Solution:
     """What :meth:`Mdp.solve` returns."""
 
@@ -48,12 +49,13 @@ class Solution:
     @property
     def converged(self) -> bool: ...
 
+@final
 class Mdp:
     """A finite MDP with a state-only reward."""
 
-    def __init__(
-        self, transitions: TransitionsLike, reward: npt.ArrayLike, gamma: float, initial: npt.ArrayLike
-    ) -> None:
+    def __new__(
+        cls, transitions: _TransitionsLike, reward: npt.ArrayLike, gamma: float, initial: npt.ArrayLike
+    ) -> "Mdp":
         """``reward`` ``[S]``, ``gamma`` in ``[0, 1)``, ``initial`` a distribution ``[S]``.
 
         Raises ``ValueError`` with the engine's message naming the field.
@@ -75,12 +77,13 @@ class Mdp:
     def boltzmann_policy(self, beta: float, tol: float = 1e-10) -> npt.NDArray[np.float64]:
         """``pi(a|s) ∝ exp(beta Q*(s, a))`` as ``[S, A]`` (rows sum to 1)."""
 
+@final
 class Trajectory:
     """One demonstration in environment ``env``: ``states[t]``, ``actions[t]``, and the ``end`` state if known."""
 
-    def __init__(
-        self, states: npt.ArrayLike, actions: npt.ArrayLike, env: str = "base", end: Optional[int] = None
-    ) -> None: ...
+    def __new__(
+        cls, states: npt.ArrayLike, actions: npt.ArrayLike, env: str = "base", end: Optional[int] = None
+    ) -> "Trajectory": ...
     @property
     def env(self) -> str: ...
     @property
@@ -96,6 +99,7 @@ def demonstrate(
 ) -> list[Trajectory]:
     """``n`` demonstrations of ``horizon`` steps by a Boltzmann-rational expert of inverse temperature ``beta``."""
 
+@final
 class BirlResult:
     """The posterior of :func:`birl`."""
 
@@ -132,7 +136,7 @@ class BirlResult:
 
 def birl(
     trajectories: Sequence[Trajectory],
-    environments: Union[Mapping[str, TransitionsLike], TransitionsLike],
+    environments: Union[Mapping[str, _TransitionsLike], _TransitionsLike],
     gamma: float,
     *,
     beta: float = 20.0,
@@ -148,32 +152,32 @@ def birl(
 ) -> BirlResult:
     """Multi-environment Bayesian IRL by Metropolis-Hastings; each trajectory's ``env`` keys ``environments``."""
 
-class Regret(TypedDict):
+class _Regret(TypedDict):
     regret: float
     mean_optimal_value: float
     mean_reward_value: float
 
-class Design(TypedDict):
+class _Design(TypedDict):
     best: int
     id: str
     regret: float
     regrets: npt.NDArray[np.float64]
 
-Samples = Union[BirlResult, npt.ArrayLike]
+_Samples = Union[BirlResult, npt.ArrayLike]
 
 def bayesian_regret(
-    transitions: TransitionsLike, samples: Samples, gamma: float, initial: npt.ArrayLike, *, vi_tol: float = 1e-7
-) -> Regret:
+    transitions: _TransitionsLike, samples: _Samples, gamma: float, initial: npt.ArrayLike, *, vi_tol: float = 1e-7
+) -> _Regret:
     """``min_pi BR_P(T, pi)`` under the belief of reward ``samples`` (``[n, S]`` or a :class:`BirlResult`)."""
 
 def maximin_design(
-    candidates: Union[Sequence[TransitionsLike], Mapping[str, TransitionsLike]],
-    samples: Samples,
+    candidates: Union[Sequence[_TransitionsLike], Mapping[str, _TransitionsLike]],
+    samples: _Samples,
     gamma: float,
     initial: npt.ArrayLike,
     *,
     vi_tol: float = 1e-7,
-) -> Design:
+) -> _Design:
     """Score each candidate by its Bayesian regret and pick the largest (earliest on ties)."""
 
 def maze_experiment(

@@ -125,6 +125,8 @@ impl BirlResult {
 #[pyfunction]
 #[pyo3(signature = (trajectories, environments, gamma, *, beta = 20.0, prior = ("uniform".to_string(), 0.0, 1.0),
     burn_in = 1000, steps = 2000, thin = 1, chains = 2, step = 0.1, seed = 0, init = None, vi_tol = 1e-7))]
+#[pyo3(text_signature = "(trajectories, environments, gamma, *, beta=20.0, prior=('uniform', 0.0, 1.0), \
+    burn_in=1000, steps=2000, thin=1, chains=2, step=0.1, seed=0, init=None, vi_tol=1e-07)")]
 #[allow(clippy::too_many_arguments)]
 pub fn birl(
     py: Python<'_>,

@@ -36,6 +36,7 @@ fn method(name: &str) -> Result<Chooser, String> {
 /// ``ValueError`` naming the field.
 #[pyfunction]
 #[pyo3(signature = (layout = "original", methods = vec!["ed".to_string(), "dr".to_string(), "fixed".to_string()], seed = 0, **settings))]
+#[pyo3(text_signature = "(layout='original', methods=('ed', 'dr', 'fixed'), seed=0, **settings)")]
 pub fn maze_experiment<'py>(
     py: Python<'py>,
     layout: &str,
