@@ -552,8 +552,14 @@ fn maze_heatmaps(out: &Path, report: &Report) -> Result<(), String> {
                 f[1] as u8,
                 f[2] as u8
             );
-            edirl_plot::heatmap_png(&dir.join(name), &layout, g, Some(&title), edirl_plot::HeatScale::Raw { lo: mn, hi: mx })
-                .map_err(|e| e.to_string())?;
+            edirl_plot::heatmap_png(
+                &dir.join(name),
+                &layout,
+                g,
+                Some(&title),
+                edirl_plot::HeatScale::Raw { lo: mn, hi: mx },
+            )
+            .map_err(|e| e.to_string())?;
         }
     }
     write(&dir.join("g.csv"), csv.as_bytes())
