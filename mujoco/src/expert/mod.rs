@@ -62,8 +62,6 @@ pub enum ExpertCommand {
         #[arg(long)]
         max_updates: Option<usize>,
     },
-    /// Rolls out a saved policy for exactly N episodes and writes them as JSON Lines (format in the docs of
-    /// `edirl_mujoco::cli` and in mujoco/README.md), optionally also as an `imitation`-style .npz.
     /// Redraws DIR/curve.png from DIR/curve.csv (e.g. while a run is still training, or after changing the
     /// figure's style).
     Plot {
@@ -71,6 +69,8 @@ pub enum ExpertCommand {
         #[arg(long)]
         run: PathBuf,
     },
+    /// Rolls out a saved policy for exactly N episodes and writes them as JSON Lines (format in the docs of
+    /// `edirl_mujoco::cli` and in mujoco/README.md), optionally also as an `imitation`-style .npz.
     Rollouts {
         /// A policy.json written by `train`.
         #[arg(long)]
