@@ -5,6 +5,7 @@
 
 use crate::airl::AirlConfig;
 use crate::bc::BcConfig;
+use crate::ed::fnv;
 use crate::ed::{
     airl_spec, demo_input, AirlBelief, AirlDesigner, AirlLearner, Candidate, Executor, RecordedExpert, Rule,
 };
@@ -200,15 +201,6 @@ pub struct Report {
     pub budget: BTreeMap<String, Vec<(usize, f64, f64)>>,
     /// Per unit kind: units and seconds (the cost of every unit is in `units.csv`).
     pub cost: BTreeMap<String, (usize, f64)>,
-}
-
-fn fnv(s: &str) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in s.bytes() {
-        h ^= b as u64;
-        h = h.wrapping_mul(0x0100_0000_01b3);
-    }
-    h
 }
 
 /// Runs the plan with the units in `out/units`. `observer` sees every unit event (for a progress bar), `say`

@@ -310,20 +310,25 @@ impl<L: Learner, D: Designer<L>> Engine<L, D> {
         self.last_summary.as_ref()
     }
 
+    /// How many demonstrations were observed (without copying them).
+    fn n_observed(&self) -> usize {
+        self.prelude.len()
+            + self.rounds.iter().map(|r| r.demonstrations.len()).sum::<usize>()
+            + self.pending.as_ref().map_or(0, |(_, d)| d.len())
+    }
+
     /// The belief given every demonstration observed (the prior before any), computed if it is out of date.
-    /// Returns it with the summary of the update that produced it (`None` for the prior).
     pub fn belief(&mut self) -> Result<&L::Belief, EngineError> {
-        let data = self.data();
-        let fresh = matches!(&self.belief, Some((_, n)) if *n == data.len());
-        if !fresh {
-            let b = if data.is_empty() {
+        let n = self.n_observed();
+        if !matches!(&self.belief, Some((_, m)) if *m == n) {
+            let b = if n == 0 {
                 self.learner.prior(&mut Stream::Prior.rng(self.seed)).map_err(EngineError::Inference)?
             } else {
-                let (b, s) = self.update(&data, self.rounds.len())?;
+                let (b, s) = self.update(&self.data(), self.rounds.len())?;
                 self.last_summary = Some(s);
                 b
             };
-            self.belief = Some((b, data.len()));
+            self.belief = Some((b, n));
         }
         Ok(&self.belief.as_ref().expect("just computed").0)
     }
@@ -349,7 +354,7 @@ impl<L: Learner, D: Designer<L>> Engine<L, D> {
                 return Err(EngineError::State(format!("all {} rounds are done", self.schedule.rounds)));
             }
             let t0 = Instant::now();
-            let based_on = self.data().len();
+            let based_on = self.n_observed();
             self.belief()?;
             let belief = &self.belief.as_ref().expect("computed above").0;
             let choice = self

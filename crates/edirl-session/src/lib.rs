@@ -811,7 +811,7 @@ impl Session {
         // Where each proposal's round starts in the demonstrations.
         let cuts: Vec<usize> = history.iter().map(|h| h.proposal.n_demos).collect();
         for (i, w) in cuts.windows(2).enumerate() {
-            if w[1] <= w[0] && i + 1 < cuts.len() {
+            if w[1] <= w[0] {
                 return Err(hist_err(i + 1, format!("proposal.n_demos: {} does not follow {}", w[1], w[0])));
             }
         }
