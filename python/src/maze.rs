@@ -22,7 +22,8 @@ fn method(name: &str) -> Result<Chooser, String> {
         "ed" => Ok(Chooser::Ed),
         "dr" => Ok(Chooser::Dr),
         "fixed" => Ok(Chooser::Fixed),
-        other => Err(format!("methods: unknown method `{other}` (expected `ed`, `dr` or `fixed`)")),
+        "info" => Ok(Chooser::Info),
+        other => Err(format!("methods: unknown method `{other}` (expected `ed`, `dr`, `fixed` or `info`)")),
     }
 }
 

@@ -9,6 +9,11 @@
 //! inform ([`Likelihood::relevant_states`]; the likelihood is constant along that line, so this needs no solve),
 //! the other states' rewards are fresh prior draws in every kept sample, and burn-in sets one move scale per
 //! coordinate (proportional to its spread) besides the common step.
+//! With joint inference of the expert's inverse temperature ([`BetaInference`]), some steps move beta alone (a
+//! reflected random walk, no solve), and every step also makes a scale move along the likelihood's ridge
+//! `(r, beta) -> (m + c (r - m), beta / c)`, which needs no solve either; both move sizes adapt during burn-in.
+//! The data identify only `beta` times the reward's scale, so under a bounded prior beta's posterior sits at or
+//! above the truth (see the tests in `tests/inference.rs`, which check the joint posterior against quadrature).
 //! Stochastic environments are solved exactly by policy iteration warm-started from the current state's policy
 //! ([`PolicySolver`]: low-rank updates of a cached inverse, so a step usually costs one `O(S^2)` evaluation and
 //! one improvement check); deterministic ones (mazes) by Gauss-Seidel value iteration from a lower bound.
@@ -28,7 +33,8 @@ use rand_distr::{Distribution, StandardNormal};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-/// Inference over the expert's inverse temperature: uniform prior on `[lo, hi]`, reflected random walk.
+/// Inference over the expert's inverse temperature: uniform prior on `[lo, hi]`, a reflected random walk on beta
+/// (its step adapted during burn-in from `step`) and a scale move along the likelihood's ridge (see the module).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct BetaInference {
@@ -308,6 +314,11 @@ fn run_chain(
         sweeps: 0,
     };
     let (mut window_acc, mut window_n) = (0usize, 0usize);
+    // Joint beta inference: the random-walk step on beta and the scale move's log-scale sd, both adapted during
+    // burn-in like `step` (towards 0.3 acceptance), then frozen.
+    let mut beta_step = cfg.infer_beta.map_or(0.0, |b| b.step);
+    let mut scale_sd = 1.0 / (n_relevant.max(1) as f64).sqrt();
+    let (mut beta_window, mut scale_window) = (Window::default(), Window::default());
     // Scales are re-estimated at half and three quarters of burn-in, from the draws of the quarter before.
     let rescale_at = [cfg.burn_in / 2, 3 * cfg.burn_in / 4];
     let adapt_scales = gaussian && cfg.adapt && cfg.burn_in >= 400;
@@ -320,7 +331,7 @@ fn run_chain(
             let b = cfg.infer_beta.expect("beta inference");
             let nb = reflect(
                 cur.beta
-                    + b.step * {
+                    + beta_step * {
                         let z: f64 = StandardNormal.sample(&mut rng);
                         z
                     },
@@ -333,6 +344,9 @@ fn run_chain(
             if ok {
                 cur.beta = nb;
                 cur.ll = ll;
+            }
+            if burning && cfg.adapt {
+                beta_window.adapt(ok, &mut beta_step, 1e-4 * (b.hi - b.lo), b.hi - b.lo);
             }
             ok
         } else {
@@ -374,6 +388,12 @@ fn run_chain(
         };
         if gaussian && n_relevant > 0 {
             shift_relevant(lik, &cfg.prior, &relevant, n_relevant, &mut cur, &mut rng);
+        }
+        if let (Some(b), true) = (&cfg.infer_beta, gaussian && n_relevant >= 2) {
+            let ok = scale_move(lik, &cfg.prior, b, scale_sd, &relevant, n_relevant, &mut cur, &mut rng);
+            if burning && cfg.adapt {
+                scale_window.adapt(ok, &mut scale_sd, 1e-4, 1.0);
+            }
         }
         if cur.ll + cur.lp > out.best.0 {
             out.best = (cur.ll + cur.lp, cur.r.clone());
@@ -520,6 +540,85 @@ fn shift_relevant<R: Rng + ?Sized>(
         q.iter_mut().for_each(|x| *x += lik.gamma * dv);
     }
     cur.lp = prior.log_density(&cur.r);
+}
+
+/// A Metropolis-Hastings move along the ridge of joint beta inference: the likelihood depends on the reward only
+/// through `beta * Q`, and on the relevant states `Q` is affine in `r` (`r -> m + c (r - m)` gives
+/// `Q -> c Q + const`, `m` their mean), so `(r, beta) -> (m + c (r - m), beta / c)` leaves it unchanged. Random-walk
+/// moves on `beta` with `r` fixed (and on `r` with `beta` fixed) cross that ridge only in tiny steps; this move
+/// slides along it, with no solve: values and continuation values are mapped exactly.
+///
+/// `log c ~ N(0, s^2)` is symmetric and the map for `1 / c` inverts the one for `c`, so the acceptance ratio is the
+/// target ratio times the map's Jacobian, `c^(n - 1)` on the `n` relevant coordinates (the mean is fixed) times
+/// `1 / c` for beta (Green 1995). The log-likelihood is recomputed from the mapped continuation values, so the
+/// ratio is exact even where rounding moves it.
+/// `sd` is the standard deviation of `log c` (adapted during burn-in). Returns whether the move was accepted.
+#[allow(clippy::too_many_arguments)]
+fn scale_move<R: Rng + ?Sized>(
+    lik: &Likelihood,
+    prior: &Prior,
+    b: &BetaInference,
+    sd: f64,
+    relevant: &[bool],
+    n_relevant: usize,
+    cur: &mut State,
+    rng: &mut R,
+) -> bool {
+    let z: f64 = StandardNormal.sample(rng);
+    let u: f64 = rng.random();
+    let log_c = sd * z;
+    let c = log_c.exp();
+    let beta = cur.beta / c;
+    if !(b.lo..=b.hi).contains(&beta) {
+        return false;
+    }
+    let m = cur.r.iter().zip(relevant).filter(|(_, &r)| r).map(|(&x, _)| x).sum::<f64>() / n_relevant as f64;
+    let mut r = cur.r.clone();
+    for (x, _) in r.iter_mut().zip(relevant).filter(|(_, &rel)| rel) {
+        *x = m + c * (*x - m);
+    }
+    let lp = prior.log_density(&r);
+    if lp == f64::NEG_INFINITY {
+        return false;
+    }
+    let k = (1.0 - c) * m / (1.0 - lik.gamma);
+    let qv: Vec<Vec<f64>> = cur.qv.iter().map(|q| q.iter().map(|&x| c * x + lik.gamma * k).collect()).collect();
+    let ll: f64 = (0..lik.envs.len()).map(|e| lik.env_log_likelihood(e, &qv[e], beta)).sum();
+    let log_alpha = (ll + lp) - (cur.ll + cur.lp) + (n_relevant as f64 - 2.0) * log_c;
+    if log_alpha.is_nan() || !(log_alpha >= 0.0 || u.ln() < log_alpha) {
+        return false;
+    }
+    for v in &mut cur.v {
+        for (x, _) in v.iter_mut().zip(relevant).filter(|(_, &rel)| rel) {
+            *x = c * *x + k;
+        }
+    }
+    cur.r = r;
+    cur.qv = qv;
+    cur.beta = beta;
+    cur.ll = ll;
+    cur.lp = lp;
+    true
+}
+
+/// Acceptance over a window of 50 moves during burn-in; at the window's end the move's size is multiplied by
+/// `exp(rate - 0.3)` and kept in `[lo, hi]` (the same rule as the reward step's, towards 0.3).
+#[derive(Default)]
+struct Window {
+    accepted: usize,
+    n: usize,
+}
+
+impl Window {
+    fn adapt(&mut self, accepted: bool, size: &mut f64, lo: f64, hi: f64) {
+        self.n += 1;
+        self.accepted += accepted as usize;
+        if self.n == 50 {
+            let rate = self.accepted as f64 / 50.0;
+            *size = (*size * (rate - 0.3).exp()).clamp(lo, hi);
+            *self = Window::default();
+        }
+    }
 }
 
 /// Run BIRL: `cfg.chains` chains in parallel, then pool their kept samples into a [`Belief`] and summarise.

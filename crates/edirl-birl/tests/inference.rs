@@ -102,20 +102,52 @@ fn pool_free_run(lik: &Likelihood, c: &BirlConfig, seed: u64) -> edirl_birl::Bel
     run_birl(lik, c, None, seed, &()).unwrap().belief
 }
 
+/// A hub (state 0) whose `k` actions lead to `k` absorbing states with rewards `0, 1/(k-1), ..., 1`; the hub's
+/// reward is 1/2. With `gamma = 1/2` the hub's Q-values are its reward plus the chosen state's, so a Boltzmann
+/// expert's choice frequencies measure `beta` times reward differences.
+fn hub_of(k: usize) -> (Transitions, Vec<f64>) {
+    let mut next: Vec<usize> = (1..=k).collect();
+    for s in 1..=k {
+        next.extend(vec![s; k]);
+    }
+    let mut truth = vec![0.5; k + 1];
+    for j in 0..k {
+        truth[1 + j] = j as f64 / (k - 1) as f64;
+    }
+    (Transitions::deterministic(k + 1, k, &next).unwrap(), truth)
+}
+
+/// Joint inference recovers the expert's inverse temperature from simulated demonstrations, as far as the model
+/// identifies it. The likelihood depends on `beta * r` only up to a shift, so the data fix the *effective*
+/// inverse temperature `beta * (r_max - r_min)`: its posterior mean must lie within 10 % of the truth's (5,
+/// reward range 1). Under the `U[0, 1]` box the range cannot exceed 1, so beta itself sits at or above the truth,
+/// pushed up by the larger prior volume of smaller-range rewards: its posterior median must lie in `[4.5, 6.5]`
+/// (measured: 6.2 and 5.7 for these two seeds; 30-31 for a true 20 with 2,000 demonstrations).
 #[test]
-fn inferring_beta_moves_towards_a_sharp_expert() {
-    let t = Arc::new(corridor(6));
-    let truth = [0.0, 0.0, 0.0, 0.0, 0.0, 1.0];
-    let expert = BoltzmannExpert { beta: 50.0, horizon: 10 };
-    let mut rng = seed::rng(4, 0);
-    let demos = expert.demonstrate(&EnvId("base".into()), &t, &truth, 0.9, &point_mass(6, 0), 4, &mut rng);
-    let lik = Likelihood::new(0.9, 6, 3, &demos, |_| Ok(t.clone())).unwrap();
-    let mut c = cfg(8000);
-    c.beta = 5.0;
-    c.infer_beta = Some(edirl_birl::BetaInference { lo: 1.0, hi: 100.0, step: 5.0, move_prob: 0.3 });
-    let res = run_birl(&lik, &c, None, 9, &()).unwrap();
-    let b = res.summary.beta_mean.unwrap();
-    assert!(b > 15.0, "inferred beta {b}");
+fn inferred_beta_recovers_the_effective_inverse_temperature() {
+    let k = 12;
+    let (t, truth) = hub_of(k);
+    let t = Arc::new(t);
+    for seed_ in [4, 5] {
+        let expert = BoltzmannExpert { beta: 5.0, horizon: 1 };
+        let mut rng = seed::rng(seed_, 0);
+        let demos = expert.demonstrate(&EnvId("base".into()), &t, &truth, 0.5, &point_mass(k + 1, 0), 1000, &mut rng);
+        let lik = Likelihood::new(0.5, k + 1, k, &demos, |_| Ok(t.clone())).unwrap();
+        let mut c = cfg(40_000);
+        c.beta = 1.5;
+        c.infer_beta = Some(edirl_birl::BetaInference { lo: 0.5, hi: 50.0, step: 1.0, move_prob: 0.3 });
+        let res = run_birl(&lik, &c, None, 9, &()).unwrap();
+        let pairs = || res.chains.iter().flat_map(|ch| ch.samples.iter().zip(&ch.betas));
+        let n = pairs().count() as f64;
+        let effective = pairs().map(|(r, b)| b * (r[k] - r[1])).sum::<f64>() / n;
+        let mut betas: Vec<f64> = pairs().map(|(_, &b)| b).collect();
+        betas.sort_by(|a, b| a.total_cmp(b));
+        let median = betas[betas.len() / 2];
+        eprintln!("seed {seed_}: effective {effective:.2}, beta median {median:.2}, {:?}", res.summary.beta_mean);
+        assert!((effective - 5.0).abs() < 0.5, "seed {seed_}: effective inverse temperature {effective}");
+        assert!((4.5..6.5).contains(&median), "seed {seed_}: beta median {median}");
+        assert!(res.summary.rhat_max < 1.05, "seed {seed_}: R-hat {}", res.summary.rhat_max);
+    }
 }
 
 #[test]
@@ -415,4 +447,153 @@ fn uninformed_coordinates_are_independent_prior_draws() {
     // Uniform on [0, 1]: mean 1/2 (se 0.29 / sqrt(n)), sd 0.2887.
     assert!((res.summary.mean[2] - 0.5).abs() < 4.0 * 0.2887 / n.sqrt(), "{}", res.summary.mean[2]);
     assert!((res.summary.sd[2] - 0.2887).abs() < 0.01, "{}", res.summary.sd[2]);
+}
+
+/// `Q(s, a)` per environment (value iteration to 1e-14), written out from scratch like
+/// [`reference_log_likelihood`], so that many inverse temperatures can share one solve.
+fn reference_q(envs: &[Vec<f64>], r: &[f64], gamma: f64) -> Vec<Vec<f64>> {
+    let (ns, na) = (3, 2);
+    envs.iter()
+        .map(|p| {
+            let q = |v: &[f64], s: usize, a: usize| {
+                r[s] + gamma * (0..ns).map(|j| p[(s * na + a) * ns + j] * v[j]).sum::<f64>()
+            };
+            let mut v = vec![0.0; ns];
+            loop {
+                let nv: Vec<f64> =
+                    (0..ns).map(|s| (0..na).map(|a| q(&v, s, a)).fold(f64::NEG_INFINITY, f64::max)).collect();
+                let d = nv.iter().zip(&v).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+                v = nv;
+                if d < 1e-14 {
+                    break;
+                }
+            }
+            (0..ns * na).map(|i| q(&v, i / na, i % na)).collect()
+        })
+        .collect()
+}
+
+fn reference_ll_from_q(q: &[Vec<f64>], counts: &[Vec<f64>], beta: f64) -> f64 {
+    let na = 2;
+    let mut total = 0.0;
+    for (qe, c) in q.iter().zip(counts) {
+        for (qs, cs) in qe.chunks_exact(na).zip(c.chunks_exact(na)) {
+            let b: Vec<f64> = qs.iter().map(|x| beta * x).collect();
+            let m = b.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+            let lse = m + b.iter().map(|x| (x - m).exp()).sum::<f64>().ln();
+            total += b.iter().zip(cs).map(|(x, n)| n * (x - lse)).sum::<f64>();
+        }
+    }
+    total
+}
+
+/// Joint posterior moments of `(r_0, r_1, r_2, beta)` under `U[0, 1]^3 x U[lo, hi]` by composite 4-point
+/// Gauss-Legendre quadrature with `panels` panels per axis.
+fn joint_quadrature_moments(
+    envs: &[Vec<f64>],
+    counts: &[Vec<f64>],
+    gamma: f64,
+    (lo, hi): (f64, f64),
+    panels: usize,
+) -> Vec<(f64, f64, f64)> {
+    const X: [f64; 4] =
+        [-0.861_136_311_594_052_6, -0.339_981_043_584_856_3, 0.339_981_043_584_856_3, 0.861_136_311_594_052_6];
+    const W: [f64; 4] =
+        [0.347_854_845_137_453_8, 0.652_145_154_862_546_1, 0.652_145_154_862_546_1, 0.347_854_845_137_453_8];
+    let rule = |a: f64, b: f64| -> Vec<(f64, f64)> {
+        let h = (b - a) / panels as f64;
+        (0..panels).flat_map(|k| (0..4).map(move |i| (a + h * (k as f64 + 0.5 + 0.5 * X[i]), 0.5 * h * W[i]))).collect()
+    };
+    let (rn, bn) = (rule(0.0, 1.0), rule(lo, hi));
+    let mut pts: Vec<([f64; 4], f64, f64)> = Vec::with_capacity(rn.len().pow(3) * bn.len());
+    for &(x, wx) in &rn {
+        for &(y, wy) in &rn {
+            for &(z, wz) in &rn {
+                let q = reference_q(envs, &[x, y, z], gamma);
+                for &(b, wb) in &bn {
+                    pts.push(([x, y, z, b], wx * wy * wz * wb, reference_ll_from_q(&q, counts, b)));
+                }
+            }
+        }
+    }
+    let top = pts.iter().map(|p| p.2).fold(f64::NEG_INFINITY, f64::max);
+    let z: f64 = pts.iter().map(|p| p.1 * (p.2 - top).exp()).sum();
+    let moment =
+        |s: usize, f: &dyn Fn(f64) -> f64| pts.iter().map(|p| p.1 * (p.2 - top).exp() * f(p.0[s])).sum::<f64>() / z;
+    (0..4)
+        .map(|s| {
+            let m = moment(s, &|x| x);
+            let var = moment(s, &|x| (x - m).powi(2));
+            (m, var.sqrt(), moment(s, &|x| (x - m).powi(4)))
+        })
+        .collect()
+}
+
+/// Joint inference of the reward and the expert's inverse temperature (beta moves, reward moves and the
+/// ridge-sliding scale move together) targets the joint posterior: means and standard deviations of the three
+/// rewards and of beta match exact 4-D quadrature within 4.5 Monte Carlo standard errors (each below a tenth of
+/// the posterior sd). The test sees the scale move's Jacobian: with its exponent off by one (`c^(n-1)` for
+/// `c^(n-2)`) r_0's mean came out 0.199 against the exact 0.211, 12 standard errors off.
+#[test]
+fn joint_beta_inference_matches_quadrature_of_the_joint_posterior() {
+    let (ns, na, gamma) = (3, 2, 0.9);
+    let (lo, hi) = (1.0, 20.0);
+    let envs = [three_state(1, 0.7, 0.6), three_state(2, 0.8, 0.5)];
+    let ts: Vec<Arc<Transitions>> =
+        envs.iter().map(|p| Arc::new(Transitions::dense(ns, na, p.clone()).unwrap())).collect();
+    let truth = [0.0, 0.3, 1.0];
+    let mut rng = seed::rng(21, 0);
+    let expert = BoltzmannExpert { beta: 10.0, horizon: 5 };
+    let mut demos = Vec::new();
+    for (i, t) in ts.iter().enumerate() {
+        demos.extend(expert.demonstrate(&EnvId(format!("e{i}")), t, &truth, gamma, &point_mass(ns, 0), 2, &mut rng));
+    }
+    let counts: Vec<Vec<f64>> = (0..2)
+        .map(|i| {
+            let mut c = vec![0.0; ns * na];
+            for d in &demos[2 * i..2 * i + 2] {
+                for &(s, a) in &d.steps {
+                    c[s * na + a] += 1.0;
+                }
+            }
+            c
+        })
+        .collect();
+    let lik = Likelihood::new(gamma, ns, na, &demos, |id| Ok(ts[id.0[1..].parse::<usize>().unwrap()].clone())).unwrap();
+    let q = reference_q(&envs, &[0.2, 0.6, 0.9], gamma);
+    let ours = lik.log_likelihood(&[0.2, 0.6, 0.9], 7.0, ViOptions::with_tol(1e-13));
+    assert!((reference_ll_from_q(&q, &counts, 7.0) - ours).abs() < 1e-9, "the reference is the sampler's model");
+    let exact = joint_quadrature_moments(&envs, &counts, gamma, (lo, hi), 6);
+    let coarse = joint_quadrature_moments(&envs, &counts, gamma, (lo, hi), 4);
+    for (e, c) in exact.iter().zip(&coarse) {
+        assert!((e.0 - c.0).abs() < 2e-3 * e.0.max(1.0), "quadrature not converged: {e:?} vs {c:?}");
+    }
+
+    let mut c = BirlConfig { beta: 5.0, burn_in: 2_000, steps: 40_000, chains: 4, ..Default::default() };
+    c.infer_beta = Some(edirl_birl::BetaInference { lo, hi, step: 1.0, move_prob: 0.3 });
+    let res = run_birl(&lik, &c, None, 23, &()).unwrap();
+    let value = |x: &[f64], b: f64, s: usize| if s < 3 { x[s] } else { b };
+    for (s, &(mean, sd, mu4)) in exact.iter().enumerate() {
+        let series: Vec<Vec<f64>> = res
+            .chains
+            .iter()
+            .map(|ch| ch.samples.iter().zip(&ch.betas).map(|(x, &b)| value(x, b, s)).collect())
+            .collect();
+        let refs: Vec<&[f64]> = series.iter().map(|x| x.as_slice()).collect();
+        let n = edirl_birl::diagnostics::ess(&refs);
+        let all: Vec<f64> = series.concat();
+        let got_mean = all.iter().sum::<f64>() / all.len() as f64;
+        let got_sd = (all.iter().map(|x| (x - got_mean).powi(2)).sum::<f64>() / all.len() as f64).sqrt();
+        let se_mean = sd / n.sqrt();
+        let se_sd = (mu4 - sd.powi(4)).sqrt() / (2.0 * sd * n.sqrt());
+        eprintln!(
+            "coordinate {s}: ess {n:.0}, mean {got_mean} vs {mean} (se {se_mean}), sd {got_sd} vs {sd} (se {se_sd})"
+        );
+        assert!(4.5 * se_mean < 0.1 * sd, "coordinate {s}: too few effective samples ({n:.0})");
+        assert!(
+            (got_mean - mean).abs() < 4.5 * se_mean,
+            "coordinate {s}: mean {got_mean} vs exact {mean} (se {se_mean})"
+        );
+        assert!((got_sd - sd).abs() < 4.5 * se_sd, "coordinate {s}: sd {got_sd} vs exact {sd} (se {se_sd})");
+    }
 }

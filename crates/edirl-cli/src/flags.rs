@@ -46,6 +46,17 @@ pub fn beta(s: &str) -> Result<f64, String> {
     }
 }
 
+/// `LO:HI` with `0 < LO < HI <= MAX_BETA`: joint inference of the expert's inverse temperature with a uniform
+/// prior on `[LO, HI]`, random-walk steps of `(HI - LO) / 20` on 20 % of the steps (the `edirl birl` defaults).
+pub fn beta_range(s: &str) -> Result<edirl_birl::BetaInference, String> {
+    let (a, b) = s.split_once(':').ok_or_else(|| format!("expected LO:HI, got `{s}`"))?;
+    let (lo, hi) = (beta(a)?, beta(b)?);
+    if lo >= hi {
+        return Err(format!("need LO < HI, got {lo}:{hi}"));
+    }
+    Ok(edirl_birl::BetaInference { lo, hi, step: (hi - lo) / 20.0, move_prob: 0.2 })
+}
+
 /// A value-iteration tolerance in `[MIN_TOL, 1]`.
 pub fn tol(s: &str) -> Result<f64, String> {
     let v = number(s)?;

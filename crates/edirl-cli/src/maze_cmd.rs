@@ -20,6 +20,9 @@ pub enum MethodSel {
     Ed,
     Dr,
     Fixed,
+    /// Beyond the paper: the most informative candidate (expected information gain about the reward).
+    Info,
+    /// The paper's three: ed, dr, fixed.
     All,
 }
 
@@ -63,6 +66,10 @@ pub struct MazeArgs {
     /// Inverse temperature of the BIRL likelihood, in (0, 1e6].
     #[arg(long, value_parser = flags::beta, allow_negative_numbers = true)]
     pub birl_beta: Option<f64>,
+    /// Also infer the expert's inverse temperature, uniform prior on LO:HI (0 < LO < HI <= 1e6; the assumed
+    /// --birl-beta, default 20, is the chains' start and must lie inside).
+    #[arg(long, value_name = "LO:HI", value_parser = flags::beta_range)]
+    pub infer_beta: Option<edirl_birl::BetaInference>,
     /// MCMC steps per round over all chains (paper: 100,000), at least 4 per chain, at most 10^9.
     #[arg(long, value_parser = flags::count(limits::MAX_MCMC_STEPS))]
     pub mcmc_steps: Option<usize>,
@@ -121,6 +128,9 @@ fn settings(a: &MazeArgs) -> Result<MazeConfig> {
     set!(rounds => rounds, trajectories => trajectories_per_round, expert_beta => expert_beta, horizon => horizon,
          birl_beta => birl_beta, mcmc_steps => mcmc_steps, chains => chains, design_samples => design_samples,
          lava => lava_reward, slip => slip, candidates => candidates, test_mazes => test_mazes);
+    if let Some(b) = a.infer_beta {
+        c.infer_beta = Some(b);
+    }
     if a.no_polish {
         c.polish = edirl_design::PolishOptions::OFF;
     }
@@ -135,6 +145,7 @@ fn settings(a: &MazeArgs) -> Result<MazeConfig> {
         MethodSel::Ed => vec![Chooser::Ed],
         MethodSel::Dr => vec![Chooser::Dr],
         MethodSel::Fixed => vec![Chooser::Fixed],
+        MethodSel::Info => vec![Chooser::Info],
         MethodSel::All => {
             if a.config.is_some() {
                 c.methods
@@ -158,6 +169,7 @@ fn method_title(m: Chooser) -> &'static str {
         Chooser::Ed => "ED-BIRL",
         Chooser::Dr => "Domain randomisation",
         Chooser::Fixed => "Fixed environment",
+        Chooser::Info => "Information gain",
     }
 }
 
@@ -275,8 +287,9 @@ pub fn maze(a: MazeArgs, g: Global) -> Result<()> {
                 }
                 if !g.quiet && !g.json {
                     bar.0.suspend(|| {
+                        let beta = r.posterior.beta_mean.map_or(String::new(), |b| format!(" beta {b:.1}"));
                         eprintln!(
-                            "seed {seed} {:>5} round {}: goals {}/{} lava {}/{} loss {:.4} regret {:.4} R-hat {:.2} ESS {:.0} acc {:.2}",
+                            "seed {seed} {:>5} round {}: goals {}/{} lava {}/{} loss {:.4} regret {:.4} R-hat {:.2} ESS {:.0} acc {:.2}{beta}",
                             method.name(),
                             r.round,
                             r.goals_recovered,
@@ -328,10 +341,16 @@ pub fn maze(a: MazeArgs, g: Global) -> Result<()> {
         return crate::print_json(&summary.aggregate);
     }
     if !g.quiet {
-        println!("{:>6} {:>5} {:>14} {:>14} {:>16} {:>14}", "method", "round", "goals", "lava", "test loss", "regret");
+        let inferred = cfg.infer_beta.is_some();
+        let beta_head = if inferred { format!(" {:>14}", "beta") } else { String::new() };
+        println!(
+            "{:>6} {:>5} {:>14} {:>14} {:>16} {:>14}{beta_head}",
+            "method", "round", "goals", "lava", "test loss", "regret"
+        );
         for r in &summary.aggregate {
+            let beta = r.beta.map_or(String::new(), |(m, se)| format!(" {m:>7.1} ± {se:<4.1}"));
             println!(
-                "{:>6} {:>5} {:>7.2} ± {:<4.2} {:>7.2} ± {:<4.2} {:>8.4} ± {:<6.4} {:>7.3} ± {:<4.3}",
+                "{:>6} {:>5} {:>7.2} ± {:<4.2} {:>7.2} ± {:<4.2} {:>8.4} ± {:<6.4} {:>7.3} ± {:<4.3}{beta}",
                 r.method.name(),
                 r.round,
                 r.goals_recovered.0,

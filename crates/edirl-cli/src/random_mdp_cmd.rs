@@ -46,6 +46,16 @@ pub struct RandomMdpArgs {
     /// MCMC burn-in steps per chain, per round, 0..=10^9.
     #[arg(long, value_parser = flags::count0(limits::MAX_MCMC_STEPS))]
     pub burn_in: Option<usize>,
+    /// The simulated expert's inverse temperature (reference code: 30), in (0, 1e6].
+    #[arg(long, value_parser = flags::beta, allow_negative_numbers = true)]
+    pub expert_beta: Option<f64>,
+    /// Inverse temperature of the BIRL likelihood (default 20), in (0, 1e6].
+    #[arg(long, value_parser = flags::beta, allow_negative_numbers = true)]
+    pub birl_beta: Option<f64>,
+    /// Also infer the expert's inverse temperature, uniform prior on LO:HI (0 < LO < HI <= 1e6; the assumed
+    /// --birl-beta is the chains' start and must lie inside).
+    #[arg(long, value_name = "LO:HI", value_parser = flags::beta_range)]
+    pub infer_beta: Option<edirl_birl::BetaInference>,
     /// Posterior samples for design, 1..=100000.
     #[arg(long, value_parser = flags::count(limits::MAX_DESIGN_SAMPLES))]
     pub design_samples: Option<usize>,
@@ -75,7 +85,10 @@ fn settings(a: &RandomMdpArgs) -> Result<RandomMdpConfig> {
     }
     set!(instances => instances, states => n_states, actions => n_actions, rounds => rounds, n_test => n_test,
          rho_test => rho_test, choices => choices_per_state, mcmc_steps => birl.steps, burn_in => birl.burn_in,
-         design_samples => design_samples);
+         design_samples => design_samples, expert_beta => expert_beta, birl_beta => birl.beta);
+    if let Some(b) = a.infer_beta {
+        c.birl.infer_beta = Some(b);
+    }
     if a.strict_rho {
         c.rho_band = edirl_envs::random_mdp::RhoBand::Strict;
     }
@@ -87,6 +100,7 @@ fn settings(a: &RandomMdpArgs) -> Result<RandomMdpConfig> {
         MethodSel::Ed => c.methods = vec![Chooser::Ed],
         MethodSel::Dr => c.methods = vec![Chooser::Dr],
         MethodSel::Fixed => c.methods = vec![Chooser::Fixed],
+        MethodSel::Info => c.methods = vec![Chooser::Info],
         MethodSel::All if a.config.is_none() => c.methods = vec![Chooser::Ed, Chooser::Dr, Chooser::Fixed],
         MethodSel::All => {}
     }
@@ -100,6 +114,7 @@ fn label(m: Chooser) -> &'static str {
         Chooser::Ed => "ED-BIRL",
         Chooser::Dr => "Domain randomisation",
         Chooser::Fixed => "Fixed environment",
+        Chooser::Info => "Information gain",
     }
 }
 

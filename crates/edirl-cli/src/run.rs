@@ -24,6 +24,9 @@ pub enum MethodArg {
     Ed,
     Dr,
     Fixed,
+    /// Beyond the paper: the most informative candidate (expected information gain about the reward).
+    Info,
+    /// The paper's three: ed, dr, fixed.
     All,
 }
 
@@ -289,6 +292,7 @@ pub fn run(a: RunArgs, g: Global) -> Result<()> {
             MethodArg::Ed => vec![Chooser::Ed],
             MethodArg::Dr => vec![Chooser::Dr],
             MethodArg::Fixed => vec![Chooser::Fixed],
+            MethodArg::Info => vec![Chooser::Info],
             MethodArg::All => vec![Chooser::Ed, Chooser::Dr, Chooser::Fixed],
         };
     }
@@ -373,12 +377,15 @@ pub fn run(a: RunArgs, g: Global) -> Result<()> {
             }
             Ok(())
         };
+        // The information criterion simulates demonstrations as long as the ones the learner asks for.
+        let mut loop_cfg = cfg.loop_.clone();
+        loop_cfg.info = loop_cfg.info.resolved(loop_cfg.trajectories_per_round, cfg.expert.horizon);
         let res = run_loop(
             &loaded.set,
             m.gamma,
             &m.initial,
             method,
-            &cfg.loop_,
+            &loop_cfg,
             &mut expert,
             edirl_birl::seed::derive(g.seed, method.stream_tag()),
             &resume,

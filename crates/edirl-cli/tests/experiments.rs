@@ -149,6 +149,58 @@ fn maze_experiment_on_a_user_layout_with_resume() {
     assert_eq!(strip(&again), strip(&full), "a resumed run continues exactly");
 }
 
+/// Beyond the paper: the information-gain method and joint inference of the expert's inverse temperature run
+/// from the maze command; the summary carries the inferred beta, and a start outside its interval is refused.
+#[test]
+fn maze_experiment_with_information_gain_and_inferred_beta() {
+    let dir = tempfile::tempdir().unwrap();
+    let layout = dir.path().join("small.maze");
+    std::fs::write(&layout, "#######\n#S...G#\n#.#.#.#\n#..L..#\n#G....#\n#######\n").unwrap();
+    let out = dir.path().join("o");
+    let (l, o) = (layout.display().to_string(), out.display().to_string());
+    let mut args = vec![
+        "maze",
+        "--layout",
+        &l,
+        "--method",
+        "info",
+        "--rounds",
+        "2",
+        "--mcmc-steps",
+        "2000",
+        "--design-samples",
+        "20",
+        "--candidates",
+        "5",
+        "--test-mazes",
+        "3",
+        "--horizon",
+        "8",
+        "--infer-beta",
+        "1:100",
+        "--out",
+        &o,
+        "--quiet",
+    ];
+    edirl(&args);
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let agg = summary["aggregate"].as_array().unwrap();
+    assert_eq!(agg.len(), 2);
+    assert_eq!(agg[0]["method"], "info");
+    let beta = agg[1]["beta"][0].as_f64().expect("the inferred beta");
+    assert!((1.0..=100.0).contains(&beta), "{beta}");
+    assert!(out.join("info").join("rounds.jsonl").exists());
+    args.extend(["--birl-beta", "500"]);
+    let o2 = dir.path().join("o2").display().to_string();
+    let n = args.iter().position(|a| *a == "--out").unwrap();
+    args[n + 1] = &o2;
+    let bad = std::process::Command::new(env!("CARGO_BIN_EXE_edirl")).args(&args).output().unwrap();
+    assert_eq!(bad.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(err.contains("infer_beta") && err.lines().count() == 1, "{err}");
+}
+
 #[test]
 fn random_mdp_experiment_tiny_end_to_end() {
     let dir = tempfile::tempdir().unwrap();

@@ -7,6 +7,7 @@
 //! seed and the round, so a resumed run continues exactly as an uninterrupted one would.
 
 use crate::extended_vi::{extended_value_iteration, EviOptions};
+use crate::information::{score_information, InfoCriterion, InfoOptions};
 use crate::regret::{bayesian_regret, RegretOptions};
 use crate::scoring::score_candidates;
 use edirl_birl::likelihood::Likelihood;
@@ -16,6 +17,7 @@ use edirl_core::engine::Expert as EngineExpert;
 use edirl_core::{Design, Designer, Engine, EngineError, Learner, Round, Schedule, Stream};
 use edirl_envset::{EnvId, EnvironmentSet};
 use edirl_mdp::Transitions;
+use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::cell::RefCell;
@@ -34,6 +36,9 @@ pub enum Chooser {
     Dr,
     /// Always the base environment.
     Fixed,
+    /// Beyond the paper: the candidate with the largest expected information gain about the reward
+    /// ([`crate::information`]); on structured sets, the base and [`InfoOptions::candidates`] random members.
+    Info,
 }
 
 impl Chooser {
@@ -42,6 +47,7 @@ impl Chooser {
             Chooser::Ed => "ed",
             Chooser::Dr => "dr",
             Chooser::Fixed => "fixed",
+            Chooser::Info => "info",
         }
     }
 
@@ -52,6 +58,7 @@ impl Chooser {
             Chooser::Ed => 10,
             Chooser::Dr => 11,
             Chooser::Fixed => 12,
+            Chooser::Info => 13,
         }
     }
 }
@@ -76,6 +83,10 @@ pub struct LoopConfig {
     /// Start each round's chains at the previous round's posterior mean.
     #[serde(default)]
     pub warm_start: bool,
+    /// The information-gain chooser ([`Chooser::Info`]); its horizon must be set (the driver fills it in from
+    /// the experiment's demonstration horizon).
+    #[serde(default)]
+    pub info: InfoOptions,
 }
 
 impl Default for LoopConfig {
@@ -89,6 +100,7 @@ impl Default for LoopConfig {
             candidate_subset: None,
             evi: EviOptions::default(),
             warm_start: false,
+            info: InfoOptions::default(),
         }
     }
 }
@@ -166,12 +178,14 @@ pub trait EnvironmentChooser {
     fn resolve(&self, id: &EnvId) -> Result<Arc<Transitions>, String>;
 }
 
-/// ED / DR / fixed over an [`EnvironmentSet`].
+/// ED / DR / fixed / information gain over an [`EnvironmentSet`].
 pub struct SetChooser<'a> {
     pub set: &'a EnvironmentSet,
     pub method: Chooser,
     pub evi: EviOptions,
     pub candidate_subset: Option<usize>,
+    /// The information-gain chooser's settings and assumed inverse temperature.
+    pub info: InfoCriterion,
 }
 
 impl EnvironmentChooser for SetChooser<'_> {
@@ -204,6 +218,33 @@ impl EnvironmentChooser for SetChooser<'_> {
                     idx.iter().map(|&i| (c.candidates()[i].id.clone(), &*c.candidates()[i].transitions)).collect();
                 let (scored, best) = score_candidates(&cands, belief, gamma, initial, self.evi.regret, &());
                 (scored[best].id.clone(), Some(scored[best].regret))
+            }
+            (Chooser::Info, _) => {
+                if self.info.opts.horizon == 0 || self.info.opts.trajectories == 0 {
+                    return Err("info.horizon, info.trajectories: the information criterion needs the \
+                                demonstrations' horizon and number (the experiments fill them in)"
+                        .into());
+                }
+                let ids: Vec<EnvId> = match set {
+                    EnvironmentSet::Candidates(c) => {
+                        let idx = match self.candidate_subset {
+                            Some(k) => c.sample_subset(rng, k),
+                            None => (0..c.len()).collect(),
+                        };
+                        idx.iter().map(|&i| c.candidates()[i].id.clone()).collect()
+                    }
+                    EnvironmentSet::Structured(_) => std::iter::once(set.base_id())
+                        .chain((0..self.info.opts.candidates).map(|_| set.random_id(rng)))
+                        .collect(),
+                };
+                if ids.is_empty() {
+                    return Err("the candidate set is empty".into());
+                }
+                let ts: Vec<Arc<Transitions>> = ids.iter().map(|id| self.resolve(id)).collect::<Result<_, _>>()?;
+                let cands: Vec<(EnvId, &Transitions)> = ids.iter().cloned().zip(ts.iter().map(|t| &**t)).collect();
+                let (_, best) = score_information(&cands, belief, gamma, initial, &self.info, rng.random());
+                // The regret of the chosen environment is computed by the designer, as for DR.
+                (ids[best].clone(), None)
             }
         };
         let transitions = self.resolve(&env)?;
@@ -335,7 +376,10 @@ pub fn run_loop(
     progress: &dyn Progress,
     on_round: &mut dyn FnMut(&RoundRecord, &Belief) -> Result<(), String>,
 ) -> Result<LoopResult, LoopError> {
-    let mut ch = SetChooser { set, method: chooser, evi: cfg.evi, candidate_subset: cfg.candidate_subset };
+    // Unset numbers of simulated demonstrations default to the loop's per round; the horizon has no default here.
+    let opts = cfg.info.resolved(cfg.trajectories_per_round, 0);
+    let info = InfoCriterion { opts, beta: cfg.birl.beta };
+    let mut ch = SetChooser { set, method: chooser, evi: cfg.evi, candidate_subset: cfg.candidate_subset, info };
     run_loop_with(
         &mut ch,
         set.n_states(),

@@ -12,6 +12,7 @@
 pub mod edbirl;
 pub mod exhaustive;
 pub mod extended_vi;
+pub mod information;
 pub mod limits;
 pub mod polish;
 pub mod regret;
@@ -22,6 +23,7 @@ pub use edbirl::{
     SimulatedExpert,
 };
 pub use extended_vi::{extended_value_iteration, EviOptions, EviResult};
+pub use information::{expected_information_gain, score_information, InfoCriterion, InfoOptions};
 pub use polish::{PolishOptions, PolishResult};
 pub use regret::{bayesian_regret, bayesian_regret_of_policy, RegretOptions};
 pub use scoring::{score_candidates, Scored};

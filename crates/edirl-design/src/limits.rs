@@ -84,6 +84,30 @@ pub fn check_beta(field: &str, v: f64) -> Result<(), String> {
     Ok(())
 }
 
+/// Joint inference of the expert's inverse temperature: `0 < lo < hi <= MAX_BETA`, a positive finite `step`,
+/// `move_prob` in `[0, 1)`, and the starting value `start` inside `[lo, hi]`. Messages name the sub-field
+/// (`{field}.lo: ...`).
+pub fn check_infer_beta(field: &str, b: &edirl_birl::BetaInference, start: f64) -> Result<(), String> {
+    check_beta(&format!("{field}.lo"), b.lo)?;
+    check_beta(&format!("{field}.hi"), b.hi)?;
+    if b.lo >= b.hi {
+        return Err(format!("{field}: need lo < hi, got lo {} and hi {}", b.lo, b.hi));
+    }
+    if !(b.step.is_finite() && b.step > 0.0) {
+        return Err(format!("{field}.step: must be positive, got {}", b.step));
+    }
+    if !(0.0..1.0).contains(&b.move_prob) {
+        return Err(format!("{field}.move_prob: must lie in [0, 1), got {}", b.move_prob));
+    }
+    if !(b.lo..=b.hi).contains(&start) {
+        return Err(format!(
+            "{field}: the assumed inverse temperature {start} (the chains' start) lies outside [{}, {}]",
+            b.lo, b.hi
+        ));
+    }
+    Ok(())
+}
+
 /// `|v| <= MAX_ABS_REWARD`.
 pub fn check_reward(field: &str, v: f64) -> Result<(), String> {
     if v.is_nan() || v.abs() > MAX_ABS_REWARD {
@@ -119,7 +143,7 @@ pub fn validate_birl(b: &BirlConfig) -> Result<(), String> {
     b.validate().map_err(|e| e.to_string())?;
     check_beta("beta", b.beta)?;
     if let Some(ib) = &b.infer_beta {
-        check_beta("infer_beta.hi", ib.hi)?;
+        check_infer_beta("infer_beta", ib, b.beta)?;
     }
     // Rewards of this size would overflow the values (`r / (1 - gamma)`) and the Boltzmann policy.
     match b.prior {
@@ -162,6 +186,7 @@ impl LoopConfig {
         if let Some(k) = self.candidate_subset {
             check_count("candidate_subset", k, MAX_CANDIDATES)?;
         }
+        self.info.validate().map_err(|e| format!("info.{e}"))?;
         self.evi.validate().map_err(|e| format!("evi.{e}"))
     }
 }

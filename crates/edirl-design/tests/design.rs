@@ -158,6 +158,51 @@ fn maximin_environment_is_the_informative_one() {
     assert!(res.regret > 1.0, "{}", res.regret);
 }
 
+/// The information criterion over the same structured set picks an environment where both goals are
+/// reachable (the expert's choice there tells which one is better), over one where only one is; through the
+/// loop (`Chooser::Info` on the set) it does so from round 1, with the expert model's horizon filled in.
+#[test]
+fn information_gain_prefers_the_informative_environment() {
+    use edirl_design::{run_loop, Chooser, InfoOptions, LoopConfig, SimulatedExpert};
+    use edirl_envset::EnvironmentSet;
+    let rows = |to_a: usize, to_b: usize| StateChoice { label: None, rows: vec![vec![(to_a, 1.0)], vec![(to_b, 1.0)]] };
+    let stay = |s: usize| vec![StateChoice { label: None, rows: vec![vec![(s, 1.0)], vec![(s, 1.0)]] }];
+    let set = StructuredSet::new(3, 2, vec![vec![rows(1, 1), rows(2, 2), rows(1, 2)], stay(1), stay(2)]).unwrap();
+    let b = Belief::new(vec![vec![0.0, 1.0, 0.0], vec![0.0, 0.0, 1.0]]).unwrap();
+    let init = point_mass(3, 0);
+    let crit = edirl_design::InfoCriterion {
+        opts: InfoOptions { samples: 2, trajectories: 2, horizon: 2, candidates: 1 },
+        beta: 50.0,
+    };
+    let eig = |c: &[usize]| edirl_design::expected_information_gain(&set.compose(c).unwrap(), &b, 0.9, &init, &crit, 1);
+    assert!(eig(&[0, 0, 0]).abs() < 1e-12 && eig(&[1, 0, 0]).abs() < 1e-12, "one goal reachable: nothing learnt");
+    assert!((eig(&[2, 0, 0]) - 2f64.ln()).abs() < 1e-6, "{}", eig(&[2, 0, 0]));
+
+    let want = set.id_of(&[2, 0, 0]);
+    let set = EnvironmentSet::Structured(set);
+    let cfg = LoopConfig {
+        rounds: 1,
+        trajectories_per_round: 1,
+        birl: edirl_birl::BirlConfig { beta: 20.0, burn_in: 200, steps: 200, ..Default::default() },
+        design_samples: 50,
+        info: InfoOptions { samples: 50, horizon: 2, candidates: 30, ..Default::default() },
+        ..Default::default()
+    };
+    let mut expert = SimulatedExpert {
+        expert: edirl_birl::BoltzmannExpert { beta: 20.0, horizon: 2 },
+        reward: vec![0.0, 1.0, 0.0],
+        gamma: 0.9,
+        initial: init.clone(),
+        seed: 1,
+    };
+    let res = run_loop(&set, 0.9, &init, Chooser::Info, &cfg, &mut expert, 3, &[], &(), &mut |_, _| Ok(())).unwrap();
+    assert_eq!(res.rounds[0].env, want);
+    let mut no_horizon = cfg.clone();
+    no_horizon.info.horizon = 0;
+    let e = run_loop(&set, 0.9, &init, Chooser::Info, &no_horizon, &mut expert, 3, &[], &(), &mut |_, _| Ok(()));
+    assert!(e.err().expect("the horizon is needed").to_string().contains("info.horizon"));
+}
+
 #[test]
 fn compose_rejects_bad_choice() {
     let set = random_set(1, 3, 2, 2, true);

@@ -31,7 +31,7 @@
 //! ```
 
 use edirl_birl::{seed, BirlConfig, BoltzmannExpert, Progress};
-use edirl_design::{run_loop, Chooser, EviOptions, LoopConfig, RoundRecord, SimulatedExpert};
+use edirl_design::{run_loop, Chooser, EviOptions, InfoOptions, LoopConfig, RoundRecord, SimulatedExpert};
 use edirl_envs::random_mdp::{perturb_row_in, RandomMdp, RhoBand};
 use edirl_envset::EnvironmentSet;
 use edirl_mdp::io::{write_atomic, write_json_atomic, FileError};
@@ -103,6 +103,10 @@ pub struct RandomMdpConfig {
     pub design_samples: usize,
     /// Extended value iteration (ED-BIRL's designer).
     pub evi: EviOptions,
+    /// The information-gain method (`info`; beyond the paper): random members of the demo set scored by expected
+    /// information gain; `0` in `trajectories` / `horizon` means this experiment's.
+    #[serde(default)]
+    pub info: InfoOptions,
     /// Random problem instances; paper 5.
     pub instances: usize,
     /// Methods to compare, each at most once.
@@ -130,6 +134,7 @@ impl Default for RandomMdpConfig {
             warm_start: true,
             design_samples: 300,
             evi: EviOptions::default(),
+            info: InfoOptions::default(),
             instances: 5,
             methods: vec![Chooser::Ed, Chooser::Dr, Chooser::Fixed],
         }
@@ -186,6 +191,7 @@ impl RandomMdpConfig {
         c(validate_birl(&self.birl).map_err(|e| format!("birl.{e}")))?;
         c(check_count("design_samples", self.design_samples, MAX_DESIGN_SAMPLES))?;
         c(self.evi.validate().map_err(|e| format!("evi.{e}")))?;
+        c(self.info.validate().map_err(|e| format!("info.{e}")))?;
         c(check_count("instances", self.instances, MAX_INSTANCES))?;
         if self.methods.is_empty() {
             return bad("methods: need at least one method".into());
@@ -209,6 +215,7 @@ impl RandomMdpConfig {
             candidate_subset: None,
             evi: self.evi,
             warm_start: self.warm_start,
+            info: self.info.resolved(self.trajectories_per_round, self.horizon),
         }
     }
 

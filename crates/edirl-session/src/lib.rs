@@ -374,7 +374,7 @@ impl Session {
         seed: u64,
         files: Option<(&Mdp, &EnvironmentSet)>,
     ) -> Result<Session> {
-        s.birl.validate().map_err(|e| invalid(format!("settings: birl.{e}")))?;
+        edirl_design::limits::validate_birl(&s.birl).map_err(|e| invalid(format!("settings: birl.{e}")))?;
         if s.design_samples == 0 {
             return Err(invalid("settings: design_samples: need at least one"));
         }
@@ -409,7 +409,8 @@ impl Session {
             return Err(FileError::new(&cfg_path, "no session here (create one with `edirl session new`)").into());
         }
         let config: SessionConfig = read_json_capped(&cfg_path)?;
-        config.birl.validate().map_err(|e| FileError::new(&cfg_path, format!("birl.{e}")))?;
+        edirl_design::limits::validate_birl(&config.birl)
+            .map_err(|e| FileError::new(&cfg_path, format!("birl.{e}")))?;
         if config.design_samples == 0 {
             return Err(FileError::new(&cfg_path, "design_samples: need at least one").into());
         }
@@ -883,7 +884,12 @@ impl Session {
                 &mut maze_chooser
             }
             World::Files { set, .. } => {
-                set_chooser = SetChooser { set, method: Chooser::Ed, evi: self.config.evi, candidate_subset: None };
+                let info = edirl_design::InfoCriterion {
+                    opts: edirl_design::InfoOptions::default(),
+                    beta: self.config.birl.beta,
+                };
+                set_chooser =
+                    SetChooser { set, method: Chooser::Ed, evi: self.config.evi, candidate_subset: None, info };
                 &mut set_chooser
             }
         };
@@ -1027,6 +1033,32 @@ mod tests {
         // Reopening gives the same state.
         let again = Session::open(&d).unwrap();
         assert_eq!(again.proposal().unwrap(), Some(p2));
+    }
+
+    /// A person's rationality is unknown: with `birl.infer_beta` a session infers it with the reward, and the
+    /// history records its posterior; a start outside the prior's interval is refused with the field.
+    #[test]
+    fn a_session_can_infer_the_person_s_inverse_temperature() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut settings = small();
+        settings.birl.infer_beta = Some(edirl_birl::BetaInference { lo: 1.0, hi: 100.0, step: 5.0, move_prob: 0.2 });
+        let s =
+            Session::create_maze(&dir.path().join("s"), &MazeLayout::original(), 1.0, -1.0, 0.0, settings, 3).unwrap();
+        s.propose(&()).unwrap();
+        let t = s.simulate().unwrap();
+        s.observe(t, None, Source::Simulated).unwrap();
+        s.propose(&()).unwrap();
+        let last = s.history().unwrap().pop().unwrap();
+        let b = last.posterior.expect("a posterior after demonstrations").beta_mean.expect("beta inferred");
+        assert!((1.0..=100.0).contains(&b), "{b}");
+        let mut bad = small();
+        bad.birl.beta = 200.0;
+        bad.birl.infer_beta = Some(edirl_birl::BetaInference { lo: 1.0, hi: 100.0, step: 5.0, move_prob: 0.2 });
+        let e = Session::create_maze(&dir.path().join("t"), &MazeLayout::original(), 1.0, -1.0, 0.0, bad, 3)
+            .err()
+            .expect("beta outside the prior's interval")
+            .to_string();
+        assert!(e.contains("infer_beta"), "{e}");
     }
 
     /// A session is Algorithm 1 on the same engine as `edirl run`: fed an `edirl run`'s demonstrations round by

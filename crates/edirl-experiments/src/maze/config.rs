@@ -23,8 +23,12 @@ pub struct MazeConfig {
     pub trajectories_per_round: usize,
     pub expert_beta: f64,
     pub horizon: usize,
-    /// Inverse temperature of the BIRL likelihood.
+    /// Inverse temperature of the BIRL likelihood (the starting value when `infer_beta` is set).
     pub birl_beta: f64,
+    /// Also infer the expert's inverse temperature (uniform prior on `[lo, hi]`), as for a person whose
+    /// rationality is unknown; `None` (the paper) assumes `birl_beta`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub infer_beta: Option<BetaInference>,
     /// MCMC steps per round over all chains (the paper: 100,000); half burn-in, half kept.
     pub mcmc_steps: usize,
     pub chains: usize,
@@ -43,6 +47,9 @@ pub struct MazeConfig {
     pub densities: Vec<f64>,
     /// Domain randomisation's obstacle probability per free cell.
     pub dr_density: f64,
+    /// The information-gain method's settings (`info`; beyond the paper): random candidate mazes as for ED's
+    /// `candidates` (at the `densities`), `0` in `trajectories` / `horizon` meaning this experiment's.
+    pub info: InfoOptions,
     /// Held-out random solvable mazes for the loss.
     pub test_mazes: usize,
     /// A scaled posterior mean at or above this marks a goal as recovered.
@@ -60,6 +67,7 @@ impl Default for MazeConfig {
             expert_beta: 30.0,
             horizon: 18,
             birl_beta: 20.0,
+            infer_beta: None,
             mcmc_steps: 100_000,
             chains: 2,
             design_samples: 750,
@@ -72,6 +80,7 @@ impl Default for MazeConfig {
             polish: PolishOptions::default(),
             densities: vec![0.1, 0.2, 0.3],
             dr_density: 0.3,
+            info: InfoOptions::default(),
             test_mazes: 50,
             goal_threshold: 0.8,
             lava_threshold: 0.3,
@@ -108,6 +117,9 @@ impl MazeConfig {
             self.horizon,
         )?;
         check_beta("birl_beta", self.birl_beta)?;
+        if let Some(b) = &self.infer_beta {
+            check_infer_beta("infer_beta", b, self.birl_beta)?;
+        }
         // Chains first: `4 * chains` below must not overflow.
         check_count("chains", self.chains, MAX_CHAINS)?;
         if self.mcmc_steps < 4 * self.chains || self.mcmc_steps > MAX_MCMC_STEPS {
@@ -138,6 +150,10 @@ impl MazeConfig {
             return Err(format!("densities[{i}]: must lie in [0, 1], got {d}"));
         }
         unit(self.dr_density, "dr_density")?;
+        self.info.validate().map_err(|e| format!("info.{e}"))?;
+        if self.methods.contains(&Chooser::Info) && (self.candidates == 0 || self.densities.is_empty()) {
+            return Err("candidates: method `info` needs at least one candidate and one density".into());
+        }
         check_count("test_mazes", self.test_mazes, MAX_TEST_ENVS)?;
         unit(self.goal_threshold, "goal_threshold")?;
         unit(self.lava_threshold, "lava_threshold")?;
@@ -165,12 +181,14 @@ impl MazeConfig {
                 steps: kept,
                 thin,
                 chains: self.chains,
+                infer_beta: self.infer_beta,
                 ..Default::default()
             },
             design_samples: self.design_samples,
             candidate_subset: None,
             evi: self.evi_options(),
             warm_start: false,
+            info: self.info.resolved(self.trajectories_per_round, self.horizon),
         }
     }
 

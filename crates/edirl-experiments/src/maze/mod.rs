@@ -36,10 +36,11 @@ pub use metrics::{recovery, test_loss, test_mazes, Recovery};
 pub use run::{aggregate, mean_se, run_method, Aggregate, MazeRound, MethodRun};
 pub use structure::{maze_id, maze_structure, parse_maze_id, MazeStructure};
 
+pub use edirl_birl::BetaInference;
 use edirl_birl::{seed, Belief, BirlConfig, BoltzmannExpert, PosteriorSummary, Progress, Trajectory};
 use edirl_design::{
-    extended_value_iteration, run_loop_with, score_candidates, Choice, Chooser, EnvironmentChooser, EviOptions,
-    LoopConfig, PolishOptions, RoundRecord, SimulatedExpert,
+    extended_value_iteration, run_loop_with, score_candidates, score_information, Choice, Chooser, EnvironmentChooser,
+    EviOptions, InfoCriterion, InfoOptions, LoopConfig, PolishOptions, RoundRecord, SimulatedExpert,
 };
 use edirl_envs::maze::{Cell, MazeLayout, EAST, NORTH, N_ACTIONS, SOUTH, WEST};
 use edirl_envset::{EnvId, StateChoice, StructuredSet};

@@ -109,6 +109,9 @@ pub struct Aggregate {
     pub lava_identified: (f64, f64),
     pub test_loss: (f64, f64),
     pub regret: (f64, f64),
+    /// Posterior mean of the expert's inverse temperature (mean and SE over seeds), when it is inferred.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub beta: Option<(f64, f64)>,
 }
 
 /// Aggregate runs over seeds (`runs[seed]` lists the methods).
@@ -130,6 +133,7 @@ pub fn aggregate(runs: &[Vec<MethodRun>]) -> Vec<Aggregate> {
                 lava_identified: pick(&|r| r.lava_identified as f64),
                 test_loss: pick(&|r| r.test_loss),
                 regret: pick(&|r| r.regret),
+                beta: r.posterior.beta_mean.map(|_| pick(&|r| r.posterior.beta_mean.unwrap_or(f64::NAN))),
             });
         }
     }
