@@ -1078,6 +1078,7 @@ mod tests {
             candidate_subset: None,
             evi: settings.evi,
             warm_start: false,
+            info: Default::default(),
         };
         let mcfg = MazeConfig {
             design: settings.design,
