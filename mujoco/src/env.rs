@@ -108,6 +108,12 @@ impl MujocoEnv {
     /// Builds the task's model with `design` applied and resets it with seed 0.
     pub fn new(task: Task, design: &Design, opts: EnvOptions) -> Result<Self, String> {
         let model = load_model_from(task, &opts.model_path(task), design)?;
+        Ok(Self::from_model(task, design, opts, model))
+    }
+
+    /// Wraps a model of `task` that already has `design` applied (e.g. from [`crate::load_builtin_model`]) and
+    /// resets it with seed 0. The model must be the one `opts` selects; nothing here checks it.
+    pub fn from_model(task: Task, design: &Design, opts: EnvOptions, model: MjModel) -> Self {
         let frame_skip = task.frame_skip();
         let dt = model.opt().timestep * frame_skip as f64;
         let data = MjData::new(Box::new(model));
@@ -126,7 +132,7 @@ impl MujocoEnv {
             steps: 0,
         };
         env.reset(0);
-        Ok(env)
+        env
     }
 
     pub fn task(&self) -> Task {

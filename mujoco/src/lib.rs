@@ -113,6 +113,27 @@ pub fn reference_env_sets_dir() -> PathBuf {
         .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/reference-env-sets"))
 }
 
+/// The task's model XML as compiled into this crate (the same bytes as [`Task::xml_path`]'s file), so programs
+/// that do not ship `assets/` (the Python extension) can build the model.
+pub fn builtin_xml(task: Task) -> &'static str {
+    match task {
+        Task::Hopper => include_str!("../assets/hopper.xml"),
+        Task::HalfCheetah => include_str!("../assets/half_cheetah.xml"),
+        Task::Swimmer => include_str!("../assets/swimmer.xml"),
+        Task::Ant => include_str!("../assets/ant.xml"),
+        Task::Walker2d => include_str!("../assets/walker2d_v5.xml"),
+    }
+}
+
+/// Loads the task's model from [`builtin_xml`] with a design applied (no file access; the models are standalone).
+pub fn load_builtin_model(task: Task, design: &Design) -> Result<mujoco_rs::prelude::MjModel, String> {
+    install_warning_handler();
+    let mut model = mujoco_rs::prelude::MjModel::from_xml_string(builtin_xml(task))
+        .map_err(|e| format!("{}: cannot load the built-in model: {e:?}", task.xml_name()))?;
+    design.apply(task, &mut model)?;
+    Ok(model)
+}
+
 /// Loads the task's compiled model with a design applied.
 pub fn load_model(task: Task, design: &Design) -> Result<mujoco_rs::prelude::MjModel, String> {
     load_model_from(task, &task.xml_path(), design)
