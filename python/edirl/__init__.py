@@ -10,11 +10,25 @@ The tabular engine on numpy arrays:
   the maximin choice over a candidate set;
 * :func:`maze_experiment`: the paper's discrete maze experiment for one seed.
 
+The continuous tasks (MuJoCo Hopper, HalfCheetah, Swimmer, Ant, Walker2d and the point-mass maze) with their
+designs, stepped in Rust:
+
+* :mod:`edirl.envs`: gymnasium environments, registered on import as ``edirl/Hopper-v5``, ...,
+  ``edirl/PointMaze-v0`` (``gymnasium.make("edirl/Hopper-v5", design="demo:3")``), and
+  :class:`~edirl.envs.EdirlVectorEnv` (``gymnasium.make_vec``); :class:`TaskEnv` and :class:`VecTaskEnv` are
+  their Rust halves;
+* :class:`LearnedReward`: a reward learned by ``edirl airl train`` as a callable on observation arrays;
+* :func:`read_trajectories` (``edirl expert rollouts``' JSON Lines as numpy arrays) and
+  :func:`edirl.trajectories.to_imitation`.
+
 Invalid input raises ``ValueError`` whose message starts with the offending field.
 """
 
 from ._edirl import (
     BirlResult,
+    LearnedReward,
+    TaskEnv,
+    VecTaskEnv,
     Mdp,
     Solution,
     Trajectory,
@@ -25,10 +39,15 @@ from ._edirl import (
     demonstrate,
     maximin_design,
     maze_experiment,
+    read_trajectories,
 )
+from . import envs, trajectories
 
 __all__ = [
     "BirlResult",
+    "LearnedReward",
+    "TaskEnv",
+    "VecTaskEnv",
     "Mdp",
     "Solution",
     "Trajectory",
@@ -39,4 +58,7 @@ __all__ = [
     "demonstrate",
     "maximin_design",
     "maze_experiment",
+    "read_trajectories",
+    "envs",
+    "trajectories",
 ]

@@ -1,5 +1,6 @@
 """Type stubs of the compiled extension ``edirl._edirl`` (re-exported by ``edirl``)."""
 
+import os
 from typing import Any, Mapping, Optional, Sequence, Tuple, TypedDict, Union, final
 
 import numpy as np
@@ -187,3 +188,123 @@ def maze_experiment(
     **settings: Any,
 ) -> dict[str, Any]:
     """The paper's maze experiment for one seed: ``layout``, ``settings``, ``seed``, ``runs``, ``aggregate``."""
+
+# --- the continuous tasks (edirl.envs wraps these as gymnasium environments) ---------------------------------------
+
+_DesignSpec = Union[str, Mapping[str, Any]]
+
+@final
+class TaskEnv:
+    """One copy of a continuous task with a design, stepped in Rust.
+
+    ``task``: ``hopper``, ``halfcheetah``, ``swimmer``, ``ant``, ``walker2d`` or ``maze``; ``design``: ``"base"``,
+    ``"demo:K"``, ``"test:K"`` or a dict of design parameters; ``max_episode_steps=None`` never truncates.
+    """
+
+    def __new__(
+        cls,
+        task: str,
+        design: Optional[_DesignSpec] = None,
+        max_episode_steps: Optional[int] = None,
+        terminate_when_unhealthy: bool = True,
+    ) -> "TaskEnv": ...
+    @property
+    def task(self) -> str: ...
+    @property
+    def design(self) -> str:
+        """``base``, ``demo:K``, ``test:K`` or ``custom``."""
+    @property
+    def obs_dim(self) -> int: ...
+    @property
+    def action_dim(self) -> int: ...
+    @property
+    def action_low(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def action_high(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def dt(self) -> float: ...
+    @property
+    def info_keys(self) -> list[str]: ...
+    @property
+    def qpos(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def qvel(self) -> npt.NDArray[np.float64]: ...
+    def reset(self, seed: int) -> npt.NDArray[np.float64]:
+        """Resets with the reset noise drawn from ``seed``; returns the observation."""
+    def step(self, action: npt.ArrayLike) -> Tuple[npt.NDArray[np.float64], float, bool, bool, dict[str, float]]:
+        """``(obs, reward, terminated, truncated, info)``; non-finite or misshapen actions raise ``ValueError``."""
+    def obs(self) -> npt.NDArray[np.float64]: ...
+    def set_state(self, qpos: npt.ArrayLike, qvel: npt.ArrayLike) -> None:
+        """Sets qpos and qvel and runs ``mj_forward``."""
+
+@final
+class VecTaskEnv:
+    """``num_envs`` copies of a continuous task stepped in Rust, NEXT_STEP autoreset."""
+
+    def __new__(
+        cls,
+        task: str,
+        designs: Optional[Union[_DesignSpec, Sequence[_DesignSpec]]] = None,
+        num_envs: Optional[int] = None,
+        max_episode_steps: Optional[int] = None,
+        terminate_when_unhealthy: bool = True,
+        parallel: bool = True,
+    ) -> "VecTaskEnv": ...
+    @property
+    def num_envs(self) -> int: ...
+    @property
+    def task(self) -> str: ...
+    @property
+    def designs(self) -> list[str]: ...
+    @property
+    def obs_dim(self) -> int: ...
+    @property
+    def action_dim(self) -> int: ...
+    @property
+    def action_bounds(self) -> Tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """The union of the copies' control ranges, ``(low, high)``."""
+    @property
+    def info_keys(self) -> list[str]: ...
+    def reset(self, seeds: Sequence[int]) -> npt.NDArray[np.float64]:
+        """Copy i reset with ``seeds[i]``; observations ``[num_envs, obs_dim]``."""
+    def step(
+        self, actions: npt.ArrayLike
+    ) -> Tuple[
+        npt.NDArray[np.float64],
+        npt.NDArray[np.float64],
+        npt.NDArray[np.bool_],
+        npt.NDArray[np.bool_],
+        dict[str, npt.NDArray[Any]],
+    ]:
+        """``actions [num_envs, action_dim]`` -> ``(obs, rewards, terminated, truncated, info)``."""
+
+@final
+class LearnedReward:
+    """A learned state-only reward (``edirl airl train``'s ``reward.json``): the mean of AIRL's last snapshots
+    of ``g`` on standardised observations, computed in float32."""
+
+    @staticmethod
+    def load(path: Union[str, "os.PathLike[str]"]) -> "LearnedReward": ...
+    def __call__(self, obs: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """Rewards ``[n]`` of observations ``[n, obs_dim]``."""
+    @property
+    def obs_dim(self) -> int: ...
+    @property
+    def task(self) -> str: ...
+    @property
+    def designs(self) -> list[str]: ...
+    @property
+    def method(self) -> str: ...
+    @property
+    def n_snapshots(self) -> int: ...
+
+class _TrajectoryDict(TypedDict):
+    obs: npt.NDArray[np.float32]
+    acts: npt.NDArray[np.float32]
+    rewards: npt.NDArray[np.float64]
+    terminated: bool
+    task: str
+    design: str
+
+def read_trajectories(path: Union[str, "os.PathLike[str]"]) -> list[_TrajectoryDict]:
+    """``edirl expert rollouts``' JSON Lines as numpy arrays (each dict also has ``"return"``)."""

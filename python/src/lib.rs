@@ -1,10 +1,13 @@
-//! Python bindings of edirl's tabular engine (the `edirl._edirl` extension module; `python/edirl/` re-exports it).
+//! Python bindings of edirl (the `edirl._edirl` extension module; `python/edirl/` re-exports it): the tabular
+//! engine, the continuous tasks with their designs (`continuous`), learned rewards and trajectories (`reward`).
 
 mod birl;
+mod continuous;
 mod convert;
 mod design;
 mod maze;
 mod mdp;
+mod reward;
 
 use pyo3::prelude::*;
 
@@ -20,6 +23,10 @@ fn _edirl(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(design::bayesian_regret, m)?)?;
     m.add_function(wrap_pyfunction!(design::maximin_design, m)?)?;
     m.add_function(wrap_pyfunction!(maze::maze_experiment, m)?)?;
+    m.add_class::<continuous::TaskEnv>()?;
+    m.add_class::<continuous::VecTaskEnv>()?;
+    m.add_class::<reward::PyLearnedReward>()?;
+    m.add_function(wrap_pyfunction!(reward::read_trajectories, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }
