@@ -2,7 +2,7 @@
 # The project's test command (the README's): the tabular and learning crates, then the MuJoCo crate, whose
 # library the setup step fetches first (nothing needs installing by hand), then `edirl expert` and the
 # adversarial-IRL and continuous-experiment commands (the main binary built with its `mujoco` feature), then the
-# Python package (a venv under target/py-venv; maturin, numpy and pytest from PyPI).
+# Python package (a venv under target/py-venv; maturin, numpy, gymnasium, mujoco and pytest from PyPI).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo test --workspace

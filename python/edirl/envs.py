@@ -139,11 +139,13 @@ class EdirlEnv(gym.Env):
     def reset(
         self, *, seed: Optional[int] = None, options: Optional[Dict[str, Any]] = None
     ) -> Tuple[np.ndarray, Dict[str, Any]]:
-        super().reset(seed=seed)
+        if seed is not None:
+            seed = _seed_of(seed)
         options = _check_options(options)
-        rust_seed = _seed_of(seed) if seed is not None else int(self.np_random.integers(_SEED_BOUND))
+        super().reset(seed=seed)
+        rust_seed = seed if seed is not None else int(self.np_random.integers(_SEED_BOUND))
         obs = self._sim.reset(rust_seed)
-        if options is not None:
+        if options is not None and "qpos" in options:
             self._sim.set_state(options["qpos"], options["qvel"])
             obs = self._sim.obs()
         return obs, {}

@@ -281,9 +281,9 @@ impl Sim {
                         .sum();
                     -5e-4 * c
                 });
-                let x_position = if task == Task::Ant { e.data().xpos()[1][0] } else { e.qpos()[0] };
+                // gymnasium's info reports qpos[0] for every task (Ant's reward uses the torso's xpos instead).
                 let parts = Parts {
-                    x_position,
+                    x_position: e.qpos()[0],
                     x_velocity: step.x_velocity,
                     forward: step.x_velocity,
                     ctrl: -ctrl_weight * sq,
