@@ -96,10 +96,9 @@ fn parse_set(kind: Kind, text: &str, file: &str) -> Result<Vec<(String, AnyDesig
             .into_iter()
             .map(|d| (d.key, AnyDesign::Mujoco(d.design)))
             .collect(),
-        Kind::Maze => pointmaze::parse_maze_designs_str(text, file)?
-            .into_iter()
-            .map(|(k, d)| (k, AnyDesign::Maze(d)))
-            .collect(),
+        Kind::Maze => {
+            pointmaze::parse_maze_designs_str(text, file)?.into_iter().map(|(k, d)| (k, AnyDesign::Maze(d))).collect()
+        }
     })
 }
 
@@ -173,7 +172,8 @@ impl Sim {
         match (kind, design) {
             (Kind::Mujoco(task), AnyDesign::Mujoco(d)) => {
                 let opts = EnvOptions { max_steps, terminate_when_unhealthy, ..EnvOptions::default() };
-                let model = edirl_mujoco::load_builtin_model(task, d).map_err(|e| value_error(format!("design: {e}")))?;
+                let model =
+                    edirl_mujoco::load_builtin_model(task, d).map_err(|e| value_error(format!("design: {e}")))?;
                 Ok(Sim::Mujoco(MujocoEnv::from_model(task, d, opts, model)))
             }
             (Kind::Maze, AnyDesign::Maze(d)) => {
@@ -272,8 +272,13 @@ impl Sim {
                     Task::Swimmer => 1e-4,
                     Task::Ant => 0.5,
                 };
-                let survive = matches!(task, Task::Hopper | Task::Walker2d | Task::Ant)
-                    .then(|| if e.is_healthy() { 1.0 } else { 0.0 });
+                let survive = matches!(task, Task::Hopper | Task::Walker2d | Task::Ant).then(|| {
+                    if e.is_healthy() {
+                        1.0
+                    } else {
+                        0.0
+                    }
+                });
                 let contact = (task == Task::Ant).then(|| {
                     let c: f64 = e.data().cfrc_ext()[1..]
                         .iter()
@@ -318,7 +323,9 @@ fn info_keys(kind: Kind) -> &'static [&'static str] {
         Kind::Mujoco(Task::Hopper | Task::Walker2d) => {
             &["x_position", "x_velocity", "reward_forward", "reward_ctrl", "reward_survive"]
         }
-        Kind::Mujoco(Task::HalfCheetah | Task::Swimmer) => &["x_position", "x_velocity", "reward_forward", "reward_ctrl"],
+        Kind::Mujoco(Task::HalfCheetah | Task::Swimmer) => {
+            &["x_position", "x_velocity", "reward_forward", "reward_ctrl"]
+        }
         Kind::Mujoco(Task::Ant) => {
             &["x_position", "x_velocity", "reward_forward", "reward_ctrl", "reward_survive", "reward_contact"]
         }
@@ -367,6 +374,9 @@ fn action_of(py: Python<'_>, obj: &Bound<'_, PyAny>, n: usize) -> PyResult<Vec<f
     }
     Ok(a)
 }
+
+/// `(obs, reward, terminated, truncated, info)` of one step.
+type StepResult<'py> = (Bound<'py, PyAny>, f64, bool, bool, Bound<'py, PyDict>);
 
 fn array<'py>(py: Python<'py>, v: Vec<f64>) -> Bound<'py, PyAny> {
     PyArray1::from_vec(py, v).into_any()
@@ -449,11 +459,7 @@ impl TaskEnv {
     }
 
     /// Applies ``action``; returns ``(obs, reward, terminated, truncated, info)``.
-    fn step<'py>(
-        &mut self,
-        py: Python<'py>,
-        action: &Bound<'py, PyAny>,
-    ) -> PyResult<(Bound<'py, PyAny>, f64, bool, bool, Bound<'py, PyDict>)> {
+    fn step<'py>(&mut self, py: Python<'py>, action: &Bound<'py, PyAny>) -> PyResult<StepResult<'py>> {
         let a = action_of(py, action, self.sim.action_dim())?;
         let (step, parts) = self.sim.step(&a);
         let info = PyDict::new(py);
@@ -601,8 +607,8 @@ impl VecTaskEnv {
         let mut labels = Vec::with_capacity(specs.len());
         for (i, spec) in specs.iter().enumerate() {
             if !resolved.contains_key(spec) {
-                let r = resolve_design(kind, spec)
-                    .map_err(|e| value_error(format!("designs[{i}]: {}", e.value(py))))?;
+                let r =
+                    resolve_design(kind, spec).map_err(|e| value_error(format!("designs[{i}]: {}", e.value(py))))?;
                 resolved.insert(spec.clone(), r);
             }
             let (d, label) = &resolved[spec];
@@ -675,7 +681,8 @@ impl VecTaskEnv {
         &mut self,
         py: Python<'py>,
         actions: &Bound<'py, PyAny>,
-    ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyDict>)> {
+    ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyDict>)>
+    {
         let (n, ad) = (self.copies.len(), self.action_dim);
         let (shape, data) = f64_array(py, "actions", actions)?;
         if shape != [n, ad] {

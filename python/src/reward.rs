@@ -101,4 +101,3 @@ pub fn read_trajectories<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Vec<Bo
     }
     Ok(out)
 }
-
