@@ -16,7 +16,7 @@ import time
 import gymnasium as gym
 import numpy as np
 
-import edirl  # noqa: F401  (registers edirl/...)
+import edirl  # registers edirl/...
 
 
 def run_single(env, actions):
@@ -26,6 +26,18 @@ def run_single(env, actions):
         _, _, term, trunc, _ = env.step(a)
         if term or trunc:
             env.reset()
+    return len(actions) / (time.perf_counter() - t0)
+
+
+def run_task_env(env, actions):
+    env.reset(0)
+    t0 = time.perf_counter()
+    seed = 0
+    for a in actions:
+        _, _, term, _, _ = env.step(a)
+        if term:
+            seed += 1
+            env.reset(seed)
     return len(actions) / (time.perf_counter() - t0)
 
 
@@ -55,6 +67,7 @@ def main():
         ("edirl/Hopper-v5, gymnasium.make", lambda: run_single(gym.make("edirl/Hopper-v5"), single)),
         ("gymnasium Hopper-v5, unwrapped", lambda: run_single(gym.make("Hopper-v5").unwrapped, single)),
         ("edirl/Hopper-v5, unwrapped", lambda: run_single(gym.make("edirl/Hopper-v5").unwrapped, single)),
+        ("edirl.TaskEnv (no gymnasium)", lambda: run_task_env(edirl.TaskEnv("hopper"), single)),
         (f"gymnasium Hopper-v5, SyncVectorEnv x{n}",
          lambda: run_vector(gym.make_vec("Hopper-v5", num_envs=n, vectorization_mode="sync"), batched)),
         (f"edirl/Hopper-v5, make_vec x{n}, serial",

@@ -238,6 +238,37 @@ class EdirlVectorEnv(VectorEnv):
         return None
 
 
+class LearnedRewardWrapper(gym.Wrapper):
+    """Replaces the environment's reward by a learned one: transition ``t`` gets ``R(s_t)``, the learned reward
+    of the observation before the step (as the Rust side's ``LearnedRewardFn``, without its online
+    standardisation). The true reward moves to ``info["true_reward"]``.
+
+    ``LearnedRewardWrapper(gym.make("edirl/Hopper-v5", design="test:25"), edirl.LearnedReward.load(path))``
+    """
+
+    def __init__(self, env: gym.Env, reward: Any) -> None:
+        super().__init__(env)
+        dim = env.observation_space.shape
+        if getattr(reward, "obs_dim", None) is not None and dim != (reward.obs_dim,):
+            raise ValueError(f"reward: learned on {reward.obs_dim} observations, the environment has shape {dim}")
+        self._reward = reward
+        self._obs: Optional[np.ndarray] = None
+
+    def reset(self, **kwargs: Any) -> Tuple[Any, Dict[str, Any]]:
+        obs, info = self.env.reset(**kwargs)
+        self._obs = obs
+        return obs, info
+
+    def step(self, action: Any) -> Tuple[Any, float, bool, bool, Dict[str, Any]]:
+        if self._obs is None:
+            raise gym.error.ResetNeeded("call reset before step")
+        before = self._obs
+        obs, true_reward, terminated, truncated, info = self.env.step(action)
+        self._obs = obs
+        info = dict(info, true_reward=true_reward)
+        return obs, float(self._reward(np.asarray(before)[None, :])[0]), terminated, truncated, info
+
+
 def register_envs() -> None:
     """Registers the ``edirl/...`` ids with gymnasium (done on ``import edirl``; calling it again is harmless)."""
     for env_id, (task, steps) in ENV_IDS.items():

@@ -76,6 +76,27 @@ def test_learned_reward_on_observations_of_the_environment(tmp_path):
     assert np.all(np.isfinite(reward(obs)))
 
 
+def test_learned_reward_wrapper_pays_the_reward_of_the_state_before_the_step(tmp_path):
+    import gymnasium as gym
+    from edirl.envs import LearnedRewardWrapper
+
+    path = tmp_path / "reward.json"
+    write_reward(path, [11, 8, 1], "Tanh", 2)
+    reward = edirl.LearnedReward.load(path)
+    env = LearnedRewardWrapper(gym.make("edirl/Hopper-v5", design="demo:3"), reward)
+    plain = gym.make("edirl/Hopper-v5", design="demo:3")
+    obs, _ = env.reset(seed=0)
+    plain.reset(seed=0)
+    for _ in range(5):
+        a = np.full(3, 0.3)
+        nxt, r, _, _, info = env.step(a)
+        _, true_r, *_ = plain.step(a)
+        assert r == reward(obs[None, :])[0] and info["true_reward"] == true_r
+        obs = nxt
+    with pytest.raises(ValueError, match="learned on 11 observations"):
+        LearnedRewardWrapper(gym.make("edirl/Swimmer-v5"), reward)
+
+
 def test_learned_reward_errors(tmp_path):
     path = tmp_path / "reward.json"
     write_reward(path, [11, 8, 1], "Tanh", 2)
