@@ -233,11 +233,15 @@ def test_set_state_round_trips_and_checks_lengths():
         env.reset(seed=-1)
 
 
-def _gymnasium_mujoco():
+def _gymnasium_mujoco(gym_id):
     mujoco = pytest.importorskip("mujoco")
     if mujoco.__version__ != "3.17.0":
         pytest.skip(f"gymnasium's MuJoCo environments need mujoco 3.17.0 here for a bitwise comparison, "
                     f"found {mujoco.__version__}")
+    try:
+        return gym.make(gym_id)
+    except (ImportError, gym.error.DependencyNotInstalled) as e:  # gymnasium[mujoco] also needs imageio
+        pytest.skip(f"gymnasium's {gym_id} is not available ({e}); pip install 'gymnasium[mujoco]'")
 
 
 GYM_IDS = ["Hopper-v5", "HalfCheetah-v5", "Swimmer-v5", "Ant-v5", "Walker2d-v5"]
@@ -249,8 +253,7 @@ def test_steps_like_gymnasiums_own_environment(gym_id):
     agree with gymnasium's MuJoCo environment (mujoco 3.17.0): bitwise, rewards within 1e-12. The actions are
     float64: gymnasium computes the control cost in the action's own dtype, edirl in float64 whatever it gets,
     so with float32 actions the rewards differ by float32 rounding (~1e-8) while the physics stays bitwise."""
-    _gymnasium_mujoco()
-    theirs = gym.make(gym_id)
+    theirs = _gymnasium_mujoco(gym_id)
     ours = gym.make("edirl/" + gym_id)
     ours_obs, _ = ours.reset(seed=5)
     theirs.reset(seed=0)
