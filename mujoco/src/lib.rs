@@ -6,6 +6,8 @@
 //! - [`design`]: the published designs (`reference-env-sets/<task>/{demo,test}.json`) and their application to a
 //!   compiled model.
 //! - [`env::MujocoEnv`]: `reset(seed)` / `step(action)` with gymnasium v5 conventions.
+//! - [`builtin_xml`] / [`load_builtin_model`]: the model XMLs compiled in, for programs without `assets/` (the
+//!   Python extension, `python/`, which builds its environments with [`MujocoEnv::from_model`]).
 //! - [`cli`]: the `expert train` / `expert rollouts` commands, shared by `edirl-mujoco` and `edirl expert`.
 //!
 //! Needs MuJoCo 3.17.0 exactly (mujoco-rs 7.0.0 checks it at run time): run `scripts/setup-mujoco.sh` first.
