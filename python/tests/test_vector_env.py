@@ -135,3 +135,18 @@ def test_bad_arguments_raise_value_error():
         venv.reset(seed=[1, 2, 3])
     with pytest.raises(ValueError, match=r"seed\[0\]: expected a non-negative int"):
         venv.reset(seed=[-1, 2])
+
+
+def test_same_numbers_as_gymnasiums_sync_vector_env_of_single_copies():
+    ours = gym.make_vec("edirl/Walker2d-v5", num_envs=3, design="test:2")
+    sync = gym.make_vec("edirl/Walker2d-v5", num_envs=3, design="test:2", vectorization_mode="sync")
+    assert np.array_equal(ours.reset(seed=8)[0], sync.reset(seed=8)[0])
+    rng = np.random.default_rng(2)
+    for _ in range(15):  # within the first episodes (later ones draw their seeds differently)
+        a = rng.uniform(-1, 1, (3, 6)).astype(np.float32)
+        o1, r1, te1, tr1, _ = ours.step(a)
+        o2, r2, te2, tr2, _ = sync.step(a)
+        assert np.array_equal(o1, o2) and np.array_equal(r1, r2)
+        assert np.array_equal(te1, te2) and np.array_equal(tr1, tr2)
+        if te1.any():
+            break
