@@ -9,4 +9,5 @@ cargo test --workspace
 bash scripts/setup-mujoco.sh
 (cd mujoco && cargo test)
 cargo test -p edirl-cli --features mujoco --test expert --test airl --test continuous
-bash scripts/test-python.sh
+# The Python tests drive the `edirl` binary that the cargo tests above built with the `mujoco` feature.
+EDIRL_BIN="$(cd "${CARGO_TARGET_DIR:-target}" && pwd)/debug/edirl" bash scripts/test-python.sh
