@@ -1,6 +1,6 @@
 """The continuous tasks as gymnasium environments with designs (environment parameters).
 
-Importing :mod:`edirl` (or this module) registers, when gymnasium is installed:
+Importing :mod:`edirl` (or this module) registers with gymnasium:
 
 =========================  ============  ====================  ==========================
 id                         task          obs / action dims     ``max_episode_steps``
