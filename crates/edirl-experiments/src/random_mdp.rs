@@ -36,8 +36,8 @@ use edirl_envs::random_mdp::{perturb_row_in, RandomMdp, RhoBand};
 use edirl_envset::EnvironmentSet;
 use edirl_mdp::io::{write_atomic, write_json_atomic, FileError};
 use edirl_mdp::{
-    greedy_policy, point_mass, policy_evaluation, q_values, value_iteration, EvalMethod, Policy, Stopping, Transitions,
-    ViOptions,
+    greedy_policy, point_mass, policy_evaluation, q_values, value_iteration, EvalMethod, Policy, PolicySolver,
+    Stopping, Transitions, ViOptions,
 };
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -493,10 +493,29 @@ pub fn test_set_losses(test: &[Transitions], true_reward: &[f64], estimates: &[&
     average_rows(&per_env, estimates.len())
 }
 
-/// [`environment_loss`] of every estimate on `t`, with `V*_{true,T}` computed once.
+/// [`environment_loss`] of every estimate on `t`, with `V*_{true,T}` computed once. The true reward and the estimates (posterior
+/// means of successive rounds, or of several methods) are close to each other, so on stochastic transition
+/// functions their optimal policies come from one [`PolicySolver`], warm-started from the previous estimate's
+/// policy (exact, a few `O(S^2)` evaluations each, where value iteration to 1e-11 takes hundreds of sweeps);
+/// the greedy policy is then read off the exact values as [`greedy_for`] reads it off value iteration's.
 fn env_losses(t: &Transitions, true_reward: &[f64], estimates: &[&[f64]], gamma: f64) -> Vec<f64> {
-    let opt = mean(&optimal_values(t, true_reward, gamma));
-    estimates.iter().map(|r| opt - estimate_utility(t, true_reward, r, gamma)).collect()
+    if !PolicySolver::suits(t) {
+        let opt = mean(&optimal_values(t, true_reward, gamma));
+        return estimates.iter().map(|r| opt - estimate_utility(t, true_reward, r, gamma)).collect();
+    }
+    // The true reward first (its exact V*), then the estimates from its policy.
+    let mut solver = PolicySolver::default();
+    let mut v = vec![0.0; t.n_states()];
+    solver.solve(t, true_reward, gamma, &mut v, 100);
+    let opt = mean(&v);
+    estimates
+        .iter()
+        .map(|r| {
+            solver.solve(t, r, gamma, &mut v, 100);
+            let policy = greedy_policy(&q_values(t, r, gamma, &v), t.n_actions());
+            opt - mean(&exact_values(t, true_reward, gamma, &policy))
+        })
+        .collect()
 }
 
 /// Column means of `rows` (each of length `width`), summed in row order.
@@ -674,6 +693,7 @@ pub fn write_csv(result: &ExperimentResult, dir: &Path) -> Result<(), RandomMdpE
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::Rng;
 
     #[test]
     fn defaults_are_the_papers_and_valid() {
@@ -720,6 +740,24 @@ mod tests {
         assert_eq!(err(|c| c.methods = vec![Chooser::Ed, Chooser::Ed]), "methods[1]: `ed` is listed twice");
         assert!(err(|c| c.design_samples = 0).starts_with("design_samples:"));
         assert!(err(|c| c.expert_beta = 0.0).starts_with("expert_beta:"));
+    }
+
+    /// The policy-iteration path of the test-set losses gives the value-iteration path's losses.
+    #[test]
+    fn test_set_losses_match_value_iteration() {
+        let cfg = RandomMdpConfig { n_states: 12, n_test: 6, ..Default::default() };
+        let mdp = instance_mdp(&cfg, 0, 3);
+        let test = instance_test_set(&cfg, &mdp, 0, 3);
+        let mut rng = seed::rng(5, 0);
+        let estimates: Vec<Vec<f64>> = (0..6).map(|_| (0..12).map(|_| rng.random::<f64>()).collect()).collect();
+        let refs: Vec<&[f64]> = estimates.iter().map(|e| e.as_slice()).collect();
+        assert!(test.iter().all(PolicySolver::suits), "the policy-iteration path is the one under test");
+        let fast = test_set_losses(&test, &mdp.reward, &refs, mdp.gamma);
+        for (k, e) in refs.iter().enumerate() {
+            let slow: f64 =
+                test.iter().map(|t| environment_loss(t, &mdp.reward, e, mdp.gamma)).sum::<f64>() / test.len() as f64;
+            assert!((fast[k] - slow).abs() < 1e-9, "estimate {k}: {} vs {slow}", fast[k]);
+        }
     }
 
     #[test]
