@@ -56,9 +56,12 @@ pub struct ContinuousArgs {
     /// Also score ED's best guess after every round and AIRL with as many demonstrations (the budget figure).
     #[arg(long)]
     pub budget: bool,
-    /// Units run at once (default: the number of cores), 1..=1024.
+    /// Units run at once (default: the number of cores), 1..=1024; with --executor ray --address local, the
+    /// local Ray instance's CPUs.
     #[arg(long)]
     pub jobs: Option<usize>,
+    #[command(flatten)]
+    pub executor: crate::ray::ExecutorArgs,
     /// Print the resolved profile and exit.
     #[arg(long)]
     pub print_profile: bool,
@@ -78,6 +81,8 @@ pub enum UnitsCommand {
         id: Option<String>,
         #[arg(long)]
         jobs: Option<usize>,
+        #[command(flatten)]
+        executor: crate::ray::ExecutorArgs,
     },
 }
 
@@ -323,10 +328,7 @@ pub fn run_continuous(a: ContinuousArgs, seed: u64, quiet: bool, print_json: boo
     let seeds: Vec<u64> = (0..a.seeds)
         .map(|i| seed.checked_add(i).ok_or("--seed: SEED + seeds overflows 2^64"))
         .collect::<Result<_, _>>()?;
-    let jobs = a.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    if jobs == 0 || jobs > edirl_units::MAX_JOBS {
-        return Err(format!("--jobs: {jobs}; it must be in 1..={}", edirl_units::MAX_JOBS));
-    }
+    let executor = a.executor.resolve(a.jobs, &a.out)?;
     let mut methods = Vec::new();
     for m in a.methods.split(',').map(str::trim).filter(|m| !m.is_empty()) {
         let m = Method::parse(m).map_err(|e| format!("--methods: {e}"))?;
@@ -400,8 +402,12 @@ pub fn run_continuous(a: ContinuousArgs, seed: u64, quiet: bool, print_json: boo
     };
     let started = std::time::Instant::now();
     let report = match task {
-        ExpertTask::Maze => run_experiment(Arc::new(maze_world(out, &spec)?), &plan, out, jobs, &obs, &say)?,
-        ExpertTask::Mujoco(t) => run_experiment(Arc::new(mujoco_world(t, out, &spec)?), &plan, out, jobs, &obs, &say)?,
+        ExpertTask::Maze => {
+            run_experiment(Arc::new(maze_world(out, &spec)?), &plan, out, executor.backend(), &obs, &say)?
+        }
+        ExpertTask::Mujoco(t) => {
+            run_experiment(Arc::new(mujoco_world(t, out, &spec)?), &plan, out, executor.backend(), &obs, &say)?
+        }
     };
     pb.finish_and_clear();
     write_outputs(out, &report, started.elapsed().as_secs_f64())?;
@@ -573,8 +579,16 @@ pub fn run_units(cmd: UnitsCommand, quiet: bool) -> Result<(), String> {
             print!("{}", edirl_units::list_table(&store).map_err(|e| e.to_string())?);
             Ok(())
         }
-        UnitsCommand::Run { dir, id, jobs } => {
+        UnitsCommand::Run { dir, id, jobs, executor } => {
             let store = open_store(&dir)?;
+            if id.is_some() && executor.executor != "local" {
+                return Err(format!(
+                    "--executor {}: runs every unit that is not done; drop the ID (a worker runs one unit with \
+                     `edirl units run DIR ID`)",
+                    executor.executor
+                ));
+            }
+            let executor = executor.resolve(jobs, &dir)?;
             let spec: WorldSpec = edirl_mdp::io::read_json(&dir.join("world.json")).map_err(|e| e.to_string())?;
             let task = ExpertTask::parse(&spec.task)
                 .map_err(|e| format!("{}: task: {e}", dir.join("world.json").display()))?;
@@ -592,18 +606,18 @@ pub fn run_units(cmd: UnitsCommand, quiet: bool) -> Result<(), String> {
                     }
                 }
                 None => {
-                    let jobs = jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
                     let pb = unit_bar(quiet);
-                    let opts = edirl_units::RunOptions::with_jobs(jobs);
-                    let s = edirl_units::run_all(&store, &registry, &opts, &mut |e| observe(&pb, e))
+                    let s = executor
+                        .backend()
+                        .run(&store, &registry, None, &mut |e| observe(&pb, e))
                         .map_err(|e| e.to_string())?;
                     pb.finish_and_clear();
                     println!(
                         "{}",
                         json!({"ran": s.ran(), "already_done": s.already_done(), "failed": s.failed(), "blocked": s.blocked()})
                     );
-                    if !s.all_done() {
-                        return Err(format!("{} unit(s) failed, {} blocked", s.failed(), s.blocked()));
+                    if let Some(first) = edirl_units::first_failure(&s) {
+                        return Err(format!("{} unit(s) failed, {} blocked; first: {first}", s.failed(), s.blocked()));
                     }
                 }
             }

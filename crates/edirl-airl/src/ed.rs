@@ -15,7 +15,7 @@ use edirl_core::engine::Expert as EngineExpert;
 use edirl_core::{Design, Designer, Learner};
 use edirl_learn::trajectory::{self, Trajectory};
 use edirl_learn::PpoConfig;
-use edirl_units::{run_all, Event, InputRef, Registry, RunOptions, Store, UnitId, UnitSpec};
+use edirl_units::{Backend, Event, InputRef, Registry, Store, UnitId, UnitSpec};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -60,7 +60,9 @@ impl AirlBelief {
 pub struct Executor<'a> {
     pub store: &'a Store,
     pub registry: &'a Registry,
-    pub jobs: usize,
+    /// Where units run: this machine's threads ([`Backend::Local`]) or an outside launcher such as a Ray
+    /// cluster ([`Backend::External`]). The outputs are the same either way (units are deterministic).
+    pub backend: Backend<'a>,
     pub observer: &'a (dyn Fn(&Event) + Sync),
 }
 
@@ -70,18 +72,14 @@ impl Executor<'_> {
         if ids.is_empty() {
             return Ok(());
         }
-        let opts = RunOptions::with_jobs(self.jobs).only(ids);
-        let summary =
-            run_all(self.store, self.registry, &opts, &mut |e| (self.observer)(e)).map_err(|e| e.to_string())?;
-        if let Some(u) = summary.units.iter().find(|u| {
-            !matches!(
-                u.outcome,
-                edirl_units::Outcome::Done | edirl_units::Outcome::AlreadyDone | edirl_units::Outcome::NotRequested
-            )
-        }) {
-            return Err(format!("unit {} ({}): {}", u.id, u.kind, u.outcome));
+        let summary = self
+            .backend
+            .run(self.store, self.registry, Some(ids), &mut |e| (self.observer)(e))
+            .map_err(|e| e.to_string())?;
+        match edirl_units::first_failure(&summary) {
+            Some(line) => Err(line),
+            None => Ok(()),
         }
-        Ok(())
     }
 }
 

@@ -14,7 +14,7 @@ use crate::units::{Level, UnitEvaluation, World};
 use edirl_core::{Engine, Round, Schedule};
 use edirl_learn::trajectory::{self, Trajectory};
 use edirl_learn::PpoConfig;
-use edirl_units::{Event, InputRef, Registry, Store, UnitId, UnitSpec};
+use edirl_units::{Backend, Event, InputRef, Registry, Store, UnitId, UnitSpec};
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 use std::collections::{BTreeMap, HashMap};
@@ -203,13 +203,14 @@ pub struct Report {
     pub cost: BTreeMap<String, (usize, f64)>,
 }
 
-/// Runs the plan with the units in `out/units`. `observer` sees every unit event (for a progress bar), `say`
-/// gets one line per finished round and stage.
+/// Runs the plan with the units in `out/units`, on `backend` (`Backend::Local { jobs }`, or a cluster's
+/// launcher: the same outputs). `observer` sees every unit event (for a progress bar), `say` gets one line per
+/// finished round and stage.
 pub fn run_experiment<W: World>(
     world: Arc<W>,
     plan: &Plan,
     out: &Path,
-    jobs: usize,
+    backend: Backend<'_>,
     observer: &(dyn Fn(&Event) + Sync),
     say: &dyn Fn(String),
 ) -> Result<Report, String> {
@@ -221,7 +222,7 @@ pub fn run_experiment<W: World>(
     let task = world.task().to_string();
     let store = Store::open(out.join("units")).map_err(|e| e.to_string())?;
     let registry: Registry = crate::units::registry(world.clone());
-    let exec = Executor { store: &store, registry: &registry, jobs, observer };
+    let exec = Executor { store: &store, registry: &registry, backend, observer };
     let add = |s: &UnitSpec| store.add(s).map_err(|e| e.to_string());
 
     // 1. An expert for every design, its demonstrations and levels (independent of the run seeds: one expert
@@ -283,7 +284,7 @@ pub fn run_experiment<W: World>(
                     let designer = AirlDesigner {
                         rule,
                         world: &*world,
-                        exec: Executor { store: &store, registry: &registry, jobs, observer },
+                        exec: Executor { store: &store, registry: &registry, backend, observer },
                         base: plan.sets.base.clone(),
                         pool: plan.sets.demo.clone(),
                         subset: p.subset,

@@ -4,6 +4,7 @@
 use edirl_airl::experiment::{run_experiment, table_markdown, Method, Plan, Profile, Report, Sets};
 use edirl_airl::units::World;
 use edirl_airl::{AirlConfig, BcConfig};
+use edirl_units::Backend;
 use edirl_learn::{PointReach, PointReachDesign, PpoConfig};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -104,7 +105,7 @@ fn run(plan: &Plan, out: &Path, started: &AtomicUsize) -> Report {
             started.fetch_add(1, Ordering::Relaxed);
         }
     };
-    run_experiment(Arc::new(Reach::new()), plan, out, 2, &obs, &|m| eprintln!("{m}")).unwrap()
+    run_experiment(Arc::new(Reach::new()), plan, out, Backend::Local { jobs: 2 }, &obs, &|m| eprintln!("{m}")).unwrap()
 }
 
 #[test]

@@ -119,6 +119,10 @@ pub enum Error {
     /// The thread pool could not be built.
     #[error("cannot start the thread pool: {0}")]
     Pool(String),
+    /// An outside [`Launcher`](crate::Launcher) broke (it could not start, or lost its cluster); the message is
+    /// its own.
+    #[error("{0}")]
+    Launcher(String),
 }
 
 impl Error {

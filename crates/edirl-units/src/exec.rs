@@ -11,7 +11,7 @@ use std::time::Instant;
 use serde_json::Value;
 
 use crate::spec::{sha256_file, InputRef, UnitId, UnitSpec};
-use crate::store::{hash_outputs, host, write_atomic, Check, Record, Status, Store, DONE, FAILED, SPEC};
+use crate::store::{hash_outputs, host, write_atomic, Check, Plan, Record, Status, Store, DONE, FAILED, SPEC};
 use crate::Error;
 
 /// The largest number of jobs [`run_all`] accepts: far above any machine's cores, low enough to catch a typo.
@@ -96,7 +96,7 @@ impl Registry {
         self.runners.keys().map(String::as_str)
     }
 
-    fn require(&self, unit: &UnitId, kind: &str) -> Result<&dyn UnitRunner, Error> {
+    pub(crate) fn require(&self, unit: &UnitId, kind: &str) -> Result<&dyn UnitRunner, Error> {
         self.get(kind).ok_or_else(|| Error::UnknownKind {
             unit: unit.clone(),
             kind: kind.to_string(),
@@ -299,35 +299,7 @@ pub fn run_all(
     let plan = store.load_plan()?;
     store.clean_stale()?;
     let n = plan.units.len();
-    let mut reports: Vec<Option<UnitReport>> = vec![None; n];
-    let mut done = vec![false; n];
-    for (i, (id, spec)) in plan.units.iter().enumerate() {
-        if let Check::Done(r) = store.check(id) {
-            done[i] = true;
-            reports[i] = Some(report(id, spec, Outcome::AlreadyDone, Some(r.seconds)));
-        }
-    }
-    if let Some(only) = &options.only {
-        // The requested units and everything they depend on; the rest waits for a later run.
-        let mut needed = vec![false; n];
-        let mut stack = Vec::new();
-        for id in only {
-            let i = plan.index.get(id).copied().ok_or_else(|| Error::UnknownUnit(id.clone()))?;
-            stack.push(i);
-        }
-        while let Some(i) = stack.pop() {
-            if !needed[i] {
-                needed[i] = true;
-                stack.extend(plan.deps(i));
-            }
-        }
-        for i in 0..n {
-            if !needed[i] && !done[i] {
-                done[i] = true;
-                reports[i] = Some(report(&plan.units[i].0, &plan.units[i].1, Outcome::NotRequested, None));
-            }
-        }
-    }
+    let Selection { mut reports, done } = select(store, &plan, options.only.as_deref())?;
     let to_run: Vec<usize> = (0..n).filter(|&i| !done[i]).collect();
     // Every kind before any work: an unknown kind should not surface after hours of other units.
     let runners: Vec<Option<&dyn UnitRunner>> = plan
@@ -418,6 +390,49 @@ pub fn run_all(
         })
         .collect();
     Ok(Summary { units })
+}
+
+/// Which units of a plan a run leaves alone: `reports[i]` is set (already done, or not requested) for those,
+/// and `done[i]` says whether unit `i` needs no run (done, or not requested).
+pub(crate) struct Selection {
+    pub(crate) reports: Vec<Option<UnitReport>>,
+    pub(crate) done: Vec<bool>,
+}
+
+/// The units a run skips: those done (checked against their hashes) and, with `only`, those neither requested
+/// nor needed by a requested unit. Errors: a requested id not in the plan.
+pub(crate) fn select(store: &Store, plan: &Plan, only: Option<&[UnitId]>) -> Result<Selection, Error> {
+    let n = plan.units.len();
+    let mut reports: Vec<Option<UnitReport>> = vec![None; n];
+    let mut done = vec![false; n];
+    for (i, (id, spec)) in plan.units.iter().enumerate() {
+        if let Check::Done(r) = store.check(id) {
+            done[i] = true;
+            reports[i] = Some(report(id, spec, Outcome::AlreadyDone, Some(r.seconds)));
+        }
+    }
+    if let Some(only) = only {
+        // The requested units and everything they depend on; the rest waits for a later run.
+        let mut needed = vec![false; n];
+        let mut stack = Vec::new();
+        for id in only {
+            let i = plan.index.get(id).copied().ok_or_else(|| Error::UnknownUnit(id.clone()))?;
+            stack.push(i);
+        }
+        while let Some(i) = stack.pop() {
+            if !needed[i] {
+                needed[i] = true;
+                stack.extend(plan.deps(i));
+            }
+        }
+        for i in 0..n {
+            if !needed[i] && !done[i] {
+                done[i] = true;
+                reports[i] = Some(report(&plan.units[i].0, &plan.units[i].1, Outcome::NotRequested, None));
+            }
+        }
+    }
+    Ok(Selection { reports, done })
 }
 
 /// Runs exactly the unit `id` (for an outside scheduler that runs units one at a time, in dependency order).

@@ -74,7 +74,12 @@
 //! }
 //! ```
 //!
-//! # Distributed runs later
+//! # Distributed runs
+//!
+//! [`Backend`] is the seam: [`Backend::Local`] is [`run_all`]; [`Backend::External`] hands the needed, not-done
+//! units in dependency order to a [`Launcher`] (a [`ProcessLauncher`] speaking JSON lines, such as the Ray
+//! driver `python/edirl/ray_exec.py`, which runs each unit as `edirl units run DIR ID` on a worker) and
+//! checks each reported success against the store ([`run_external`]).
 //!
 //! Nothing is shared in memory: a unit needs only its spec (from `plan.jsonl`) and its input files, named by
 //! unit id or by hash. Another machine with the store's folder (or a copy of the input units' folders) computes
@@ -83,11 +88,13 @@
 
 #![warn(missing_docs)]
 
+mod backend;
 mod error;
 mod exec;
 mod spec;
 mod store;
 
+pub use backend::{first_failure, run_external, Backend, Job, Launched, Launcher, ProcessLauncher};
 pub use error::Error;
 pub use exec::{
     list, list_table, resolve_inputs, run_all, run_one, Event, Outcome, Progress, Registry, ResolvedInputs, RunOptions,
