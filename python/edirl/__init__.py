@@ -26,6 +26,7 @@ from ._edirl import (
     maximin_design,
     maze_experiment,
 )
+from . import ray_exec  # noqa: F401  (units of work on Ray; imports ray only when it runs units)
 
 __all__ = [
     "BirlResult",

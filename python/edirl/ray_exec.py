@@ -29,7 +29,7 @@ import sys
 import time
 from typing import Any, Callable, Dict, Iterator, List, Optional, Sequence
 
-__all__ = ["run_units", "main"]
+__all__ = ["run_units", "is_done", "main"]
 
 #: Attempts after the first when a unit's process or its Ray worker is lost (killed, node gone).
 DEFAULT_MAX_RETRIES = 3
