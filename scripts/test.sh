@@ -2,7 +2,8 @@
 # The project's test command (the README's): the tabular and learning crates, then the MuJoCo crate, whose
 # library the setup step fetches first (nothing needs installing by hand), then `edirl expert` and the
 # adversarial-IRL and continuous-experiment commands (the main binary built with its `mujoco` feature), then the
-# Python package (a venv under target/py-venv; maturin, numpy and pytest from PyPI).
+# Python package (a venv under target/py-venv; maturin, numpy and pytest from PyPI), then the Ray executor on a
+# local Ray instance (ray from PyPI into target/ray-venv).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo test --workspace
@@ -10,3 +11,4 @@ bash scripts/setup-mujoco.sh
 (cd mujoco && cargo test)
 cargo test -p edirl-cli --features mujoco --test expert --test airl --test continuous
 bash scripts/test-python.sh
+bash scripts/test-ray.sh

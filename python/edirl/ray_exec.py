@@ -184,10 +184,11 @@ def _sha256(path: str) -> str:
     return h.hexdigest()
 
 
-def is_done(units: str, uid: str) -> bool:
-    """Whether unit ``uid`` of the store folder ``units`` is done: ``done.json`` parses, names the unit with status
-    ``ok``, and every output it lists has its recorded SHA-256 (the Rust store's check)."""
-    folder = os.path.join(units, uid)
+def is_done(store: str, uid: str) -> bool:
+    """Whether unit ``uid`` of the store ``store`` (``OUT/units``, holding ``plan.jsonl``) is done: its
+    ``done.json`` parses, names the unit with status ``ok``, and every output it lists has its recorded SHA-256
+    (the Rust store's check)."""
+    folder = os.path.join(store, "units", uid)
     try:
         with open(os.path.join(folder, "done.json"), encoding="utf-8") as f:
             record = json.load(f)
@@ -255,7 +256,7 @@ def run_units(
             if not needed[i]:
                 needed[i] = True
                 stack.extend(deps[i])
-    done = [needed[i] and is_done(units, e["id"]) for i, e in enumerate(plan)]
+    done = [is_done(units, e["id"]) for e in plan]
     outcome: List[Dict[str, Any]] = []
     for i, e in enumerate(plan):
         state = "already done" if done[i] else (None if needed[i] else "not requested")
@@ -277,7 +278,7 @@ def run_units(
             for res in _run_batch(ray, jobs, binary, out_dir, max_retries):
                 i = index[res["id"]]
                 if res.get("ok") and not is_done(units, res["id"]):
-                    res = dict(res, ok=False, error=f"the worker succeeded, but {os.path.join(units, res['id'])} "
+                    res = dict(res, ok=False, error=f"the worker succeeded, but {os.path.join(units, 'units', res['id'])} "
                                "holds no done unit (is the folder shared with the workers?)")
                 outcome[i]["outcome"] = "done" if res.get("ok") else "failed"
                 outcome[i]["error"] = res.get("error")

@@ -66,7 +66,7 @@ def test_importing_the_module_does_not_import_ray():
 
 def test_done_means_done_json_and_every_output_hash(tmp_path):
     ids = _fake_store(tmp_path)
-    units = str(tmp_path / "units" / "units")
+    units = str(tmp_path / "units")
     assert ray_exec.is_done(units, ids["a"]) and not ray_exec.is_done(units, ids["c"])
     (tmp_path / "units" / "units" / ids["a"] / "out.json").write_text("changed")
     assert not ray_exec.is_done(units, ids["a"])
@@ -74,7 +74,7 @@ def test_done_means_done_json_and_every_output_hash(tmp_path):
 
 def test_nothing_to_run_needs_no_ray(tmp_path):
     ids = _fake_store(tmp_path, done=("a", "b"))
-    # Only a and b asked for: both done, c not requested; ray is never imported.
+    # Only a and b asked for: both done, c not requested; ray is never imported (nothing to run).
     s = ray_exec.run_units(tmp_path, ids=[ids["a"], ids["b"]], binary=sys.executable)
     assert (s["ran"], s["already_done"], s["failed"]) == (0, 2, 0)
     assert [u["outcome"] for u in s["units"]] == ["already done", "already done", "not requested"]
