@@ -101,9 +101,11 @@ def _run_batch(
     """Submits every job at once, each after the jobs it depends on (Ray holds a task until its arguments, the
     dependencies' results, are ready), and yields one result per unit that ran, as they finish. Units blocked by
     a failed dependency yield nothing."""
-    if __name__ != "__main__":
-        # Ship this module's code with the task: workers need ray, not this package.
-        ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    module = sys.modules.get(__name__)
+    if __name__ != "__main__" and module is not None:
+        # Ship this module's code with the task: workers need ray, not this package. (`__main__` and modules
+        # loaded outside sys.modules are shipped by value anyway.)
+        ray.cloudpickle.register_pickle_by_value(module)
     task = ray.remote(num_cpus=1, max_retries=max_retries, retry_exceptions=True)(_unit_task)
     refs: Dict[str, Any] = {}
     deps_of: Dict[str, List[str]] = {}
