@@ -38,8 +38,10 @@ for rep in range(2):
     assert len(res) == len(ids) and all(r["ok"] for r in res)
     print(f"no-op unit: {1000 * plain:.1f} ms as a plain process, {1000 * per:.1f} ms as a Ray task "
           f"(1 CPU, {len(ids)} units, pass {rep + 1}); Ray's share {1000 * (per - plain):.1f} ms; ray.init {init:.1f} s")
+open("init.txt", "w").write(f"{init:.2f}")
 ray.shutdown()
 PY
+init=$(cat init.txt)
 
 # 2. Speed-up: a plan with two independent CPU-bound units (the experts of a 1-design demo set and a 1-design
 #    test set, 400k PPO steps each); they are removed and rerun, with 1 and 2 Ray CPUs (and locally).
@@ -67,7 +69,7 @@ for rep in 1 2; do
     secs=$(for id in $experts; do grep -o '"seconds": [0-9.]*' "two/units/units/$id/done.json" | cut -d' ' -f2; done \
         | paste -sd' ')
     echo "two 400k-step experts, pass $rep: local 1 job ${l1} s, 2 jobs ${l2} s; ray 1 CPU ${r1} s, 2 CPUs ${r2} s" \
-        "(whole commands, each starting Ray); ray speed-up $(echo "scale=2; $r1 / $r2" | bc)x, net of a 5 s" \
-        "ray.init $(echo "scale=2; ($r1 - 5) / ($r2 - 5)" | bc)x; last unit-seconds $secs;" \
+        "(whole commands, each starting Ray); ray speed-up $(echo "scale=2; $r1 / $r2" | bc)x, net of ray.init's" \
+        "$init s $(echo "scale=2; ($r1 - $init) / ($r2 - $init)" | bc)x; last unit-seconds $secs;" \
         "load $(cut -d' ' -f1-3 /proc/loadavg)"
 done
