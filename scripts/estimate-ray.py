@@ -1,0 +1,100 @@
+#!/usr/bin/env python3
+"""Estimates the wall time of a paper-scale ED-AIRL maze run (`edirl continuous --task maze --profile paper
+--methods ed,dr,airl --seeds 5`) on N Ray workers (one CPU each), from measured unit costs and the plan's
+dependency structure. Prints a Markdown table. docs/benchmarks.md ("Units on Ray") explains the inputs.
+
+The driver (crates/edirl-airl/src/experiment.rs) runs its batches one after the other: the experts; then per
+method and seed, each ED round's AIRL batch (the newest point estimate and the best guess) and its inner-policy
+batch (S candidates x (1 + estimates) policies); then one batch of every evaluation (with the final best guesses
+they score). A batch's units run in parallel; a batch ends when its last unit does. So the estimate is the sum over
+batches of a list-scheduled makespan (longest unit first, dependencies respected) on N workers.
+"""
+
+import heapq
+
+# Seconds per environment step, per unit kind: the small-profile maze run's unit-seconds (docs/benchmarks.md,
+# ED-AIRL section: expert 1,552 s for 30 x 1M steps; airl 1,229 s for 24.0M steps over 33 units; policy 1,776 s for
+# 176 x 0.25M steps + 20 rollouts; evaluate 1,668 s for 261 x 0.15M steps), measured at load 3-6.
+PER_STEP = {"expert": 1552 / 30e6, "airl": 1229 / 24.0e6, "policy": 1776 / (176 * 0.25e6), "evaluate": 1668 / (261 * 0.15e6)}
+
+# The paper profile of the maze (`edirl continuous --task maze --profile paper --print-profile`).
+ROUNDS, SUBSET, SEEDS = 10, 10, 5
+DEMO, TEST, DISABLED = 20, 10, 1  # designs in the demo and test sets; one demo design is disabled (not evaluated)
+ROLLOUT = 2 * 20_500  # AIRL / AIRL-ME steps per iteration and design (n_envs x n_steps)
+COST = {
+    "expert": 3_000_000 * PER_STEP["expert"],
+    "estimate": 45 * ROLLOUT * PER_STEP["airl"],
+    "me_per_design": 15 * ROLLOUT * PER_STEP["airl"],
+    "baseline": 35 * ROLLOUT * PER_STEP["airl"],
+    "policy": 2_800_000 * PER_STEP["policy"],
+    "evaluate": 1_845_000 * PER_STEP["evaluate"],
+}
+
+
+def makespan(units, workers):
+    """units: list of (duration, [indices of units it waits for]); greedy list scheduling, longest ready first."""
+    n = len(units)
+    waiting = [len(d) for _, d in units]
+    dependents = [[] for _ in range(n)]
+    for i, (_, deps) in enumerate(units):
+        for d in deps:
+            dependents[d].append(i)
+    ready = [(-units[i][0], i) for i in range(n) if waiting[i] == 0]
+    heapq.heapify(ready)
+    running, now, free = [], 0.0, workers
+    while ready or running:
+        while free and ready:
+            _, i = heapq.heappop(ready)
+            heapq.heappush(running, (now + units[i][0], i))
+            free -= 1
+        now, i = heapq.heappop(running)
+        free += 1
+        for j in dependents[i]:
+            waiting[j] -= 1
+            if waiting[j] == 0:
+                heapq.heappush(ready, (-units[j][0], j))
+    return now
+
+
+def batches():
+    """The driver's batches, in order: (name, units)."""
+    out = [("experts", [(COST["expert"], [])] * (DEMO + TEST))]
+    for _seed in range(SEEDS):
+        for r in range(2, ROUNDS + 1):
+            # Round r's designer: the newest point estimate and the best guess over the r - 1 designs so far.
+            out.append(("ed airl", [(COST["estimate"], []), ((r - 1) * COST["me_per_design"], [])]))
+            # Upper bound: no policy reused from an earlier round.
+            out.append(("ed policies", [(COST["policy"], [])] * (SUBSET * r)))
+    evals = []
+    per_reward = DEMO - DISABLED + TEST
+    finals = [ROUNDS * COST["me_per_design"]] * (2 * SEEDS) + [COST["baseline"]] * SEEDS  # ED, DR, AIRL
+    for f in finals:
+        evals.append((f, []))
+        k = len(evals) - 1
+        evals.extend([(COST["evaluate"], [k])] * per_reward)
+    out.append(("evaluations", evals))
+    return out
+
+
+def main():
+    print("| unit | seconds |\n|---|---|")
+    for k, v in COST.items():
+        print(f"| {k} | {v:.0f} |")
+    bs = batches()
+    total = sum(d for _, us in bs for d, _ in us)
+    print(f"\n{len(bs)} batches, {sum(len(us) for _, us in bs)} units, {total / 3600:.1f} unit-hours\n")
+    print("| workers | wall time | speed-up | efficiency |\n|---|---|---|---|")
+    one = sum(makespan(us, 1) for _, us in bs)
+    for n in [1, 2, 8, 16, 32, 64, 128, 10_000]:
+        t = sum(makespan(us, n) for _, us in bs)
+        label = "unbounded" if n == 10_000 else str(n)
+        eff = "" if n == 10_000 else f"{one / t / n:.0%}"
+        print(f"| {label} | {t / 3600:.1f} h | {one / t:.1f}x | {eff} |")
+    crit = {}
+    for name, us in bs:
+        crit[name] = crit.get(name, 0.0) + makespan(us, 10_000)
+    print("\nunbounded workers, by batch kind: " + ", ".join(f"{k} {v / 3600:.2f} h" for k, v in crit.items()))
+
+
+if __name__ == "__main__":
+    main()
