@@ -100,7 +100,9 @@ impl ExecutorArgs {
                         }
                         std::path::absolute(b).map_err(|e| format!("--ray-binary: {}: {e}", b.display()))?
                     }
-                    None => std::env::current_exe().map_err(|e| format!("--ray-binary: cannot find this binary: {e}"))?,
+                    None => {
+                        std::env::current_exe().map_err(|e| format!("--ray-binary: cannot find this binary: {e}"))?
+                    }
                 };
                 let python = self.ray_python.clone().unwrap_or_else(|| PathBuf::from("python3"));
                 let dir = std::path::absolute(out).map_err(|e| format!("{}: {e}", out.display()))?;

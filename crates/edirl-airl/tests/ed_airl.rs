@@ -4,8 +4,8 @@
 use edirl_airl::experiment::{run_experiment, table_markdown, Method, Plan, Profile, Report, Sets};
 use edirl_airl::units::World;
 use edirl_airl::{AirlConfig, BcConfig};
-use edirl_units::Backend;
 use edirl_learn::{PointReach, PointReachDesign, PpoConfig};
+use edirl_units::Backend;
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::atomic::{AtomicUsize, Ordering};

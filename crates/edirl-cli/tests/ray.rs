@@ -31,7 +31,8 @@ fn fails<S: AsRef<str> + std::fmt::Debug>(args: &[S], want: &str) {
     assert!(err.contains(want), "edirl {args:?}: wanted {want:?} in {err}");
 }
 
-const TINY: [&str; 9] = ["--quiet", "continuous", "--task", "maze", "--profile", "tiny", "--methods", "airl", "--seeds"];
+const TINY: [&str; 9] =
+    ["--quiet", "continuous", "--task", "maze", "--profile", "tiny", "--methods", "airl", "--seeds"];
 
 fn tiny(out: &Path, extra: &[&str]) -> String {
     let mut args: Vec<&str> = TINY.to_vec();
@@ -200,7 +201,8 @@ exec '{bin}' "$@"
     make_executable(&wrapper);
     let o = work.to_str().unwrap();
     let w = wrapper.to_str().unwrap();
-    let s = ok(&["--quiet", "units", "run", o, "--executor", "ray", "--jobs", "2", "--ray-python", &py, "--ray-binary", w]);
+    let s =
+        ok(&["--quiet", "units", "run", o, "--executor", "ray", "--jobs", "2", "--ray-python", &py, "--ray-binary", w]);
     let v: Value = serde_json::from_str(s.trim()).unwrap();
     assert_eq!(v["ran"].as_u64(), Some(evals.len() as u64 + 1), "{s}");
     assert_eq!(v["failed"].as_u64(), Some(0), "{s}");
