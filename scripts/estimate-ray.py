@@ -56,15 +56,18 @@ def makespan(units, workers):
     return now
 
 
-def batches():
-    """The driver's batches, in order: (name, units)."""
-    out = [("experts", [(COST["expert"], [])] * (DEMO + TEST))]
-    for _seed in range(SEEDS):
+def batches(separate_seeds=False):
+    """The driver's batches, in order: (name, units). With `separate_seeds`, one command per seed (`--seed S
+    --seeds 1`, each its own output folder and experts) all at once on the cluster: their batches of a round
+    overlap, modelled as one batch holding every seed's units."""
+    copies = SEEDS if separate_seeds else 1
+    out = [("experts", [(COST["expert"], [])] * (DEMO + TEST) * copies)]
+    for _seed in range(1 if separate_seeds else SEEDS):
         for r in range(2, ROUNDS + 1):
             # Round r's designer: the newest point estimate and the best guess over the r - 1 designs so far.
-            out.append(("ed airl", [(COST["estimate"], []), ((r - 1) * COST["me_per_design"], [])]))
+            out.append(("ed airl", [(COST["estimate"], []), ((r - 1) * COST["me_per_design"], [])] * copies))
             # Upper bound: no policy reused from an earlier round.
-            out.append(("ed policies", [(COST["policy"], [])] * (SUBSET * r)))
+            out.append(("ed policies", [(COST["policy"], [])] * (SUBSET * r) * copies))
     evals = []
     per_reward = DEMO - DISABLED + TEST
     finals = [ROUNDS * COST["me_per_design"]] * (2 * SEEDS) + [COST["baseline"]] * SEEDS  # ED, DR, AIRL
@@ -83,13 +86,15 @@ def main():
     bs = batches()
     total = sum(d for _, us in bs for d, _ in us)
     print(f"\n{len(bs)} batches, {sum(len(us) for _, us in bs)} units, {total / 3600:.1f} unit-hours\n")
-    print("| workers | wall time | speed-up | efficiency |\n|---|---|---|---|")
+    sep = batches(separate_seeds=True)
+    print("| workers | wall time | speed-up | efficiency | one command per seed, at once |\n|---|---|---|---|---|")
     one = sum(makespan(us, 1) for _, us in bs)
     for n in [1, 2, 8, 16, 32, 64, 128, 10_000]:
         t = sum(makespan(us, n) for _, us in bs)
+        t_sep = sum(makespan(us, n) for _, us in sep)
         label = "unbounded" if n == 10_000 else str(n)
         eff = "" if n == 10_000 else f"{one / t / n:.0%}"
-        print(f"| {label} | {t / 3600:.1f} h | {one / t:.1f}x | {eff} |")
+        print(f"| {label} | {t / 3600:.1f} h | {one / t:.1f}x | {eff} | {t_sep / 3600:.1f} h |")
     crit = {}
     for name, us in bs:
         crit[name] = crit.get(name, 0.0) + makespan(us, 10_000)
