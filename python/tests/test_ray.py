@@ -140,14 +140,20 @@ def test_run_units_on_local_ray_redoes_removed_units_as_they_were_and_reruns_not
     assert s["ran"] == 0 and s["already_done"] == len(kinds)
 
 
-def test_a_failing_unit_raises_naming_it(tmp_path, binary):
+def test_a_failing_unit_raises_naming_it_and_its_dependents_do_not_run(tmp_path, binary):
     out = tmp_path / "c"
     args = ["--quiet", "continuous", "--task", "maze", "--profile", "tiny", "--methods", "airl", "--seeds", "1"]
     subprocess.run([binary, *args, "--out", str(out)], check=True)
     units = out / "units" / "units"
-    target = next(d.name for d in units.iterdir() if json.loads((d / "done.json").read_text())["kind"] == "evaluate")
-    shutil.rmtree(units / target)
-    # The unit's world is gone: its run fails, and the error names it.
+    kinds = {d.name: json.loads((d / "done.json").read_text())["kind"] for d in units.iterdir()}
+    airl = next(i for i, k in kinds.items() if k == "airl")
+    evals = [i for i, k in kinds.items() if k == "evaluate"]
+    for i in [airl, *evals]:
+        shutil.rmtree(units / i)
+    # The units' world is gone: the AIRL run fails, and the evaluations of its reward never start.
     (out / "world.json").write_text("{}")
-    with pytest.raises(RuntimeError, match=f"^unit {target} \\(evaluate\\): failed: "):
+    with pytest.raises(RuntimeError, match=f"^unit {airl} \\(airl\\): failed: .*world.json"):
         ray_exec.run_units(out, address="local", binary=binary, num_cpus=2)
+    s = ray_exec.run_units(out, address="local", binary=binary, num_cpus=2, check=False)
+    assert (s["ran"], s["failed"], s["blocked"]) == (0, 1, len(evals))
+    assert not any((units / i).exists() for i in evals)
