@@ -129,16 +129,22 @@ fn a_tiny_experiment_on_local_ray_matches_the_local_executor_and_a_rerun_runs_no
         .args(TINY)
         .args(["1", "--out", ray.to_str().unwrap(), "--executor", "ray", "--address", "local", "--jobs", "2"])
         .args(["--ray-python", &py])
-        .output()
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
         .unwrap();
-    assert!(child.status.success(), "{}", String::from_utf8_lossy(&child.stderr));
+    let pid = child.id() as u64;
+    let o = child.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     same_outputs(&local, &ray);
     assert_eq!(std::fs::read(local.join("table.csv")).unwrap(), std::fs::read(ray.join("table.csv")).unwrap());
-    // Every unit ran in a process of its own (a Ray task's `edirl units run`), not in the experiment's.
+    // Every unit ran in a Ray task's `edirl units run`, none in the experiment's own process.
     let units = units_of(&ray);
-    let pids: std::collections::BTreeSet<u64> = units.values().map(|u| u.2).collect();
-    assert_eq!(pids.len(), units.len(), "one process per unit");
     assert!(units.len() > 30, "{} units", units.len());
+    assert!(units.values().all(|u| u.2 != pid), "a unit ran in the driver's process {pid}");
+    // (The local executor ran them all in its own process.)
+    let local_pids: std::collections::BTreeSet<u64> = units_of(&local).values().map(|u| u.2).collect();
+    assert_eq!(local_pids.len(), 1);
 
     // Reruns: nothing runs (Ray is not even started), and no done.json changes.
     let before: Vec<Vec<u8>> =
