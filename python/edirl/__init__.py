@@ -42,6 +42,7 @@ from ._edirl import (
     read_trajectories,
 )
 from . import envs, trajectories
+from . import ray_exec  # noqa: F401  (units of work on Ray; imports ray only when it runs units)
 
 __all__ = [
     "BirlResult",
