@@ -7,6 +7,8 @@
 //!   GAIL = the unshaped discriminator), with replay, snapshots and exact checkpoints;
 //! - [`reward`]: the learned reward (the mean of the last snapshots of `g`) and its use as a policy's reward;
 //! - [`units`]: the expensive steps (experts, AIRL runs, policy optimisations, evaluations) as units of work;
+//! - [`rime`]: RIME+WSD (Chae et al. 2022), the robust-imitation baseline: one shared policy imitating the
+//!   experts of several designs with weight-shared discriminators and a min-over-experts reward;
 //! - [`ed`]: ED-AIRL's learner and designer on the Algorithm-1 engine that ED-BIRL uses.
 
 pub mod airl;
@@ -16,9 +18,11 @@ pub mod ed;
 pub mod evaluate;
 pub mod experiment;
 pub mod reward;
+pub mod rime;
 pub mod units;
 
 pub use airl::{stats_csv, AirlCheckpoint, AirlConfig, AirlMe, ExpertData, InputMode, IterStats, RewardMode};
 pub use bc::{behavioural_cloning, BcConfig, BcOutput};
 pub use discriminator::{DiscBatch, DiscStats, Discriminator, InputNorm, Kind};
 pub use reward::{LearnedReward, LearnedRewardFn, RewardScale};
+pub use rime::{rime_csv, Rime, RimeCheckpoint, RimeConfig, RimeStats, WsdDiscriminator};

@@ -14,8 +14,8 @@ pub mod trajectory;
 pub use env::{ActionSpace, Env, PointReach, PointReachDesign, SlotSnapshot, Step, VecEnv, VecEnvSnapshot};
 pub use nn::{Activation, Adam, Mlp, NnError, Tape};
 pub use ppo::{
-    curve_csv, train, train_from, write_curve_csv, Checkpoint, CurvePoint, GaussianPolicy, PpoConfig, PpoError,
-    RunningMeanStd, TrainOutput, Trainer, UpdateInfo, CHECKPOINT_VERSION,
+    curve_csv, per_env_minibatches, standardise_per_env, train, train_from, write_curve_csv, Checkpoint, CurvePoint,
+    GaussianPolicy, PpoConfig, PpoError, RunningMeanStd, TrainOutput, Trainer, UpdateInfo, CHECKPOINT_VERSION,
 };
 pub use rollout::{EnvReward, RewardFn, Rollout};
 pub use trajectory::Trajectory;

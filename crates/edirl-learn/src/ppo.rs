@@ -524,6 +524,50 @@ pub struct Trainer<E: Env> {
     n_updates: usize,
     env_steps: u64,
     curve: Vec<CurvePoint>,
+    /// The observation statistics are no longer updated (RIME freezes them early); not part of the checkpoint:
+    /// the caller sets it again on resume.
+    obs_norm_frozen: bool,
+}
+
+/// How [`Trainer`]'s optimisation forms minibatches.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Batching {
+    /// Minibatches of `batch_size` rows drawn from the whole rollout, advantages standardised per minibatch.
+    Pooled,
+    /// Every environment copy is its own design: advantages standardised per copy over its whole rollout, and
+    /// each minibatch concatenates `batch_size` rows of every copy (RIME's shared policy).
+    PerEnv,
+}
+
+/// Standardises each copy's advantages (`adv` env-major, `n_envs` segments of `n_steps`) to mean 0 and
+/// (unbiased) std 1 over that copy's segment: `(a - mean) / (std + 1e-5)`, as RIME's PPO does per environment.
+pub fn standardise_per_env(adv: &mut [f32], n_envs: usize, n_steps: usize) {
+    assert_eq!(adv.len(), n_envs * n_steps, "standardise_per_env: advantages are not [n_envs * n_steps]");
+    for seg in adv.chunks_exact_mut(n_steps) {
+        let n = seg.len() as f64;
+        let mean = seg.iter().map(|&a| a as f64).sum::<f64>() / n;
+        let var = if seg.len() > 1 { seg.iter().map(|&a| (a as f64 - mean).powi(2)).sum::<f64>() / (n - 1.0) } else { 0.0 };
+        let inv = 1.0 / (var.sqrt() + 1e-5);
+        seg.iter_mut().for_each(|a| *a = ((*a as f64 - mean) * inv) as f32);
+    }
+}
+
+/// RIME's minibatches for one epoch: each copy's segment of `indices` (env-major, copy `e`'s rows in
+/// `e * n_steps..(e + 1) * n_steps`, already shuffled) cut into chunks of `rows`; minibatch `k` is chunk `k` of
+/// copy 0, then of copy 1, and so on.
+pub fn per_env_minibatches(indices: &[usize], n_envs: usize, n_steps: usize, rows: usize) -> Vec<Vec<usize>> {
+    let rows = rows.max(1);
+    let n_mb = n_steps.div_ceil(rows);
+    (0..n_mb)
+        .map(|k| {
+            (0..n_envs)
+                .flat_map(|e| {
+                    let seg = &indices[e * n_steps..(e + 1) * n_steps];
+                    seg[(k * rows).min(n_steps)..((k + 1) * rows).min(n_steps)].iter().copied()
+                })
+                .collect()
+        })
+        .collect()
 }
 
 fn check_config(cfg: &PpoConfig) -> Result<(), PpoError> {
@@ -677,6 +721,7 @@ impl<E: Env> Trainer<E> {
             n_updates: n_updates(cfg),
             env_steps: 0,
             curve: Vec::new(),
+            obs_norm_frozen: false,
         })
     }
 
@@ -724,6 +769,7 @@ impl<E: Env> Trainer<E> {
             updates_done: ckpt.updates_done,
             env_steps: ckpt.env_steps,
             curve: ckpt.curve,
+            obs_norm_frozen: false,
         };
         Ok((trainer, exact))
     }
@@ -776,6 +822,12 @@ impl<E: Env> Trainer<E> {
         self.updates_done >= self.n_updates
     }
 
+    /// Stops (or resumes) updating the observation statistics in [`Trainer::collect`]. Not saved in the
+    /// checkpoint: a caller that freezes must freeze again after [`Trainer::resume`].
+    pub fn set_obs_norm_frozen(&mut self, frozen: bool) {
+        self.obs_norm_frozen = frozen;
+    }
+
     /// The networks and the learning curve.
     pub fn into_output(self) -> TrainOutput {
         TrainOutput { policy: self.policy, value: self.value, curve: self.curve }
@@ -825,7 +877,7 @@ impl<E: Env> Trainer<E> {
         };
         let rollout_start = std::time::Instant::now();
         for t in 0..n_steps {
-            if let Some(rms) = &mut policy.obs_norm {
+            if let Some(rms) = policy.obs_norm.as_mut().filter(|_| !self.obs_norm_frozen) {
                 rms.update(self.venv.obs());
             }
             for e in 0..n_envs {
@@ -894,6 +946,19 @@ impl<E: Env> Trainer<E> {
     /// the environment's), then `n_epochs` of minibatch PPO. `rollout` must come from this trainer's last
     /// [`Trainer::collect`] (its log-probabilities and values belong to the current networks).
     pub fn optimise(&mut self, rollout: &Rollout, rewards: Option<&[f32]>) -> UpdateInfo {
+        self.optimise_with(rollout, rewards, Batching::Pooled)
+    }
+
+    /// [`Trainer::optimise`] for a shared policy whose environment copies are different designs (RIME): the
+    /// advantages are standardised per copy ([`standardise_per_env`]) and every minibatch concatenates
+    /// `batch_size` rows of each copy ([`per_env_minibatches`]), so each design weighs the same in every step.
+    /// Needs `batch_size <= n_steps`.
+    pub fn optimise_per_env(&mut self, rollout: &Rollout, rewards: Option<&[f32]>) -> UpdateInfo {
+        assert!(self.cfg.batch_size <= self.cfg.n_steps, "optimise_per_env: batch_size is rows per copy");
+        self.optimise_with(rollout, rewards, Batching::PerEnv)
+    }
+
+    fn optimise_with(&mut self, rollout: &Rollout, rewards: Option<&[f32]>, batching: Batching) -> UpdateInfo {
         let cfg = &self.cfg;
         let (n_envs, n_steps) = (cfg.n_envs, cfg.n_steps);
         let buffer = n_envs * n_steps;
@@ -952,10 +1017,23 @@ impl<E: Env> Trainer<E> {
             b_adv[seg.clone()].copy_from_slice(&adv);
             b_ret[seg].copy_from_slice(&ret);
         }
+        if batching == Batching::PerEnv && cfg.normalize_advantage {
+            standardise_per_env(&mut b_adv, n_envs, n_steps);
+        }
+        if batching == Batching::PerEnv {
+            // Each copy's segment must hold its own rows (a pooled update shuffles across segments).
+            let own = (0..n_envs).all(|e| self.indices[e * n_steps..(e + 1) * n_steps].iter().all(|&i| i / n_steps == e));
+            if !own {
+                self.indices.sort_unstable();
+            }
+        }
 
         // ---- Optimisation ----
         let optimise_start = std::time::Instant::now();
-        let mb = cfg.batch_size;
+        let mb = match batching {
+            Batching::Pooled => cfg.batch_size,
+            Batching::PerEnv => cfg.batch_size * n_envs,
+        };
         let (mut tape_pi, mut tape_v) = (Tape::default(), Tape::default());
         let mut m_obs = vec![0.0f32; mb * obs_dim];
         let mut m_act = vec![0.0f32; mb * a_dim];
@@ -969,8 +1047,19 @@ impl<E: Env> Trainer<E> {
         let mut entropy = 0.0;
         let mut epochs_done = 0;
         'epochs: for _epoch in 0..cfg.n_epochs {
-            self.indices.shuffle(&mut self.shuffle_rng);
-            for chunk in self.indices.chunks(mb) {
+            let batches: Vec<Vec<usize>> = match batching {
+                Batching::Pooled => {
+                    self.indices.shuffle(&mut self.shuffle_rng);
+                    self.indices.chunks(mb).map(|c| c.to_vec()).collect()
+                }
+                Batching::PerEnv => {
+                    for seg in self.indices.chunks_exact_mut(n_steps) {
+                        seg.shuffle(&mut self.shuffle_rng);
+                    }
+                    per_env_minibatches(&self.indices, n_envs, n_steps, cfg.batch_size)
+                }
+            };
+            for chunk in &batches {
                 let b = chunk.len();
                 for (k, &i) in chunk.iter().enumerate() {
                     m_obs[k * obs_dim..(k + 1) * obs_dim].copy_from_slice(&b_obs[i * obs_dim..(i + 1) * obs_dim]);
@@ -978,7 +1067,7 @@ impl<E: Env> Trainer<E> {
                     (m_logp[k], m_adv[k], m_ret[k], m_val[k]) = (b_logp[i], b_adv[i], b_ret[i], b_val[i]);
                 }
                 let adv = &mut m_adv[..b];
-                if cfg.normalize_advantage && b > 1 {
+                if batching == Batching::Pooled && cfg.normalize_advantage && b > 1 {
                     let mean = adv.iter().sum::<f32>() / b as f32;
                     let std = (adv.iter().map(|a| (a - mean).powi(2)).sum::<f32>() / (b - 1) as f32).sqrt();
                     adv.iter_mut().for_each(|a| *a = (*a - mean) / (std + 1e-8));
@@ -1212,6 +1301,46 @@ mod tests {
                 assert!(close(fd, g[k]), "value {clip:?} {k}: {fd} vs {}", g[k]);
             }
         }
+    }
+
+    /// Per-design advantage standardisation and per-design minibatches by hand: two copies of 4 steps,
+    /// advantages (1, 2, 3, 4) and (10, 10, 10, 30): copy 0 has mean 2.5 and unbiased std sqrt(5/3), copy 1 mean
+    /// 15 and std 10, each standardised on its own; minibatches of 2 rows per copy hold 2 + 2 rows.
+    #[test]
+    fn per_env_standardisation_and_minibatches_by_hand() {
+        let mut adv = vec![1.0f32, 2.0, 3.0, 4.0, 10.0, 10.0, 10.0, 30.0];
+        standardise_per_env(&mut adv, 2, 4);
+        let s0 = (5.0f64 / 3.0).sqrt();
+        let want = [-1.5 / s0, -0.5 / s0, 0.5 / s0, 1.5 / s0, -0.5, -0.5, -0.5, 1.5];
+        for (a, w) in adv.iter().zip(want) {
+            assert!((*a as f64 - w).abs() < 1e-4, "{adv:?}");
+        }
+        let idx = [2usize, 0, 3, 1, 7, 4, 6, 5];
+        assert_eq!(per_env_minibatches(&idx, 2, 4, 2), vec![vec![2, 0, 7, 4], vec![3, 1, 6, 5]]);
+        // An uneven last chunk.
+        assert_eq!(per_env_minibatches(&idx, 2, 4, 3), vec![vec![2, 0, 3, 7, 4, 6], vec![1, 5]]);
+    }
+
+    /// The per-design update trains: two PointReach copies with different targets, one shared policy.
+    #[test]
+    fn per_env_update_improves_a_shared_policy() {
+        let cfg = PpoConfig { n_envs: 2, n_steps: 512, batch_size: 64, total_timesteps: 40 * 1024, ..PpoConfig::default() };
+        let make = |i: usize| {
+            let target = if i == 0 { [0.5, 0.5] } else { [-0.5, 0.5] };
+            PointReach::new(PointReachDesign { target, ..PointReachDesign::default() })
+        };
+        let mut t = Trainer::new(make, &cfg, 4, None).unwrap();
+        let mut first = None;
+        let mut last = 0.0;
+        while !t.is_done() {
+            let r = t.collect(&());
+            let info = t.optimise_per_env(&r, None);
+            let m = info.mean_episode_return.unwrap_or(f64::NAN);
+            first.get_or_insert(m);
+            last = m;
+        }
+        let first = first.unwrap();
+        assert!(last > first + 10.0, "first {first:.2}, last {last:.2}");
     }
 
     fn quick_config() -> PpoConfig {
