@@ -1,4 +1,4 @@
-//! The paper's continuous experiment (§6.2, Table 1): ED-AIRL, DR-AIRL, AIRL, GAIL and BC with the same
+//! The paper's continuous experiment (§6.2, Table 1): ED-AIRL, DR-AIRL, AIRL, GAIL, BC and RIME with the same
 //! demonstration budget, each learned reward scored on every design of the demo and test sets. Every expensive
 //! step is a unit ([`crate::units`]) in one store under the output folder, so a killed run continues where it
 //! stopped and reruns recompute nothing.
@@ -10,6 +10,7 @@ use crate::ed::{
     airl_spec, demo_input, AirlBelief, AirlDesigner, AirlLearner, Candidate, Executor, RecordedExpert, Rule,
 };
 use crate::evaluate::{normalised_score, quantile};
+use crate::rime::RimeConfig;
 use crate::units::{Level, UnitEvaluation, World};
 use edirl_core::{Engine, Round, Schedule};
 use edirl_learn::trajectory::{self, Trajectory};
@@ -21,7 +22,7 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 use std::sync::Arc;
 
-/// The methods of Table 1 (RIME has its own issue).
+/// The methods of Table 1.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Method {
@@ -30,6 +31,8 @@ pub enum Method {
     Airl,
     Gail,
     Bc,
+    /// RIME+WSD on the designs DR-AIRL draws ([`rime_designs`]), deployed by its mean action.
+    Rime,
 }
 
 impl Method {
@@ -40,6 +43,7 @@ impl Method {
             Method::Airl => "airl",
             Method::Gail => "gail",
             Method::Bc => "bc",
+            Method::Rime => "rime",
         }
     }
 
@@ -51,6 +55,7 @@ impl Method {
             Method::Airl => "AIRL",
             Method::Gail => "GAIL",
             Method::Bc => "BC",
+            Method::Rime => "RIME",
         }
     }
 
@@ -61,7 +66,8 @@ impl Method {
             "airl" => Ok(Method::Airl),
             "gail" => Ok(Method::Gail),
             "bc" => Ok(Method::Bc),
-            _ => Err(format!("unknown method {s:?} (ed, dr, airl, gail, bc)")),
+            "rime" => Ok(Method::Rime),
+            _ => Err(format!("unknown method {s:?} (ed, dr, airl, gail, bc, rime)")),
         }
     }
 }
@@ -97,6 +103,9 @@ pub struct Profile {
     pub expert_ppo: PpoConfig,
     /// Demonstrations rolled out per expert (at least N k).
     pub demos_per_design: usize,
+    /// RIME on N designs with k demonstrations each (absent in older profiles: the defaults).
+    #[serde(default)]
+    pub rime: RimeConfig,
 }
 
 impl Profile {
@@ -124,6 +133,7 @@ impl Profile {
             c.validate().map_err(|e| format!("{f}.{e}"))?;
         }
         self.bc.validate().map_err(|e| format!("bc.{e}"))?;
+        self.rime.validate().map_err(|e| format!("rime.{e}"))?;
         for (f, c) in [("inner_ppo", &self.inner_ppo), ("eval_ppo", &self.eval_ppo), ("expert_ppo", &self.expert_ppo)] {
             c.validate().map_err(|e| format!("{f}.{e}"))?;
         }
@@ -331,6 +341,22 @@ pub fn run_experiment<W: World>(
                         }
                     }
                 }
+                Method::Rime => {
+                    let designs = rime_designs(&plan.sets.base, &plan.sets.demo, p.rounds, seed)?;
+                    let mut spec = UnitSpec::new(
+                        "rime",
+                        run_seed,
+                        json!({"task": task, "designs": designs, "config": p.rime}),
+                    );
+                    for (k, d) in designs.iter().enumerate() {
+                        let ds = demos.get(d).ok_or_else(|| format!("design {d:?}: no demonstrations"))?;
+                        spec = spec.with_input(format!("demos-{k}"), demo_input(&store, &ds[..p.per_round])?);
+                    }
+                    let id = add(&spec)?;
+                    say(format!("{tag}: designs {}", designs.join(", ")));
+                    selections.insert(tag.clone(), designs);
+                    scored.push((method, seed, budget, Scored::Policy(id, "policy.json")));
+                }
                 Method::Gail | Method::Bc => {
                     let base = &plan.sets.base;
                     let d = demos.get(base).ok_or("no base demonstrations")?;
@@ -475,6 +501,24 @@ pub fn run_experiment<W: World>(
     }
     edirl_core::files::write_atomic(&out.join("units.csv"), units_csv.as_bytes()).map_err(|e| e.to_string())?;
     Ok(Report { plan: plan.clone(), levels, rows, runs, selections, candidates, budget: budget_fig, cost })
+}
+
+/// RIME's designs for a run seed: those DR-AIRL draws with the same seed (the paper: "we select environments
+/// from the demo set analogously to DR-AIRL"): the base, then `rounds - 1` designs drawn uniformly without
+/// replacement from the rest of the pool, by the very streams DR's rounds use, so RIME and DR see the same designs.
+pub fn rime_designs(base: &str, pool: &[String], rounds: usize, seed: u64) -> Result<Vec<String>, String> {
+    use rand::Rng;
+    let dr_seed = edirl_core::seed::derive(seed, fnv(Method::Dr.name()) & 0xffff);
+    let mut chosen = vec![base.to_string()];
+    for round in 2..=rounds {
+        let remaining: Vec<&String> = pool.iter().filter(|d| **d != base && !chosen.contains(d)).collect();
+        if remaining.is_empty() {
+            return Err("every design of the pool has been chosen; use fewer rounds".into());
+        }
+        let mut rng = edirl_core::Stream::Design(round).rng(dr_seed);
+        chosen.push(remaining[rng.random_range(0..remaining.len())].clone());
+    }
+    Ok(chosen)
 }
 
 /// What a method's run is scored by.

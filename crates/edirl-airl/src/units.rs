@@ -6,6 +6,7 @@
 //! |---|---|---|---|
 //! | `expert` | PPO on the true reward in one design, then demonstrations (mean action) | none | `policy.json`, `demos.jsonl`, `level.json` |
 //! | `airl` | AIRL (one design), AIRL-ME (several) or GAIL (`config.kind`) | `demos-K` (JSON Lines) | `reward.json` (not GAIL), `policy-K.json`, `disc.csv` |
+//! | `rime` | RIME+WSD: one shared policy imitating every design's expert (`config`: [`RimeConfig`]) | `demos-K` | `policy.json` (deployed by its mean action), `rime.csv` |
 //! | `bc` | behavioural cloning on every demonstration | `demos-K` | `policy.json` |
 //! | `policy` | a fresh PPO on a learned reward in one design, then stochastic rollouts | `reward` | `policy.json`, `trajectories.jsonl` |
 //! | `evaluate` | the paper's evaluation: a fresh PPO on a learned reward, its true return | `reward` | `evaluation.json` |
@@ -19,6 +20,7 @@ use crate::bc::{behavioural_cloning, BcConfig};
 use crate::discriminator::Kind;
 use crate::evaluate::evaluate_reward;
 use crate::reward::{LearnedReward, LearnedRewardFn, RewardScale};
+use crate::rime::{rime_csv, Rime, RimeConfig};
 use edirl_learn::trajectory::{self, Trajectory};
 use edirl_learn::{CurvePoint, Env, EnvReward, GaussianPolicy, PpoConfig, Trainer};
 use edirl_units::{Registry, ResolvedInputs, UnitRunner, UnitSpec};
@@ -168,6 +170,27 @@ impl<W: World> Runner<W> {
         Ok(Some(json!({"method": method, "env_steps": run.env_steps(), "last": last})))
     }
 
+    fn rime(&self, spec: &UnitSpec, inputs: &ResolvedInputs, out: &Path) -> Result<Option<Value>, String> {
+        let designs: Vec<String> = param(spec, "designs")?;
+        let cfg: RimeConfig = param(spec, "config")?;
+        let demos = demo_inputs(inputs, designs.len())?;
+        let experts: Vec<ExpertData> =
+            demos.iter().map(|d| ExpertData::from_trajectories(d)).collect::<Result<_, _>>()?;
+        for d in &designs {
+            self.world.make(d, 0).map_err(|e| format!("design {d:?}: {e}"))?;
+        }
+        let world = &self.world;
+        let make = |k: usize| world.make(&designs[k], 0).expect("checked above");
+        let mut run = Rime::new(&cfg, experts, make, spec.seed)?;
+        while !run.is_done() {
+            run.iterate(&());
+        }
+        write(out, "rime.csv", rime_csv(run.stats(), designs.len()).as_bytes())?;
+        write_json(out, "policy.json", run.policy())?;
+        let last = run.stats().last().cloned();
+        Ok(Some(json!({"method": "rime", "env_steps": run.env_steps(), "last": last})))
+    }
+
     fn bc(&self, spec: &UnitSpec, inputs: &ResolvedInputs, out: &Path) -> Result<Option<Value>, String> {
         let designs: Vec<String> = param(spec, "designs")?;
         let cfg: BcConfig = param(spec, "config")?;
@@ -246,6 +269,7 @@ impl<W: World> UnitRunner for Runner<W> {
             "expert" => self.expert(spec, out),
             "airl" => self.airl(spec, inputs, out),
             "bc" => self.bc(spec, inputs, out),
+            "rime" => self.rime(spec, inputs, out),
             "policy" => self.policy(spec, inputs, out),
             "evaluate" => self.evaluate(spec, inputs, out),
             "deploy" => self.deploy(spec, inputs, out),
@@ -257,7 +281,7 @@ impl<W: World> UnitRunner for Runner<W> {
 /// Every kind of this module for `world`'s task.
 pub fn registry<W: World>(world: Arc<W>) -> Registry {
     let mut r = Registry::new();
-    for kind in ["expert", "airl", "bc", "policy", "evaluate", "deploy"] {
+    for kind in ["expert", "airl", "bc", "rime", "policy", "evaluate", "deploy"] {
         r.register(kind, Runner { world: world.clone(), kind });
     }
     r

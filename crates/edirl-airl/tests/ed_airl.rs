@@ -3,7 +3,7 @@
 
 use edirl_airl::experiment::{run_experiment, table_markdown, Method, Plan, Profile, Report, Sets};
 use edirl_airl::units::World;
-use edirl_airl::{AirlConfig, BcConfig};
+use edirl_airl::{AirlConfig, BcConfig, RimeConfig};
 use edirl_learn::{PointReach, PointReachDesign, PpoConfig};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -81,6 +81,14 @@ fn profile() -> Profile {
         eval_episodes: 2,
         expert_ppo: ppo(4_800),
         demos_per_design: 6,
+        rime: RimeConfig {
+            iterations: 2,
+            ppo: PpoConfig { n_steps: 120, batch_size: 40, n_epochs: 2, ..RimeConfig::default().ppo },
+            disc_hidden: vec![16, 16],
+            disc_batch: 32,
+            warmup_passes: 2,
+            ..RimeConfig::default()
+        },
     }
 }
 
@@ -110,7 +118,10 @@ fn run(plan: &Plan, out: &Path, started: &AtomicUsize) -> Report {
 #[test]
 fn every_method_end_to_end_and_a_rerun_recomputes_nothing() {
     let dir = tempfile::tempdir().unwrap();
-    let p = plan(vec![Method::Ed, Method::Dr, Method::Airl, Method::Gail, Method::Bc], &["base", "d1", "d2", "off"]);
+    let p = plan(
+        vec![Method::Ed, Method::Dr, Method::Airl, Method::Gail, Method::Bc, Method::Rime],
+        &["base", "d1", "d2", "off"],
+    );
     let n = AtomicUsize::new(0);
     let a = run(&p, dir.path(), &n);
     assert!(n.load(Ordering::Relaxed) > 0);
@@ -131,7 +142,9 @@ fn every_method_end_to_end_and_a_rerun_recomputes_nothing() {
         assert_eq!(s[0], "base");
         assert!(s[1] != s[2] && !s[1..].contains(&"base".to_string()), "{s:?}");
     }
-    assert!(table_markdown(&a).contains("| ED-AIRL |"));
+    // RIME imitates on the designs DR drew with the same seed.
+    assert_eq!(a.selections["rime/seed-0"], a.selections["dr/seed-0"]);
+    assert!(table_markdown(&a).contains("| ED-AIRL |") && table_markdown(&a).contains("| RIME |"));
     assert!(dir.path().join("ed/seed-0/rounds.jsonl").exists() && dir.path().join("units.csv").exists());
 
     // Nothing was planned that nobody needed.
