@@ -8,5 +8,5 @@ cd "$(dirname "$0")/.."
 cargo test --workspace
 bash scripts/setup-mujoco.sh
 (cd mujoco && cargo test)
-cargo test -p edirl-cli --features mujoco --test expert --test airl --test continuous
+cargo test -p edirl-cli --features mujoco --test expert --test airl --test continuous --test rime
 bash scripts/test-python.sh

@@ -237,12 +237,16 @@ fn load_config(task: ExpertTask, kind: Kind, a: &TrainArgs) -> Result<AirlConfig
 }
 
 /// Reads the demonstration files: per file its design and trajectories (the first `max_demos`).
-fn load_demos(task: ExpertTask, a: &TrainArgs) -> Result<Vec<(String, Vec<Trajectory>)>, String> {
-    if a.max_demos == Some(0) {
+pub(crate) fn load_demos(
+    task: ExpertTask,
+    files: &[PathBuf],
+    max_demos: Option<usize>,
+) -> Result<Vec<(String, Vec<Trajectory>)>, String> {
+    if max_demos == Some(0) {
         return Err("--max-demos: 0; it must be at least 1".into());
     }
     let mut out = Vec::new();
-    for path in &a.demos {
+    for path in files {
         let mut t = trajectory::read_jsonl(path).map_err(|e| format!("--demos: {e}"))?;
         let design = t[0].design.clone();
         if let Some(k) = t.iter().position(|x| x.task != task.name() || x.design != design) {
@@ -256,7 +260,7 @@ fn load_demos(task: ExpertTask, a: &TrainArgs) -> Result<Vec<(String, Vec<Trajec
                 task.name()
             ));
         }
-        if let Some(k) = a.max_demos {
+        if let Some(k) = max_demos {
             t.truncate(k);
         }
         out.push((design, t));
@@ -270,7 +274,7 @@ pub fn run_adversarial(cmd: AdversarialCommand, kind: Kind, seed: u64, quiet: bo
     let AdversarialCommand::Train(a) = cmd;
     let task = ExpertTask::parse(&a.task)?;
     let cfg = load_config(task, kind, &a)?;
-    let demos = load_demos(task, &a)?;
+    let demos = load_demos(task, &a.demos, a.max_demos)?;
     match task {
         ExpertTask::Mujoco(t) => {
             let mut designs = Vec::new();
@@ -428,7 +432,7 @@ fn train_on<E: Env>(
 }
 
 /// A short content hash (FNV-1a, 64 bit) for run records: not cryptographic, only to notice a changed input.
-fn content_hash(text: &str) -> String {
+pub(crate) fn content_hash(text: &str) -> String {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
     for b in text.bytes() {
         h ^= b as u64;

@@ -15,7 +15,7 @@ use edirl_airl::experiment::{
     run_experiment, selection_counts, table_csv, table_markdown, Method, Plan, Profile, Report, Sets,
 };
 use edirl_airl::units::World;
-use edirl_airl::{AirlConfig, BcConfig, Kind};
+use edirl_airl::{AirlConfig, BcConfig, Kind, RimeConfig};
 use edirl_learn::PpoConfig;
 use edirl_units::{Event, Store, UnitId};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -35,7 +35,7 @@ pub struct ContinuousArgs {
     /// maze | hopper | halfcheetah | swimmer | ant | walker
     #[arg(long, default_value = "maze")]
     pub task: String,
-    /// Comma-separated: ed, dr, airl, gail, bc.
+    /// Comma-separated: ed, dr, airl, gail, bc, rime.
     #[arg(long, default_value = "ed,dr,airl")]
     pub methods: String,
     /// Runs per method (seeds SEED..SEED+N-1), 1..=1000.
@@ -200,6 +200,7 @@ pub fn profile(task: ExpertTask, name: &str) -> Result<Profile, String> {
                 eval_episodes: 10,
                 expert_ppo: PpoConfig { total_timesteps: expert_steps, ..expert },
                 demos_per_design: 50,
+                rime: crate::rime_cli::rime_preset(task),
             }
         }
         "small" => {
@@ -239,6 +240,16 @@ pub fn profile(task: ExpertTask, name: &str) -> Result<Profile, String> {
                 eval_episodes: 10,
                 expert_ppo: PpoConfig { total_timesteps: 1_000_000, ..expert },
                 demos_per_design: 25,
+                // 30 iterations of 10k steps per design: as many steps per design as the small AIRL-ME (0.3M);
+                // a warm-up of 20 passes in 5 iterations instead of 100 in 10 (the discriminator's cost).
+                rime: RimeConfig {
+                    iterations: 30,
+                    ppo: PpoConfig { n_steps: 10_000, batch_size: 500, ..crate::rime_cli::rime_preset(task).ppo },
+                    warmup_iterations: 5,
+                    warmup_passes: 20,
+                    obs_norm_iterations: 6,
+                    ..crate::rime_cli::rime_preset(task)
+                },
             }
         }
         "tiny" => {
@@ -277,6 +288,15 @@ pub fn profile(task: ExpertTask, name: &str) -> Result<Profile, String> {
                 eval_episodes: 1,
                 expert_ppo: small(2 * per),
                 demos_per_design: 2,
+                rime: RimeConfig {
+                    iterations: 2,
+                    ppo: PpoConfig { n_steps: steps, batch_size: steps / 2, n_epochs: 2, ..crate::rime_cli::rime_preset(task).ppo },
+                    disc_hidden: vec![16, 16],
+                    disc_batch: 64,
+                    passes: 1,
+                    warmup_passes: 2,
+                    ..crate::rime_cli::rime_preset(task)
+                },
             }
         }
         other => return Err(format!("--profile: {other:?} (expected tiny, small or paper)")),
@@ -336,7 +356,7 @@ pub fn run_continuous(a: ContinuousArgs, seed: u64, quiet: bool, print_json: boo
         methods.push(m);
     }
     if methods.is_empty() {
-        return Err("--methods: name at least one of ed, dr, airl, gail, bc".into());
+        return Err("--methods: name at least one of ed, dr, airl, gail, bc, rime".into());
     }
     let mut prof = profile(task, &a.profile)?;
     if let Some(path) = &a.config {

@@ -19,6 +19,7 @@ pub mod eval_cli;
 mod expert;
 pub mod learn;
 pub mod pointmaze;
+pub mod rime_cli;
 mod rng;
 mod snapshot;
 

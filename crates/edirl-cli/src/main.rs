@@ -83,6 +83,11 @@ enum Cmd {
     #[cfg(feature = "mujoco")]
     #[command(subcommand)]
     Gail(edirl_mujoco::airl_cli::AdversarialCommand),
+    /// RIME (Chae et al. 2022), the robust-imitation baseline: one policy imitating several designs' experts with
+    /// weight-shared discriminators and a min-over-experts reward. Needs the `mujoco` feature.
+    #[cfg(feature = "mujoco")]
+    #[command(subcommand)]
+    Rime(edirl_mujoco::rime_cli::RimeCommand),
     /// Scores a learned reward (a fresh PPO on it in every design, then its true return) or deploys a policy
     /// (GAIL, BC) in every design; normalised scores against per-design levels. Needs the `mujoco` feature.
     #[cfg(feature = "mujoco")]
@@ -91,7 +96,7 @@ enum Cmd {
     #[cfg(feature = "mujoco")]
     #[command(subcommand)]
     Bc(edirl_mujoco::eval_cli::BcCommand),
-    /// The paper's continuous experiment: ED-AIRL vs DR-AIRL vs AIRL (and GAIL, BC) on the maze or a MuJoCo task,
+    /// The paper's continuous experiment: ED-AIRL vs DR-AIRL vs AIRL (and GAIL, BC, RIME) on the maze or a MuJoCo task,
     /// Table 1 / Table 3 layout, selection and budget figures; resumable units of work. Needs the `mujoco` feature.
     #[cfg(feature = "mujoco")]
     Continuous(edirl_mujoco::continuous::ContinuousArgs),
@@ -133,6 +138,12 @@ enum Cmd {
     /// GAIL on the continuous tasks (needs MuJoCo: this build has it switched off).
     #[cfg(not(feature = "mujoco"))]
     Gail {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
+        args: Vec<String>,
+    },
+    /// RIME on the continuous tasks (needs MuJoCo: this build has it switched off).
+    #[cfg(not(feature = "mujoco"))]
+    Rime {
         #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
         args: Vec<String>,
     },
@@ -196,6 +207,8 @@ fn main() -> ExitCode {
                 .map_err(anyhow::Error::msg)
         }
         #[cfg(feature = "mujoco")]
+        Cmd::Rime(c) => edirl_mujoco::rime_cli::run_rime(c, g.seed, g.quiet, g.json).map_err(anyhow::Error::msg),
+        #[cfg(feature = "mujoco")]
         Cmd::Evaluate(a) => {
             edirl_mujoco::eval_cli::run_evaluate(a, g.seed, g.quiet, g.json).map_err(anyhow::Error::msg)
         }
@@ -221,6 +234,8 @@ fn main() -> ExitCode {
         Cmd::Airl { .. } => Err(no_mujoco("airl")),
         #[cfg(not(feature = "mujoco"))]
         Cmd::Gail { .. } => Err(no_mujoco("gail")),
+        #[cfg(not(feature = "mujoco"))]
+        Cmd::Rime { .. } => Err(no_mujoco("rime")),
     };
     match res {
         Ok(()) => ExitCode::SUCCESS,
