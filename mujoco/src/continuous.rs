@@ -290,7 +290,12 @@ pub fn profile(task: ExpertTask, name: &str) -> Result<Profile, String> {
                 demos_per_design: 2,
                 rime: RimeConfig {
                     iterations: 2,
-                    ppo: PpoConfig { n_steps: steps, batch_size: steps / 2, n_epochs: 2, ..crate::rime_cli::rime_preset(task).ppo },
+                    ppo: PpoConfig {
+                        n_steps: steps,
+                        batch_size: steps / 2,
+                        n_epochs: 2,
+                        ..crate::rime_cli::rime_preset(task).ppo
+                    },
                     disc_hidden: vec![16, 16],
                     disc_batch: 64,
                     passes: 1,

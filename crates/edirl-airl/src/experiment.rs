@@ -343,11 +343,8 @@ pub fn run_experiment<W: World>(
                 }
                 Method::Rime => {
                     let designs = rime_designs(&plan.sets.base, &plan.sets.demo, p.rounds, seed)?;
-                    let mut spec = UnitSpec::new(
-                        "rime",
-                        run_seed,
-                        json!({"task": task, "designs": designs, "config": p.rime}),
-                    );
+                    let mut spec =
+                        UnitSpec::new("rime", run_seed, json!({"task": task, "designs": designs, "config": p.rime}));
                     for (k, d) in designs.iter().enumerate() {
                         let ds = demos.get(d).ok_or_else(|| format!("design {d:?}: no demonstrations"))?;
                         spec = spec.with_input(format!("demos-{k}"), demo_input(&store, &ds[..p.per_round])?);

@@ -25,4 +25,4 @@ pub use airl::{stats_csv, AirlCheckpoint, AirlConfig, AirlMe, ExpertData, InputM
 pub use bc::{behavioural_cloning, BcConfig, BcOutput};
 pub use discriminator::{DiscBatch, DiscStats, Discriminator, InputNorm, Kind};
 pub use reward::{LearnedReward, LearnedRewardFn, RewardScale};
-pub use rime::{rime_csv, Rime, RimeCheckpoint, RimeConfig, RimeStats, WsdDiscriminator};
+pub use rime::{rime_csv, Rime, RimeCheckpoint, RimeConfig, RimeStats, SharedBox, WsdDiscriminator};

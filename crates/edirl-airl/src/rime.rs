@@ -20,6 +20,15 @@
 //!
 //! What RIME deploys is the policy's mean action ([`Rime::policy`]); the paper scores it that way.
 //!
+//! **Degenerate designs.** The minimum over experts makes every head a veto in every design. A design whose
+//! expert cannot act (the disabled design, id 19 of the MuJoCo and maze demo sets, whose box is `[0, 0]`) or
+//! cannot reach anything (maze design 14 seals the start) has demonstrations that sit still near the start;
+//! its head scores any state-action pair that moves away from them as non-expert, so wherever the policy moves,
+//! that head tends to give the minimum and the reward pulls the policy towards standing still in **every**
+//! design. [`RimeStats::argmin_share`] (the `argmin_j` columns of `rime.csv`) shows how often each head gives the
+//! minimum. Such designs are kept (the paper drew from the whole demo set, DR-style); a disabled design's
+//! environment shares the policy through [`SharedBox`].
+//!
 //! Choices where the reference code (`../shared/docs/reference-rime.md`) is not followed or says nothing:
 //! discriminator batches are cut from one shuffle of the rollout and of every expert's rows per pass, the number of
 //! steps per pass being what the shortest of them allows (the reference zips its loaders, which stops at the
@@ -29,7 +38,10 @@
 //! is Kaiming-uniform); the reference's quirk of storing the first reset observation unnormalised is not copied.
 
 use edirl_learn::nn::Init;
-use edirl_learn::{Activation, Adam, Checkpoint, Env, GaussianPolicy, Mlp, PpoConfig, Rollout, RunningMeanStd, Trainer};
+use edirl_learn::{
+    ActionSpace, Activation, Adam, Checkpoint, Env, GaussianPolicy, Mlp, PpoConfig, Rollout, RunningMeanStd, Step,
+    Trainer,
+};
 use rand::seq::SliceRandom;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -122,7 +134,9 @@ impl RimeConfig {
         range("warmup_iterations", self.warmup_iterations, 0, 1_000_000)?;
         range("warmup_passes", self.warmup_passes, 1, 10_000)?;
         range("obs_norm_iterations", self.obs_norm_iterations, 0, 1_000_000)?;
-        if self.disc_hidden.is_empty() || self.disc_hidden.iter().any(|&s| s == 0 || s > 65_536) || self.disc_hidden.len() > 64
+        if self.disc_hidden.is_empty()
+            || self.disc_hidden.iter().any(|&s| s == 0 || s > 65_536)
+            || self.disc_hidden.len() > 64
         {
             return Err(format!("disc_hidden is {:?}; 1 to 64 layers, each of 1..=65536", self.disc_hidden));
         }
@@ -214,7 +228,17 @@ pub fn scale_by_return_std(
 
 /// `C = A B + beta C` with strides (row, col), via matrixmultiply.
 #[allow(clippy::too_many_arguments)]
-fn gemm(m: usize, k: usize, n: usize, a: &[f32], sa: (usize, usize), b: &[f32], sb: (usize, usize), beta: f32, c: &mut [f32]) {
+fn gemm(
+    m: usize,
+    k: usize,
+    n: usize,
+    a: &[f32],
+    sa: (usize, usize),
+    b: &[f32],
+    sb: (usize, usize),
+    beta: f32,
+    c: &mut [f32],
+) {
     if m == 0 || n == 0 {
         return;
     }
@@ -458,7 +482,8 @@ impl WsdDiscriminator {
         let trunk = base.params()[..nt].to_vec();
         let heads: Vec<Vec<f32>> = (0..heads)
             .map(|j| {
-                Mlp::with_init(&full, Activation::Tanh, edirl_core::seed::derive(seed, 1 + j as u64), init).params()[nt..]
+                Mlp::with_init(&full, Activation::Tanh, edirl_core::seed::derive(seed, 1 + j as u64), init).params()
+                    [nt..]
                     .to_vec()
             })
             .collect();
@@ -503,7 +528,11 @@ impl WsdDiscriminator {
             && self.trunk.len() == nt
             && self.heads.len() == heads
             && self.adams.len() == heads
-            && self.heads.iter().zip(&self.adams).all(|(h, a)| h.len() == full[full.len() - 2] + 1 && a.len() == nt + h.len())
+            && self
+                .heads
+                .iter()
+                .zip(&self.adams)
+                .all(|(h, a)| h.len() == full[full.len() - 2] + 1 && a.len() == nt + h.len())
     }
 }
 
@@ -583,11 +612,65 @@ pub struct RimeCheckpoint {
     pub stats: Vec<RimeStats>,
 }
 
+/// One design's environment inside RIME's shared rollout: it reports the first design's action box, so designs
+/// whose boxes differ (a disabled design's is `[0, 0]`) can share one policy; the environment itself still
+/// applies its own box (the maze clips to it, MuJoCo clamps to the design's `ctrlrange`).
+pub struct SharedBox<E: Env> {
+    pub inner: E,
+    space: ActionSpace,
+}
+
+impl<E: Env> Env for SharedBox<E> {
+    type Design = E::Design;
+    fn obs_dim(&self) -> usize {
+        self.inner.obs_dim()
+    }
+    fn action_space(&self) -> ActionSpace {
+        self.space.clone()
+    }
+    fn reset(&mut self, seed: u64) -> Vec<f32> {
+        self.inner.reset(seed)
+    }
+    fn step(&mut self, action: &[f32]) -> Step {
+        self.inner.step(action)
+    }
+    fn design(&self) -> E::Design {
+        self.inner.design()
+    }
+    fn set_design(&mut self, design: E::Design) -> Result<(), String> {
+        self.inner.set_design(design)
+    }
+    fn snapshot(&self) -> Option<serde_json::Value> {
+        self.inner.snapshot()
+    }
+    fn restore(&mut self, snapshot: &serde_json::Value) -> Result<(), String> {
+        self.inner.restore(snapshot)
+    }
+}
+
+/// Wraps `make(i)` for `n` designs after checking they share observation and action sizes.
+fn shared_box<E: Env>(make: impl Fn(usize) -> E, n: usize) -> Result<impl Fn(usize) -> SharedBox<E>, String> {
+    let first = make(0);
+    let (od, space) = (first.obs_dim(), first.action_space());
+    for i in 1..n {
+        let e = make(i);
+        if e.obs_dim() != od || e.action_space().dim() != space.dim() {
+            return Err(format!(
+                "design {i}: {} observation / {} action values, design 0 has {od} / {}",
+                e.obs_dim(),
+                e.action_space().dim(),
+                space.dim()
+            ));
+        }
+    }
+    Ok(move |i| SharedBox { inner: make(i), space: space.clone() })
+}
+
 /// A RIME+WSD run over `N = experts.len()` designs, one iteration at a time.
 pub struct Rime<E: Env> {
     cfg: RimeConfig,
     seed: u64,
-    trainer: Trainer<E>,
+    trainer: Trainer<SharedBox<E>>,
     experts: Vec<ExpertData>,
     discs: Vec<WsdDiscriminator>,
     reward_rms: Vec<Vec<RunningMeanStd>>,
@@ -600,12 +683,18 @@ pub struct Rime<E: Env> {
 
 impl<E: Env> Rime<E> {
     /// A fresh run: design i's environment is `make(i)`, its expert's transitions `experts[i]`.
-    pub fn new(cfg: &RimeConfig, experts: Vec<ExpertData>, make: impl Fn(usize) -> E, seed: u64) -> Result<Self, String> {
+    pub fn new(
+        cfg: &RimeConfig,
+        experts: Vec<ExpertData>,
+        make: impl Fn(usize) -> E,
+        seed: u64,
+    ) -> Result<Self, String> {
         cfg.validate()?;
         let n = experts.len();
         if n == 0 {
             return Err("RIME needs demonstrations from at least one design".into());
         }
+        let make = shared_box(make, n)?;
         let trainer = Trainer::new(&make, &cfg.generator_ppo(n), edirl_core::seed::derive(seed, TAG_POLICY), None)
             .map_err(|e| e.to_string())?;
         let (od, ad) = (trainer.policy().obs_dim(), trainer.policy().action_dim());
@@ -619,7 +708,13 @@ impl<E: Env> Rime<E> {
         }
         let discs = (0..n)
             .map(|i| {
-                WsdDiscriminator::new(od + ad, &cfg.disc_hidden, n, cfg.disc_lr, edirl_core::seed::derive(seed, TAG_DISC + i as u64))
+                WsdDiscriminator::new(
+                    od + ad,
+                    &cfg.disc_hidden,
+                    n,
+                    cfg.disc_lr,
+                    edirl_core::seed::derive(seed, TAG_DISC + i as u64),
+                )
             })
             .collect();
         Ok(Rime {
@@ -656,6 +751,7 @@ impl<E: Env> Rime<E> {
         if !fits {
             return Err(format!("the checkpoint does not have {n} designs"));
         }
+        let make = shared_box(make, n)?;
         let (trainer, exact) = Trainer::resume(&make, ckpt.policy).map_err(|e| e.to_string())?;
         if !exact {
             return Err("an environment could not restore its state exactly".into());

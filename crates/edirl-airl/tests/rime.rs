@@ -63,7 +63,8 @@ fn experts(seed: u64) -> (Vec<ExpertData>, Vec<f64>) {
     let mut data = Vec::new();
     let mut rets = Vec::new();
     for i in 0..2 {
-        let demos = rollouts(&mut make(i), &expert(i, seed + 10 * i as u64), 10, 5_000 + seed, "point_reach", "d", None);
+        let demos =
+            rollouts(&mut make(i), &expert(i, seed + 10 * i as u64), 10, 5_000 + seed, "point_reach", "d", None);
         rets.push(demos.iter().map(|t| t.ret).sum::<f64>() / demos.len() as f64);
         data.push(ExpertData::from_trajectories(&demos).unwrap());
     }
@@ -103,10 +104,7 @@ fn beats_random(seeds: &[u64]) {
 }
 
 fn no_seconds(stats: &[RimeStats]) -> Vec<RimeStats> {
-    stats
-        .iter()
-        .map(|s| RimeStats { rollout_seconds: 0.0, disc_seconds: 0.0, ppo_seconds: 0.0, ..s.clone() })
-        .collect()
+    stats.iter().map(|s| RimeStats { rollout_seconds: 0.0, disc_seconds: 0.0, ppo_seconds: 0.0, ..s.clone() }).collect()
 }
 
 fn same(a: &RimeCheckpoint, b: &RimeCheckpoint) {
@@ -177,4 +175,49 @@ fn results_do_not_depend_on_the_thread_count() {
         })
     };
     same(&run(1), &run(3));
+}
+
+/// PointReach with an optional empty action box (the paper's disabled design) or a third action value.
+struct Boxed {
+    inner: PointReach,
+    low_high: (f32, f32),
+    dims: usize,
+}
+
+impl Env for Boxed {
+    type Design = PointReachDesign;
+    fn obs_dim(&self) -> usize {
+        self.inner.obs_dim()
+    }
+    fn action_space(&self) -> edirl_learn::ActionSpace {
+        edirl_learn::ActionSpace::Box { low: vec![self.low_high.0; self.dims], high: vec![self.low_high.1; self.dims] }
+    }
+    fn reset(&mut self, seed: u64) -> Vec<f32> {
+        self.inner.reset(seed)
+    }
+    fn step(&mut self, a: &[f32]) -> edirl_learn::Step {
+        let mut a = a[..2].to_vec();
+        a.iter_mut().for_each(|x| *x = x.clamp(self.low_high.0, self.low_high.1));
+        self.inner.step(&a)
+    }
+    fn design(&self) -> PointReachDesign {
+        self.inner.design()
+    }
+    fn set_design(&mut self, d: PointReachDesign) -> Result<(), String> {
+        self.inner.set_design(d)
+    }
+}
+
+/// A disabled design (empty action box) among RIME's designs runs (its box differs from the others'); designs
+/// with different action sizes are refused with a message, not a panic.
+#[test]
+fn a_disabled_design_shares_the_policy_and_mismatched_sizes_are_refused() {
+    let boxed = |i: usize| Boxed { inner: make(0), low_high: if i == 1 { (0.0, 0.0) } else { (-1.0, 1.0) }, dims: 2 };
+    let mut r = Rime::new(&small(), cheap_experts(), boxed, 2).unwrap();
+    let st = r.iterate(&());
+    assert_eq!(st.argmin_share.len(), 2);
+    assert!((st.argmin_share.iter().sum::<f64>() - 1.0).abs() < 1e-9);
+    let odd = |i: usize| Boxed { inner: make(0), low_high: (-1.0, 1.0), dims: 2 + i };
+    let err = Rime::new(&small(), cheap_experts(), odd, 2).err().unwrap();
+    assert!(err.contains("design 1"), "{err}");
 }

@@ -66,7 +66,8 @@ mod with_mujoco {
         let dir = tempfile::tempdir().unwrap();
         let d0 = demos(dir.path(), "base", "base.jsonl");
         let sets = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/reference-env-sets/maze/demo.json");
-        let d1 = if sets.exists() { demos(dir.path(), &format!("{}:3", sets.display()), "three.jsonl") } else { d0.clone() };
+        let d1 =
+            if sets.exists() { demos(dir.path(), &format!("{}:3", sets.display()), "three.jsonl") } else { d0.clone() };
         let cfg = dir.path().join("rime.json");
         std::fs::write(
             &cfg,
@@ -103,7 +104,20 @@ mod with_mujoco {
         // The policy deployed by its mean action with `evaluate --policy`.
         let ev = dir.path().join("eval").display().to_string();
         let p = whole.join("policy.json").display().to_string();
-        ok(&["--quiet", "evaluate", "--task", "maze", "--policy", &p, "--design", "base", "--episodes", "1", "--out", &ev]);
+        ok(&[
+            "--quiet",
+            "evaluate",
+            "--task",
+            "maze",
+            "--policy",
+            &p,
+            "--design",
+            "base",
+            "--episodes",
+            "1",
+            "--out",
+            &ev,
+        ]);
         assert!(dir.path().join("eval/evaluation.json").exists());
 
         // Bad input: one line naming the flag or field, exit 2.
@@ -139,7 +153,10 @@ mod with_mujoco {
         assert_eq!(report["selections"]["rime/seed-0"], report["selections"]["dr/seed-0"]);
         assert_eq!(report["selections"]["rime/seed-0"][0], "demo:0");
         let table = std::fs::read_to_string(out.join("table.csv")).unwrap();
-        assert!(table.lines().any(|l| l.starts_with("rime,demo,1,")) && table.lines().any(|l| l.starts_with("rime,test,1,")));
+        assert!(
+            table.lines().any(|l| l.starts_with("rime,demo,1,"))
+                && table.lines().any(|l| l.starts_with("rime,test,1,"))
+        );
         let sel = std::fs::read_to_string(out.join("selection.csv")).unwrap();
         assert!(sel.lines().filter(|l| l.starts_with("rime,")).count() >= 19, "{sel}");
         fails(&["continuous", "--profile", "tiny", "--methods", "rime,rime", "--out", o], "twice");

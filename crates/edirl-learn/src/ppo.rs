@@ -546,7 +546,8 @@ pub fn standardise_per_env(adv: &mut [f32], n_envs: usize, n_steps: usize) {
     for seg in adv.chunks_exact_mut(n_steps) {
         let n = seg.len() as f64;
         let mean = seg.iter().map(|&a| a as f64).sum::<f64>() / n;
-        let var = if seg.len() > 1 { seg.iter().map(|&a| (a as f64 - mean).powi(2)).sum::<f64>() / (n - 1.0) } else { 0.0 };
+        let var =
+            if seg.len() > 1 { seg.iter().map(|&a| (a as f64 - mean).powi(2)).sum::<f64>() / (n - 1.0) } else { 0.0 };
         let inv = 1.0 / (var.sqrt() + 1e-5);
         seg.iter_mut().for_each(|a| *a = ((*a as f64 - mean) * inv) as f32);
     }
@@ -1022,7 +1023,8 @@ impl<E: Env> Trainer<E> {
         }
         if batching == Batching::PerEnv {
             // Each copy's segment must hold its own rows (a pooled update shuffles across segments).
-            let own = (0..n_envs).all(|e| self.indices[e * n_steps..(e + 1) * n_steps].iter().all(|&i| i / n_steps == e));
+            let own =
+                (0..n_envs).all(|e| self.indices[e * n_steps..(e + 1) * n_steps].iter().all(|&i| i / n_steps == e));
             if !own {
                 self.indices.sort_unstable();
             }
@@ -1324,7 +1326,8 @@ mod tests {
     /// The per-design update trains: two PointReach copies with different targets, one shared policy.
     #[test]
     fn per_env_update_improves_a_shared_policy() {
-        let cfg = PpoConfig { n_envs: 2, n_steps: 512, batch_size: 64, total_timesteps: 40 * 1024, ..PpoConfig::default() };
+        let cfg =
+            PpoConfig { n_envs: 2, n_steps: 512, batch_size: 64, total_timesteps: 40 * 1024, ..PpoConfig::default() };
         let make = |i: usize| {
             let target = if i == 0 { [0.5, 0.5] } else { [-0.5, 0.5] };
             PointReach::new(PointReachDesign { target, ..PointReachDesign::default() })
