@@ -27,7 +27,9 @@
 //! that head tends to give the minimum and the reward pulls the policy towards standing still in **every**
 //! design. [`RimeStats::argmin_share`] (the `argmin_j` columns of `rime.csv`) shows how often each head gives the
 //! minimum. Such designs are kept (the paper drew from the whole demo set, DR-style); a disabled design's
-//! environment shares the policy through [`SharedBox`].
+//! environment shares the policy through [`SharedBox`]. Measured on the maze (`docs/results.md`): any expert
+//! unlike the others can be the veto; in the one run that drew the disabled design, another design's head gave
+//! most minima, and swapping the disabled design out did not prevent the collapse.
 //!
 //! Choices where the reference code (`../shared/docs/reference-rime.md`) is not followed or says nothing:
 //! discriminator batches are cut from one shuffle of the rollout and of every expert's rows per pass, the number of
