@@ -22,6 +22,7 @@ mod expert;
 pub mod learn;
 pub mod pointmaze;
 pub mod ray;
+pub mod rime_cli;
 mod rng;
 mod snapshot;
 
