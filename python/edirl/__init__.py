@@ -19,7 +19,9 @@ designs, stepped in Rust:
   their Rust halves;
 * :class:`LearnedReward`: a reward learned by ``edirl airl train`` as a callable on observation arrays;
 * :func:`read_trajectories` (``edirl expert rollouts``' JSON Lines as numpy arrays) and
-  :func:`edirl.trajectories.to_imitation`.
+  :func:`edirl.trajectories.to_imitation`;
+* :func:`continuous_experiment`: the paper's continuous experiment (ED-AIRL, DR-AIRL, AIRL, GAIL, BC, RIME;
+  Table 1), as ``edirl continuous`` runs it, resumable unit by unit, locally or on Ray (:mod:`edirl.ray_exec`).
 
 Invalid input raises ``ValueError`` whose message starts with the offending field.
 """
@@ -36,6 +38,7 @@ from ._edirl import (
     __version__,
     bayesian_regret,
     birl,
+    continuous_experiment,
     demonstrate,
     maximin_design,
     maze_experiment,
@@ -56,6 +59,7 @@ __all__ = [
     "__version__",
     "bayesian_regret",
     "birl",
+    "continuous_experiment",
     "demonstrate",
     "maximin_design",
     "maze_experiment",

@@ -189,6 +189,29 @@ def maze_experiment(
 ) -> dict[str, Any]:
     """The paper's maze experiment for one seed: ``layout``, ``settings``, ``seed``, ``runs``, ``aggregate``."""
 
+def continuous_experiment(
+    out: Union[str, "os.PathLike[str]"],
+    *,
+    task: str = "maze",
+    methods: str = "ed,dr,airl",
+    seeds: int = 3,
+    profile: str = "small",
+    seed: int = 0,
+    config: Optional[Union[str, "os.PathLike[str]"]] = None,
+    budget: bool = False,
+    jobs: Optional[int] = None,
+    executor: str = "local",
+    address: Optional[str] = None,
+    ray_binary: Optional[Union[str, "os.PathLike[str]"]] = None,
+    ray_python: Optional[Union[str, "os.PathLike[str]"]] = None,
+    quiet: bool = False,
+) -> dict[str, Any]:
+    """The paper's continuous experiment into ``out`` (``edirl continuous``, in-process, GIL released), returning
+    ``report.json``: ``rows`` (Table 1 / 3), ``runs``, ``selections``, ``candidates``, ``budget``, ``cost``.
+    Resumable: call again with the same arguments to continue; finished units are never rerun.
+    ``executor="ray"`` needs ``ray_binary`` (the ``edirl`` CLI binary on every worker). ``ValueError`` for bad
+    arguments (naming the flag), ``RuntimeError`` for a failed run."""
+
 # --- the continuous tasks (edirl.envs wraps these as gymnasium environments) ---------------------------------------
 
 _DesignSpec = Union[str, Mapping[str, Any]]

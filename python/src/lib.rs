@@ -1,10 +1,12 @@
 //! Python bindings of edirl (the `edirl._edirl` extension module; `python/edirl/` re-exports it): the tabular
-//! engine, the continuous tasks with their designs (`continuous`), learned rewards and trajectories (`reward`).
+//! engine, the continuous tasks with their designs (`continuous`), learned rewards and trajectories (`reward`),
+//! the continuous experiment (`experiment`).
 
 mod birl;
 mod continuous;
 mod convert;
 mod design;
+mod experiment;
 mod maze;
 mod mdp;
 mod reward;
@@ -23,6 +25,7 @@ fn _edirl(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(design::bayesian_regret, m)?)?;
     m.add_function(wrap_pyfunction!(design::maximin_design, m)?)?;
     m.add_function(wrap_pyfunction!(maze::maze_experiment, m)?)?;
+    m.add_function(wrap_pyfunction!(experiment::continuous_experiment, m)?)?;
     m.add_class::<continuous::TaskEnv>()?;
     m.add_class::<continuous::VecTaskEnv>()?;
     m.add_class::<reward::PyLearnedReward>()?;

@@ -214,7 +214,15 @@ fn kill_9_during_a_unit_then_rerun_gives_the_same_tables() {
     let t0 = std::time::Instant::now();
     loop {
         let done = std::fs::read_dir(&units)
-            .map(|d| d.flatten().filter(|e| e.path().join("done.json").exists()).count())
+            // Committed units only: a scratch folder (`.<id>.partial-...`) holds its done.json before it is
+            // renamed into place, and a kill then leaves one fewer unit done than counted.
+            .map(|d| {
+                d.flatten()
+                    .filter(|e| {
+                        !e.file_name().to_string_lossy().starts_with('.') && e.path().join("done.json").exists()
+                    })
+                    .count()
+            })
             .unwrap_or(0);
         if done >= 4 || t0.elapsed().as_secs() > 120 {
             break;
