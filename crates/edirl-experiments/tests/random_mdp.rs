@@ -109,7 +109,8 @@ fn tiny_experiment_end_to_end() {
             let last = &run.rounds.last().unwrap().posterior.mean;
             let base = environment_loss(&mdp.transitions, &mdp.reward, last, mdp.gamma);
             assert!((run.loss_by_rho[0] - base).abs() < 1e-12, "{} vs {base}", run.loss_by_rho[0]);
-            assert!((run.base_loss_by_round[2] - base).abs() < 1e-15);
+            // The policy-iteration path of the test-set losses agrees with the value-iteration one to rounding.
+            assert!((run.base_loss_by_round[2] - base).abs() < 1e-12, "{} vs {base}", run.base_loss_by_round[2]);
             // The per-round loss is the plain average over the rho_test set.
             let test = instance_test_set(&cfg, &mdp, inst.instance, seed);
             assert_eq!(test.len(), 21);
