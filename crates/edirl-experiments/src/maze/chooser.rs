@@ -1,6 +1,7 @@
 //! The environment chooser over obstacle mazes: ED (extended VI and random candidates, scored exactly), DR, fixed.
 
 use super::*;
+use edirl_design::Scored;
 use rand::Rng;
 
 /// Environment design over obstacle mazes (ED), domain randomisation (DR), the fixed base maze, or the most
@@ -24,6 +25,38 @@ impl MazeChooser {
     }
 }
 
+impl MazeChooser {
+    /// `cfg.candidates` random start-protected mazes at the configured densities (none without densities).
+    fn random_candidates(&self, rng: &mut rand_chacha::ChaCha8Rng) -> Vec<MazeLayout> {
+        let ds = &self.cfg.densities;
+        if ds.is_empty() {
+            return Vec::new();
+        }
+        (0..self.cfg.candidates).map(|i| self.base.random_start_protected(ds[i % ds.len()], rng)).collect()
+    }
+
+    /// The best of the distinct mazes of `pool` (the base first, so it is never empty) by `score`, with its
+    /// score; every score is kept in `last_scores`. No filter on goal reachability: that would use the reward the
+    /// learner is inferring.
+    fn pick(
+        &mut self,
+        mut pool: Vec<MazeLayout>,
+        score: impl FnOnce(&[(EnvId, &Transitions)]) -> (Vec<Scored>, usize),
+    ) -> (EnvId, Transitions, f64) {
+        let mut seen = BTreeSet::new();
+        pool.retain(|m| seen.insert(m.obstacles()));
+        let slip = self.cfg.slip;
+        let ts: Vec<(EnvId, Transitions)> =
+            pool.iter().map(|m| (maze_id(&self.base, m), m.transitions(slip))).collect();
+        let refs: Vec<(EnvId, &Transitions)> = ts.iter().map(|(id, t)| (id.clone(), t)).collect();
+        let (scored, best) = score(&refs);
+        self.last_scores = scored.iter().map(|sc| (sc.id.clone(), sc.regret)).collect();
+        let value = scored[best].regret;
+        let (id, t) = ts.into_iter().nth(best).expect("best is an index of the pool");
+        (id, t, value)
+    }
+}
+
 impl EnvironmentChooser for MazeChooser {
     fn choose(
         &mut self,
@@ -38,24 +71,14 @@ impl EnvironmentChooser for MazeChooser {
             Chooser::Dr => self.base.random_obstacles(self.cfg.dr_density, rng),
             Chooser::Info => {
                 // The base and random start-protected mazes, as ED's candidates, scored by information gain.
-                let mut pool: Vec<MazeLayout> = vec![self.base.clone()];
-                for i in 0..self.cfg.candidates {
-                    let d = self.cfg.densities[i % self.cfg.densities.len()];
-                    pool.push(self.base.random_start_protected(d, rng));
-                }
-                let mut seen = BTreeSet::new();
-                pool.retain(|m| seen.insert(m.obstacles()));
-                let slip = self.cfg.slip;
-                let ts: Vec<(EnvId, Transitions)> =
-                    pool.iter().map(|m| (maze_id(&self.base, m), m.transitions(slip))).collect();
-                let refs: Vec<(EnvId, &Transitions)> = ts.iter().map(|(id, t)| (id.clone(), t)).collect();
+                let mut pool = vec![self.base.clone()];
+                pool.extend(self.random_candidates(rng));
                 let crit = InfoCriterion {
                     opts: self.cfg.info.resolved(self.cfg.trajectories_per_round, self.cfg.horizon),
                     beta: self.cfg.birl_beta,
                 };
-                let (scored, best) = score_information(&refs, belief, gamma, initial, &crit, rng.random());
-                self.last_scores = scored.iter().map(|sc| (sc.id.clone(), sc.regret)).collect();
-                let (id, t) = ts.into_iter().nth(best).expect("best is an index of the pool");
+                let seed = rng.random();
+                let (id, t, _) = self.pick(pool, |refs| score_information(refs, belief, gamma, initial, &crit, seed));
                 // The designer computes the chosen maze's regret (for the records), as for DR.
                 return Ok(Choice { env: id, transitions: Arc::new(t), regret: None });
             }
@@ -70,24 +93,12 @@ impl EnvironmentChooser for MazeChooser {
                         pool.extend(st.to_mazes(&self.base, &p.start));
                     }
                 }
-                if self.cfg.design != DesignMode::Evi && !self.cfg.densities.is_empty() {
-                    for i in 0..self.cfg.candidates {
-                        let d = self.cfg.densities[i % self.cfg.densities.len()];
-                        pool.push(self.base.random_start_protected(d, rng));
-                    }
+                if self.cfg.design != DesignMode::Evi {
+                    pool.extend(self.random_candidates(rng));
                 }
-                // Distinct mazes (the base first, so it is never empty). No filter on goal reachability: that
-                // would use the reward the learner is inferring.
-                let mut seen = BTreeSet::new();
-                pool.retain(|m| seen.insert(m.obstacles()));
-                let slip = self.cfg.slip;
-                let ts: Vec<(EnvId, Transitions)> =
-                    pool.iter().map(|m| (maze_id(&self.base, m), m.transitions(slip))).collect();
-                let refs: Vec<(EnvId, &Transitions)> = ts.iter().map(|(id, t)| (id.clone(), t)).collect();
-                let (scored, best) = score_candidates(&refs, belief, gamma, initial, self.evi.regret, &());
-                self.last_scores = scored.iter().map(|sc| (sc.id.clone(), sc.regret)).collect();
-                let (id, t) = ts.into_iter().nth(best).expect("best is an index of the pool");
-                return Ok(Choice { env: id, transitions: Arc::new(t), regret: Some(scored[best].regret) });
+                let regret = self.evi.regret;
+                let (id, t, r) = self.pick(pool, |refs| score_candidates(refs, belief, gamma, initial, regret, &()));
+                return Ok(Choice { env: id, transitions: Arc::new(t), regret: Some(r) });
             }
         };
         Ok(Choice {
