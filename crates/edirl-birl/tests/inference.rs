@@ -258,30 +258,7 @@ fn three_state(shift: usize, p_move: f64, p_stay: f64) -> Vec<f64> {
 /// The log-likelihood of `counts[e][s * 2 + a]` written out from scratch (value iteration to 1e-14, Q values,
 /// log-softmax), independently of the crate's `Likelihood` and of the sampler's policy-iteration path.
 fn reference_log_likelihood(envs: &[Vec<f64>], counts: &[Vec<f64>], r: &[f64], gamma: f64, beta: f64) -> f64 {
-    let (ns, na) = (3, 2);
-    let mut total = 0.0;
-    for (p, c) in envs.iter().zip(counts) {
-        let q = |v: &[f64], s: usize, a: usize| {
-            r[s] + gamma * (0..ns).map(|j| p[(s * na + a) * ns + j] * v[j]).sum::<f64>()
-        };
-        let mut v = vec![0.0; ns];
-        loop {
-            let nv: Vec<f64> =
-                (0..ns).map(|s| (0..na).map(|a| q(&v, s, a)).fold(f64::NEG_INFINITY, f64::max)).collect();
-            let d = nv.iter().zip(&v).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-            v = nv;
-            if d < 1e-14 {
-                break;
-            }
-        }
-        for s in 0..ns {
-            let qs: Vec<f64> = (0..na).map(|a| beta * q(&v, s, a)).collect();
-            let m = qs.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
-            let lse = m + qs.iter().map(|x| (x - m).exp()).sum::<f64>().ln();
-            total += (0..na).map(|a| c[s * na + a] * (qs[a] - lse)).sum::<f64>();
-        }
-    }
-    total
+    reference_ll_from_q(&reference_q(envs, r, gamma), counts, beta)
 }
 
 /// Posterior moments on `[0, 1]^3` under the uniform prior by composite 4-point Gauss-Legendre quadrature
@@ -449,8 +426,8 @@ fn uninformed_coordinates_are_independent_prior_draws() {
     assert!((res.summary.sd[2] - 0.2887).abs() < 0.01, "{}", res.summary.sd[2]);
 }
 
-/// `Q(s, a)` per environment (value iteration to 1e-14), written out from scratch like
-/// [`reference_log_likelihood`], so that many inverse temperatures can share one solve.
+/// `Q(s, a)` per environment (value iteration to 1e-14), written out from scratch, so that many inverse
+/// temperatures can share one solve.
 fn reference_q(envs: &[Vec<f64>], r: &[f64], gamma: f64) -> Vec<Vec<f64>> {
     let (ns, na) = (3, 2);
     envs.iter()
