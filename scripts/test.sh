@@ -3,7 +3,8 @@
 # library the setup step fetches first (nothing needs installing by hand), then `edirl expert` and the
 # adversarial-IRL and continuous-experiment commands (the main binary built with its `mujoco` feature), then the
 # Python package (a venv under target/py-venv; maturin, numpy, gymnasium, mujoco and pytest from PyPI), then the
-# Ray executor on a local Ray instance (ray from PyPI into target/ray-venv).
+# Ray executor on a local Ray instance (ray from PyPI into target/ray-venv), then Stable-Baselines3 on the gymnasium
+# environments (stable-baselines3 and torch from PyPI into target/sb3-venv, ~5 GB).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo test --workspace
@@ -13,3 +14,4 @@ cargo test -p edirl-cli --features mujoco --test expert --test airl --test conti
 # The Python tests drive the `edirl` binary that the cargo tests above built with the `mujoco` feature.
 EDIRL_BIN="$(cd "${CARGO_TARGET_DIR:-target}" && pwd)/debug/edirl" bash scripts/test-python.sh
 bash scripts/test-ray.sh
+bash scripts/test-sb3.sh

@@ -275,16 +275,17 @@ pub fn run_adversarial(cmd: AdversarialCommand, kind: Kind, seed: u64, quiet: bo
     let task = ExpertTask::parse(&a.task)?;
     let cfg = load_config(task, kind, &a)?;
     let demos = load_demos(task, &a.demos, a.max_demos)?;
+    // --fixed-horizon: the generator's episodes run to the time limit (recorded in run.json as well).
+    let opts = EnvOptions { terminate_when_unhealthy: !a.fixed_horizon, ..EnvOptions::default() };
     match task {
         ExpertTask::Mujoco(t) => {
             let mut designs = Vec::new();
             for (spec, _) in &demos {
                 let d = parse_design_spec(t, spec).map_err(|e| format!("--demos: design {spec:?}: {e}"))?;
-                LearnEnv::new(t, &d, EnvOptions::default()).map_err(|e| format!("--demos: design {spec:?}: {e}"))?;
+                LearnEnv::new(t, &d, opts.clone()).map_err(|e| format!("--demos: design {spec:?}: {e}"))?;
                 designs.push(d);
             }
-            let make =
-                move |k: usize, _i: usize| LearnEnv::new(t, &designs[k], EnvOptions::default()).expect("checked above");
+            let make = move |k: usize, _i: usize| LearnEnv::new(t, &designs[k], opts.clone()).expect("checked above");
             train_on(task, &a, cfg, &demos, make, seed, quiet, json)
         }
         ExpertTask::Maze => {

@@ -8,6 +8,8 @@ The tabular engine on numpy arrays:
 * :func:`birl`: multi-environment Bayesian IRL (Metropolis-Hastings), returning a :class:`BirlResult`;
 * :func:`bayesian_regret` and :func:`maximin_design`: the Bayesian regret of an environment under a belief and
   the maximin choice over a candidate set;
+* :class:`StructuredSet` and :func:`structured_design`: a set of state-individual transition choices and its
+  maximin environment by extended value iteration with the polish step (or exhaustive search on tiny sets);
 * :func:`maze_experiment`: the paper's discrete maze experiment for one seed.
 
 The continuous tasks (MuJoCo Hopper, HalfCheetah, Swimmer, Ant, Walker2d and the point-mass maze) with their
@@ -33,6 +35,7 @@ from ._edirl import (
     VecTaskEnv,
     Mdp,
     Solution,
+    StructuredSet,
     Trajectory,
     Transitions,
     __version__,
@@ -43,6 +46,7 @@ from ._edirl import (
     maximin_design,
     maze_experiment,
     read_trajectories,
+    structured_design,
 )
 from . import envs, trajectories
 from . import ray_exec  # noqa: F401  (units of work on Ray; imports ray only when it runs units)
@@ -54,6 +58,7 @@ __all__ = [
     "VecTaskEnv",
     "Mdp",
     "Solution",
+    "StructuredSet",
     "Trajectory",
     "Transitions",
     "__version__",
@@ -64,6 +69,7 @@ __all__ = [
     "maximin_design",
     "maze_experiment",
     "read_trajectories",
+    "structured_design",
     "envs",
     "trajectories",
 ]

@@ -181,6 +181,68 @@ def maximin_design(
 ) -> _Design:
     """Score each candidate by its Bayesian regret and pick the largest (earliest on ties)."""
 
+class StructuredSet:
+    """State-individual transition choices: state ``s`` offers ``base[s]`` (choice 0) plus its alternatives."""
+
+    def __init__(
+        self,
+        base: _TransitionsLike,
+        alternatives: Union[Sequence[Sequence[npt.ArrayLike]], Mapping[int, Sequence[npt.ArrayLike]]],
+    ) -> None:
+        """``alternatives``: per state a list of ``[A, S]`` blocks (a list of S lists, or ``{state: list}``)."""
+    @property
+    def n_states(self) -> int: ...
+    @property
+    def n_actions(self) -> int: ...
+    @property
+    def n_choices(self) -> npt.NDArray[np.int64]:
+        """``|T_s|`` per state, the base included."""
+    @property
+    def log10_size(self) -> float:
+        """``log10`` of the number of environments in the set."""
+    def base_choice(self) -> npt.NDArray[np.int64]: ...
+    def compose(self, choice: npt.ArrayLike) -> Transitions:
+        """The transition function of a choice vector."""
+    def id_of(self, choice: npt.ArrayLike) -> str:
+        """``"base"`` or ``"s3=1,s7=2"``."""
+    def parse_id(self, id: str) -> npt.NDArray[np.int64]: ...
+
+class _PolishInfo(TypedDict):
+    start_id: str
+    start_regret: float
+    passes: int
+    moves: int
+    evaluated: int
+
+class _StructuredDesign(TypedDict, total=False):
+    choice: npt.NDArray[np.int64]
+    id: str
+    regret: float
+    transitions: Transitions
+    sweeps: int
+    stop: str
+    evaluated: list[tuple[str, float]]
+    polish: Optional[_PolishInfo]
+    members: int
+
+def structured_design(
+    set: StructuredSet,
+    samples: _Samples,
+    gamma: float,
+    initial: npt.ArrayLike,
+    *,
+    method: str = "extended_vi",
+    tol: float = 1e-6,
+    max_sweeps: int = 200,
+    max_evaluated: int = 16,
+    polish: bool = True,
+    polish_passes: int = 4,
+    polish_evals: int = 12,
+    vi_tol: float = 1e-7,
+    limit: int = 100000,
+) -> _StructuredDesign:
+    """The maximin environment of a structured set: extended VI + polish, or ``method="exhaustive"``."""
+
 def maze_experiment(
     layout: str = "original",
     methods: Sequence[str] = ("ed", "dr", "fixed"),

@@ -31,9 +31,11 @@ in ``info`` (``reward_forward``, ``reward_ctrl``, ``reward_survive``, Ant's ``re
 
 from __future__ import annotations
 
+import warnings
 from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 import gymnasium as gym
+
 import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
@@ -99,7 +101,12 @@ class EdirlEnv(gym.Env):
         terminate_when_unhealthy: bool = True,
         render_mode: Optional[str] = None,
     ) -> None:
-        if render_mode is not None:
+        if render_mode == "rgb_array":
+            # Stable-Baselines3's make_vec_env asks for it by default (for video recorders it may never attach):
+            # accept it, say that frames are not available, and render nothing.
+            warnings.warn("edirl environments do not render: render_mode 'rgb_array' ignored, render() returns None",
+                          stacklevel=2)
+        elif render_mode is not None:
             raise ValueError(f"render_mode: rendering is not implemented (got {render_mode!r}, expected None)")
         self.render_mode = None
         self._sim = TaskEnv(task, design, None, terminate_when_unhealthy)
@@ -189,7 +196,12 @@ class EdirlVectorEnv(VectorEnv):
         parallel: bool = True,
         render_mode: Optional[str] = None,
     ) -> None:
-        if render_mode is not None:
+        if render_mode == "rgb_array":
+            # Stable-Baselines3's make_vec_env asks for it by default (for video recorders it may never attach):
+            # accept it, say that frames are not available, and render nothing.
+            warnings.warn("edirl environments do not render: render_mode 'rgb_array' ignored, render() returns None",
+                          stacklevel=2)
+        elif render_mode is not None:
             raise ValueError(f"render_mode: rendering is not implemented (got {render_mode!r}, expected None)")
         self.render_mode = None
         if num_envs is not None and (isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1):

@@ -10,6 +10,7 @@ mod experiment;
 mod maze;
 mod mdp;
 mod reward;
+mod structured;
 
 use pyo3::prelude::*;
 
@@ -24,6 +25,8 @@ fn _edirl(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(birl::birl, m)?)?;
     m.add_function(wrap_pyfunction!(design::bayesian_regret, m)?)?;
     m.add_function(wrap_pyfunction!(design::maximin_design, m)?)?;
+    m.add_class::<structured::PyStructuredSet>()?;
+    m.add_function(wrap_pyfunction!(structured::structured_design, m)?)?;
     m.add_function(wrap_pyfunction!(maze::maze_experiment, m)?)?;
     m.add_function(wrap_pyfunction!(experiment::continuous_experiment, m)?)?;
     m.add_class::<continuous::TaskEnv>()?;

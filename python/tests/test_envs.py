@@ -271,3 +271,12 @@ def test_steps_like_gymnasiums_own_environment(gym_id):
             assert abs(i1[k] - i2[k]) <= 1e-12, f"step {t}: info[{k!r}] {i1[k]} and {i2[k]}"
         if te1:
             break
+
+
+def test_render_mode_rgb_array_is_accepted_with_a_warning():
+    # Stable-Baselines3's make_vec_env passes render_mode="rgb_array" by default; nothing renders.
+    with pytest.warns(UserWarning, match="do not render"):
+        env = gym.make("edirl/Hopper-v5", render_mode="rgb_array")
+    assert env.unwrapped.render_mode is None and env.unwrapped.render() is None
+    env.reset(seed=0)
+    env.step(env.action_space.sample())

@@ -304,4 +304,42 @@ mod with_mujoco {
         fails(&["bc", "train", "--task", "hopper", "--demos", &d0, "--out", &o], "--demos");
         fails(&["expert", "all", "--task", "maze", "--set", &s, "--out", &o, "-n", "0"], "--episodes");
     }
+
+    #[test]
+    fn hopper_fixed_horizon_reaches_the_generator() {
+        // An untrained Hopper falls within ~100 steps, so two iterations of 300 steps finish episodes when the
+        // robot may fall, and none when --fixed-horizon runs every episode to its 1000-step limit.
+        let dir = tempfile::tempdir().unwrap();
+        let pol = dir.path().join("expert");
+        let cfg = dir.path().join("ppo.json");
+        std::fs::write(&cfg, r#"{"n_steps": 256, "batch_size": 128, "n_epochs": 1}"#).unwrap();
+        let (c, po) = (cfg.display().to_string(), pol.display().to_string());
+        ok(&["--quiet", "expert", "train", "--task", "hopper", "--design", "base", "--steps", "256", "--config", &c, "--out", &po]);
+        let d = dir.path().join("d.jsonl").display().to_string();
+        let p = pol.join("policy.json").display().to_string();
+        ok(&["expert", "rollouts", "--policy", &p, "--task", "hopper", "--design", "base", "-n", "1", "--out", &d]);
+        let acfg = dir.path().join("airl.json");
+        std::fs::write(
+            &acfg,
+            r#"{"iterations": 2, "disc_batch": 64, "disc_steps": 1, "ppo": {"n_envs": 1, "n_steps": 300, "batch_size": 150, "n_epochs": 1}}"#,
+        )
+        .unwrap();
+        let ac = acfg.display().to_string();
+        let finished = |fixed: bool| -> usize {
+            let out = dir.path().join(format!("airl-{fixed}"));
+            let o = out.display().to_string();
+            let mut args = vec!["--quiet", "airl", "train", "--task", "hopper", "--demos", &d, "--config", &ac, "--out", &o];
+            if fixed {
+                args.push("--fixed-horizon");
+            }
+            ok(&args);
+            let rec: Value = serde_json::from_slice(&read(&out.join("run.json"))).unwrap();
+            assert_eq!(rec["fixed_horizon"], fixed);
+            let csv = String::from_utf8(read(&out.join("disc.csv"))).unwrap();
+            // true_return (column 7) is empty when no generator episode ended in that iteration.
+            csv.lines().skip(1).filter(|l| !l.split(',').nth(6).unwrap_or("").is_empty()).count()
+        };
+        assert!(finished(false) > 0, "an untrained Hopper should fall within 600 steps");
+        assert_eq!(finished(true), 0, "--fixed-horizon: no episode may end before 1000 steps");
+    }
 }
