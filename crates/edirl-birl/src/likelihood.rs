@@ -94,7 +94,7 @@ impl Likelihood {
             stack.iter().for_each(|&s| seen[s] = true);
             while let Some(s) = stack.pop() {
                 for a in 0..self.n_actions {
-                    for (j, p) in env.transitions.row(s, a).entries() {
+                    for (j, p) in env.transitions.row(s, a).iter() {
                         if p > 0.0 && !seen[j] {
                             seen[j] = true;
                             stack.push(j);
@@ -127,7 +127,7 @@ impl Likelihood {
             for a in 0..na {
                 let w = beta * (c[a] - n * (beta * (row[a] - m)).exp() / z) * self.gamma;
                 if w != 0.0 {
-                    for (j, p) in t.row(s, a).entries() {
+                    for (j, p) in t.row(s, a).iter() {
                         g[j] += w * p;
                     }
                 }

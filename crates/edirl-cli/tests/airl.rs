@@ -314,7 +314,10 @@ mod with_mujoco {
         let cfg = dir.path().join("ppo.json");
         std::fs::write(&cfg, r#"{"n_steps": 256, "batch_size": 128, "n_epochs": 1}"#).unwrap();
         let (c, po) = (cfg.display().to_string(), pol.display().to_string());
-        ok(&["--quiet", "expert", "train", "--task", "hopper", "--design", "base", "--steps", "256", "--config", &c, "--out", &po]);
+        ok(&[
+            "--quiet", "expert", "train", "--task", "hopper", "--design", "base", "--steps", "256", "--config", &c,
+            "--out", &po,
+        ]);
         let d = dir.path().join("d.jsonl").display().to_string();
         let p = pol.join("policy.json").display().to_string();
         ok(&["expert", "rollouts", "--policy", &p, "--task", "hopper", "--design", "base", "-n", "1", "--out", &d]);
@@ -328,7 +331,8 @@ mod with_mujoco {
         let finished = |fixed: bool| -> usize {
             let out = dir.path().join(format!("airl-{fixed}"));
             let o = out.display().to_string();
-            let mut args = vec!["--quiet", "airl", "train", "--task", "hopper", "--demos", &d, "--config", &ac, "--out", &o];
+            let mut args =
+                vec!["--quiet", "airl", "train", "--task", "hopper", "--demos", &d, "--config", &ac, "--out", &o];
             if fixed {
                 args.push("--fixed-horizon");
             }

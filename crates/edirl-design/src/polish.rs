@@ -247,7 +247,7 @@ fn occupancy(t: &Transitions, pi: &[usize], gamma: f64, initial: &[f64]) -> Vec<
             if m == 0.0 {
                 continue;
             }
-            for (j, p) in t.row(s, a).entries() {
+            for (j, p) in t.row(s, a).iter() {
                 next[j] += m * p;
             }
         }

@@ -8,8 +8,12 @@
 
 use edirl_birl::Belief;
 use edirl_mdp::{
-    policy_evaluation, value_at_init, value_iteration, EvalMethod, Policy, PolicySolver, Transitions, ViOptions,
+    policy_evaluation, value_at_init, value_iteration, EvalMethod, InversePool, Policy, PolicySolver, Transitions,
+    ViOptions,
 };
+
+/// Inverses kept while solving a belief's samples in one environment (`S^2` numbers each: 0.6 MB at 50 states).
+const BELIEF_POOL: usize = 32;
 use serde::{Deserialize, Serialize};
 
 /// Accuracy of the solves inside regret computations.
@@ -81,6 +85,8 @@ pub fn belief_values(t: &Transitions, belief: &Belief, gamma: f64, opts: RegretO
             value_iteration(t, &mean, gamma, vi, &mut v_mean);
         }
     }
+    // Inverses built for one sample serve the later samples whose optimal policies lie near it.
+    let mut pool = InversePool::new(BELIEF_POOL);
     let samples = belief
         .samples
         .iter()
@@ -88,7 +94,7 @@ pub fn belief_values(t: &Transitions, belief: &Belief, gamma: f64, opts: RegretO
             let mut v = v_mean.clone();
             match &mean_solver {
                 Some(ps) => {
-                    ps.clone().solve(t, r, gamma, &mut v, 100);
+                    ps.clone().solve_pooled(t, r, gamma, &mut v, 100, &mut pool);
                 }
                 None => {
                     value_iteration(t, r, gamma, vi, &mut v);

@@ -294,7 +294,7 @@ fn argmax(x: &[f64]) -> usize {
 
 fn dense_row(t: &Transitions, s: usize, a: usize) -> Vec<f64> {
     let mut row = vec![0.0; t.n_states()];
-    for (j, p) in t.row(s, a).entries() {
+    for (j, p) in t.row(s, a).iter() {
         row[j] = p;
     }
     row

@@ -508,12 +508,21 @@ fn env_losses(t: &Transitions, true_reward: &[f64], estimates: &[&[f64]], gamma:
     let mut v = vec![0.0; t.n_states()];
     solver.solve(t, true_reward, gamma, &mut v, 100);
     let opt = mean(&v);
+    // `V^pi_true` of each estimate's policy by the Woodbury update from the true reward's optimal policy (whose
+    // inverse the solve above cached): the policies differ from it in a few states.
+    let mut evaluator = solver.clone();
+    let mut vt = vec![0.0; t.n_states()];
     estimates
         .iter()
         .map(|r| {
             solver.solve(t, r, gamma, &mut v, 100);
             let policy = greedy_policy(&q_values(t, r, gamma, &v), t.n_actions());
-            opt - mean(&exact_values(t, true_reward, gamma, &policy))
+            let utility = if evaluator.evaluate(t, true_reward, gamma, &policy, &mut vt) {
+                mean(&vt)
+            } else {
+                mean(&exact_values(t, true_reward, gamma, &policy))
+            };
+            opt - utility
         })
         .collect()
 }

@@ -43,6 +43,17 @@ impl Row<'_> {
         }
     }
 
+    /// The non-zero entries `(s', probability)`, in successor order, without allocating (hot loops use this;
+    /// [`Row::entries`] collects the same sequence).
+    #[inline]
+    pub fn iter(&self) -> impl Iterator<Item = (usize, f64)> + '_ {
+        let (dense, sparse) = match *self {
+            Row::Dense(p) => (Some(p.iter().enumerate().filter(|(_, &x)| x != 0.0).map(|(i, &x)| (i, x))), None),
+            Row::Sparse(c, p) => (None, Some(c.iter().zip(p).map(|(&i, &x)| (i as usize, x)))),
+        };
+        dense.into_iter().flatten().chain(sparse.into_iter().flatten())
+    }
+
     /// The non-zero entries `(s', probability)`.
     pub fn entries(&self) -> Vec<(usize, f64)> {
         match *self {
@@ -271,16 +282,17 @@ impl Transitions {
 
     /// Sample a successor of `(s, a)` by inversion, given a uniform number `u` in `[0, 1)`.
     pub fn sample_next(&self, s: usize, a: usize, u: f64) -> usize {
-        let entries = self.row(s, a).entries();
         let mut acc = 0.0;
-        for &(j, p) in &entries {
+        let mut last = None;
+        for (j, p) in self.row(s, a).iter() {
             acc += p;
             if u < acc {
                 return j;
             }
+            last = Some(j);
         }
         // Rounding: the row sums to 1 within tolerance; fall back on the last successor.
-        entries.last().map(|e| e.0).unwrap_or(s)
+        last.unwrap_or(s)
     }
 
     /// All rows as `(s', probability)` lists, indexed by `s * A + a`.

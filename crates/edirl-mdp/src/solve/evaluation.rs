@@ -72,7 +72,7 @@ pub fn policy_evaluation(
             let mut m = nalgebra::DMatrix::<f64>::identity(ns, ns);
             for s in 0..ns {
                 for (a, w) in policy.weights(s) {
-                    for (j, p) in t.row(s, a).entries() {
+                    for (j, p) in t.row(s, a).iter() {
                         m[(s, j)] -= gamma * w * p;
                     }
                 }

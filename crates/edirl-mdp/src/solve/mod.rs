@@ -15,7 +15,7 @@ mod sweeps;
 mod value_iteration;
 
 pub use evaluation::{policy_evaluation, value_at_init, EvalMethod, Policy};
-pub use policy_iteration::{PolicySolver, POLICY_SOLVER_MAX_STATES};
+pub use policy_iteration::{InversePool, PolicySolver, POLICY_SOLVER_MAX_STATES};
 pub use q_policies::{boltzmann_policy, greedy_policy, log_boltzmann_policy, q_values, TIE_TOLERANCE};
 pub use value_iteration::{value_iteration, value_iteration_counted, Stopping, ViOptions, ViStats};
 

@@ -44,6 +44,58 @@ struct PolicyInverse {
     inv: Vec<f64>,
 }
 
+/// Inverses built by [`PolicySolver::solve_pooled`] for one transition function and discount, kept for later
+/// solves of other rewards: a solve whose policy moves more than [`PolicySolver::max_rank`] states away from its
+/// base takes the closest pooled inverse within that distance instead of inverting anew. Solving many rewards
+/// whose optimal policies cluster (the samples of a posterior) then inverts once per cluster, not once per
+/// reward. Values are exact either way; only the cost changes. Holds at most `capacity` inverses (the oldest
+/// go first), `S^2` numbers each.
+#[derive(Debug)]
+pub struct InversePool {
+    bases: std::collections::VecDeque<std::sync::Arc<PolicyInverse>>,
+    capacity: usize,
+}
+
+impl InversePool {
+    pub fn new(capacity: usize) -> Self {
+        InversePool { bases: std::collections::VecDeque::new(), capacity }
+    }
+
+    /// The pooled inverse closest to `policy` (fewest differing states, the oldest on ties), if within `max`.
+    fn closest(&self, policy: &[usize], gamma: f64, max: usize) -> Option<std::sync::Arc<PolicyInverse>> {
+        let mut best: Option<(usize, &std::sync::Arc<PolicyInverse>)> = None;
+        for b in &self.bases {
+            if b.gamma != gamma || b.policy.len() != policy.len() {
+                continue;
+            }
+            let d = b.policy.iter().zip(policy).filter(|(x, y)| x != y).count();
+            if d <= max && best.is_none_or(|(bd, _)| d < bd) {
+                best = Some((d, b));
+            }
+        }
+        best.map(|(_, b)| b.clone())
+    }
+
+    fn push(&mut self, b: std::sync::Arc<PolicyInverse>) {
+        if self.capacity == 0 {
+            return;
+        }
+        if self.bases.len() == self.capacity {
+            self.bases.pop_front();
+        }
+        self.bases.push_back(b);
+    }
+
+    /// Inverses held.
+    pub fn len(&self) -> usize {
+        self.bases.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.bases.is_empty()
+    }
+}
+
 /// Work space of [`PolicySolver::solve`] (not cloned).
 #[derive(Debug, Default)]
 struct Scratch {
@@ -118,11 +170,85 @@ impl PolicySolver {
         &self.products
     }
 
+    /// Exact `V^pi` of the deterministic policy `policy` for `reward` into `v`, from the cached inverse and the
+    /// Woodbury update for the states where `policy` differs from its base (rebuilt, for `policy`, past
+    /// [`PolicySolver::max_rank`] of them): `O(S^2 + k^2 S)` instead of an `O(S^3)` factorisation. The policy
+    /// becomes this solver's current one. Returns `false`, with `v` unspecified, if the system is singular or
+    /// the result not finite (the caller then needs another method).
+    pub fn evaluate(&mut self, t: &Transitions, reward: &[f64], gamma: f64, policy: &[usize], v: &mut [f64]) -> bool {
+        let ns = t.n_states();
+        assert_eq!(reward.len(), ns, "reward length");
+        assert_eq!(v.len(), ns, "value length");
+        assert_eq!(policy.len(), ns, "policy length");
+        self.policy.clear();
+        self.policy.extend_from_slice(policy);
+        let mut sc = std::mem::take(&mut self.scratch);
+        sc.v0.resize(ns, 0.0);
+        sc.changed.clear();
+        let stale = match &self.base {
+            Some(b) => b.gamma != gamma || b.policy.len() != ns,
+            None => true,
+        };
+        if !stale {
+            let base = self.base.as_ref().expect("base");
+            sc.changed.extend((0..ns).filter(|&s| self.policy[s] != base.policy[s]));
+        }
+        if stale || sc.changed.len() > Self::max_rank(ns) {
+            match invert_policy_matrix(t, &self.policy, gamma) {
+                Some(inv) => {
+                    self.base = Some(std::sync::Arc::new(PolicyInverse { policy: self.policy.clone(), gamma, inv }))
+                }
+                None => {
+                    self.base = None;
+                    self.scratch = sc;
+                    return false;
+                }
+            }
+            sc.changed.clear();
+        }
+        let base = self.base.as_ref().expect("base");
+        col_major_mat_vec(&base.inv, ns, reward, &mut sc.v0);
+        v.copy_from_slice(&sc.v0);
+        if !sc.changed.is_empty() {
+            woodbury_correction(t, gamma, base, &self.policy, &mut sc, v);
+        }
+        self.scratch = sc;
+        // The products belong to the last `solve`'s values, not to these.
+        self.products.clear();
+        v.iter().all(|x| x.is_finite())
+    }
+
     /// Solve `V*` for `reward` into `v`; returns the number of policy evaluations. `v` on entry is only used to
     /// pick the first policy when there is none yet. Falls back on value iteration (from the last evaluation) if
     /// an evaluation is not finite (a singular system, `gamma >= 1`, non-finite rewards) or after `max_iters`
     /// evaluations.
     pub fn solve(&mut self, t: &Transitions, reward: &[f64], gamma: f64, v: &mut [f64], max_iters: usize) -> usize {
+        self.solve_inner(t, reward, gamma, v, max_iters, None)
+    }
+
+    /// [`PolicySolver::solve`], taking inverses from `pool` before building new ones and adding the ones it
+    /// builds (`pool` must belong to `t` and `gamma`, as the solver does).
+    pub fn solve_pooled(
+        &mut self,
+        t: &Transitions,
+        reward: &[f64],
+        gamma: f64,
+        v: &mut [f64],
+        max_iters: usize,
+        pool: &mut InversePool,
+    ) -> usize {
+        self.solve_inner(t, reward, gamma, v, max_iters, Some(pool))
+    }
+
+    fn solve_inner(
+        &mut self,
+        t: &Transitions,
+        reward: &[f64],
+        gamma: f64,
+        v: &mut [f64],
+        max_iters: usize,
+        mut pool: Option<&mut InversePool>,
+    ) -> usize {
         let (ns, na) = (t.n_states(), t.n_actions());
         assert_eq!(reward.len(), ns, "reward length");
         assert_eq!(v.len(), ns, "value length");
@@ -154,17 +280,27 @@ impl PolicySolver {
                 sc.changed.extend((0..ns).filter(|&s| self.policy[s] != base.policy[s]));
             }
             if stale(&self.base) || sc.changed.len() > Self::max_rank(ns) {
-                match invert_policy_matrix(t, &self.policy, gamma) {
-                    Some(inv) => {
-                        self.base = Some(std::sync::Arc::new(PolicyInverse { policy: self.policy.clone(), gamma, inv }))
-                    }
-                    None => {
-                        self.base = None;
-                        fallback(v, &mut self.products);
-                        break iters;
+                let pooled = pool.as_deref().and_then(|p| p.closest(&self.policy, gamma, Self::max_rank(ns)));
+                sc.changed.clear();
+                if let Some(b) = pooled {
+                    sc.changed.extend((0..ns).filter(|&s| self.policy[s] != b.policy[s]));
+                    self.base = Some(b);
+                } else {
+                    match invert_policy_matrix(t, &self.policy, gamma) {
+                        Some(inv) => {
+                            let b = std::sync::Arc::new(PolicyInverse { policy: self.policy.clone(), gamma, inv });
+                            if let Some(p) = pool.as_deref_mut() {
+                                p.push(b.clone());
+                            }
+                            self.base = Some(b);
+                        }
+                        None => {
+                            self.base = None;
+                            fallback(v, &mut self.products);
+                            break iters;
+                        }
                     }
                 }
-                sc.changed.clear();
                 have_v0 = false;
             }
             let base = self.base.as_ref().expect("base");
@@ -513,6 +649,77 @@ mod tests {
             }
             assert!(updated > 50 && rebuilt > 5, "updated {updated}, rebuilt {rebuilt}");
         }
+    }
+
+    #[test]
+    fn pooled_solves_are_exact_and_reuse_inverses() {
+        // Rewards from two clusters far apart (their optimal policies differ in many states), solved in
+        // alternation, each from a clone of one solver, as `belief_values` solves a posterior's samples: the pool
+        // must hand each cluster its own inverse back instead of inverting per reward, and every value must equal
+        // the unpooled solve's.
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let (ns, na, gamma) = (40, 4, 0.9);
+        let rows: Vec<Vec<(usize, f64)>> = (0..ns * na)
+            .map(|_| {
+                let w: Vec<f64> = (0..ns).map(|_| rng.random::<f64>().powi(8)).collect();
+                let z: f64 = w.iter().sum();
+                w.iter().enumerate().map(|(j, x)| (j, x / z)).collect()
+            })
+            .collect();
+        let t = Transitions::from_rows(ns, na, rows).unwrap();
+        let centres: Vec<Vec<f64>> = (0..2).map(|_| (0..ns).map(|_| rng.random::<f64>()).collect()).collect();
+        let mut start = PolicySolver::default();
+        start.solve(&t, &vec![0.5; ns], gamma, &mut vec![0.0; ns], 100);
+        let mut pool = InversePool::new(8);
+        for i in 0..60 {
+            let r: Vec<f64> = centres[i % 2].iter().map(|c| c + 0.002 * rng.random::<f64>()).collect();
+            let (mut a, mut b) = (vec![0.0; ns], vec![0.0; ns]);
+            start.clone().solve_pooled(&t, &r, gamma, &mut a, 100, &mut pool);
+            start.clone().solve(&t, &r, gamma, &mut b, 100);
+            let err = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+            assert!(err < 1e-11, "reward {i}: error {err}");
+        }
+        assert!(!pool.is_empty() && pool.len() <= 4, "{} inverses built for 60 rewards in 2 clusters", pool.len());
+    }
+
+    #[test]
+    fn evaluate_matches_exact_policy_evaluation() {
+        // Random policies at 0..=S changes from the cached base: the Woodbury path (k <= max_rank), the rebuild
+        // past it, and the empty solver (no base yet) must all give the exact V^pi.
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let (ns, na, gamma) = (24, 3, 0.95);
+        let rows: Vec<Vec<(usize, f64)>> = (0..ns * na)
+            .map(|_| {
+                let w: Vec<f64> = (0..ns).map(|_| rng.random::<f64>().powi(4)).collect();
+                let z: f64 = w.iter().sum();
+                w.iter().enumerate().map(|(j, x)| (j, x / z)).collect()
+            })
+            .collect();
+        let t = Transitions::from_rows(ns, na, rows).unwrap();
+        let r: Vec<f64> = (0..ns).map(|_| rng.random::<f64>()).collect();
+        let mut fresh = PolicySolver::default();
+        let mut ps = PolicySolver::default();
+        let mut v = vec![0.0; ns];
+        ps.solve(&t, &r, gamma, &mut v, 100);
+        let base = ps.policy.clone();
+        for k in 0..=ns {
+            let mut pi = base.clone();
+            for a in pi.iter_mut().take(k) {
+                *a = (*a + 1 + rng.random_range(0..na - 1)) % na;
+            }
+            let want = policy_evaluation(&t, &r, gamma, &Policy::Deterministic(pi.clone()), EvalMethod::Exact).unwrap();
+            for solver in [&mut ps, &mut fresh] {
+                assert!(solver.evaluate(&t, &r, gamma, &pi, &mut v));
+                let err = v.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+                assert!(err < 1e-11, "k = {k}: error {err}");
+                assert_eq!(solver.policy(), &pi[..]);
+            }
+        }
+        // Singular (gamma 1 on a cycle): refused, not a wrong answer.
+        let cyc = Transitions::deterministic(2, 1, &[1, 0]).unwrap();
+        assert!(!PolicySolver::default().evaluate(&cyc, &[0.0, 1.0], 1.0, &[0, 0], &mut [0.0; 2]));
     }
 
     #[test]
