@@ -154,40 +154,55 @@ pub fn l1_distance(a: &[f64], b: &[f64]) -> f64 {
 /// components are all non-finite is redrawn; if that keeps happening, a one-hot vector at a uniformly chosen
 /// index is returned. The result never contains NaN and sums to 1 up to rounding.
 pub fn dirichlet<R: Rng + ?Sized>(alpha: &[f64], rng: &mut R) -> Vec<f64> {
-    assert!(!alpha.is_empty(), "a Dirichlet needs at least one parameter");
-    let gammas: Vec<Gamma<f64>> = alpha
-        .iter()
-        .map(|&a| {
-            assert!(a > 0.0 && a.is_finite(), "Dirichlet parameter {a} must be positive and finite");
-            Gamma::new(a + 1.0, 1.0).expect("shape a + 1 > 1")
-        })
-        .collect();
-    for _ in 0..DIRICHLET_REDRAWS {
-        let logs: Vec<f64> = alpha
+    let mut x = Vec::new();
+    DirichletSampler::new(alpha).sample_into(rng, &mut x);
+    x
+}
+
+/// [`dirichlet`] for repeated draws with the same parameters: the Gamma distributions are set up once and the
+/// buffers reused, so [`perturb_row_in`]'s rejection loop (up to [`PERTURB_ATTEMPTS`] draws per row) does no
+/// set-up or allocation per draw. Draws are bitwise those of [`dirichlet`] from the same generator state.
+struct DirichletSampler {
+    alpha: Vec<f64>,
+    gammas: Vec<Gamma<f64>>,
+    logs: Vec<f64>,
+}
+
+impl DirichletSampler {
+    fn new(alpha: &[f64]) -> Self {
+        assert!(!alpha.is_empty(), "a Dirichlet needs at least one parameter");
+        let gammas = alpha
             .iter()
-            .zip(&gammas)
-            .map(|(&a, g)| {
-                let u: f64 = Open01.sample(rng);
-                let l = g.sample(rng).ln() + u.ln() / a;
-                if l.is_nan() {
-                    f64::NEG_INFINITY
-                } else {
-                    l
-                }
+            .map(|&a| {
+                assert!(a > 0.0 && a.is_finite(), "Dirichlet parameter {a} must be positive and finite");
+                Gamma::new(a + 1.0, 1.0).expect("shape a + 1 > 1")
             })
             .collect();
-        let m = logs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        if !m.is_finite() {
-            continue;
-        }
-        let mut x: Vec<f64> = logs.iter().map(|&l| (l - m).exp()).collect();
-        let sum: f64 = x.iter().sum();
-        x.iter_mut().for_each(|v| *v /= sum);
-        return x;
+        DirichletSampler { alpha: alpha.to_vec(), gammas, logs: Vec::with_capacity(alpha.len()) }
     }
-    let mut x = vec![0.0; alpha.len()];
-    x[rng.random_range(0..alpha.len())] = 1.0;
-    x
+
+    /// One draw into `x` (cleared first).
+    fn sample_into<R: Rng + ?Sized>(&mut self, rng: &mut R, x: &mut Vec<f64>) {
+        x.clear();
+        for _ in 0..DIRICHLET_REDRAWS {
+            self.logs.clear();
+            for (&a, g) in self.alpha.iter().zip(&self.gammas) {
+                let u: f64 = Open01.sample(rng);
+                let l = g.sample(rng).ln() + u.ln() / a;
+                self.logs.push(if l.is_nan() { f64::NEG_INFINITY } else { l });
+            }
+            let m = self.logs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            if !m.is_finite() {
+                continue;
+            }
+            x.extend(self.logs.iter().map(|&l| (l - m).exp()));
+            let sum: f64 = x.iter().sum();
+            x.iter_mut().for_each(|v| *v /= sum);
+            return;
+        }
+        x.resize(self.alpha.len(), 0.0);
+        x[rng.random_range(0..self.alpha.len())] = 1.0;
+    }
 }
 
 /// Which L1 distances from the base row a perturbation at `rho` may have.
@@ -231,9 +246,11 @@ pub fn perturb_row_in<R: Rng + ?Sized>(p: &[f64], rho: f64, band: RhoBand, rng: 
     }
     let (lo, hi) = band.bounds(rho);
     let alpha: Vec<f64> = p.iter().map(|&x| (5.0 / rho) * x.max(0.0) + 0.1).collect();
+    let mut sampler = DirichletSampler::new(&alpha);
+    let mut q = Vec::with_capacity(p.len());
     let mut best: Option<(f64, Vec<f64>)> = None;
     for _ in 0..PERTURB_ATTEMPTS {
-        let q = dirichlet(&alpha, rng);
+        sampler.sample_into(rng, &mut q);
         let d = l1_distance(&q, p);
         // Distance to the band, 0 inside it.
         let gap = (lo - d).max(d - hi).max(0.0);
@@ -245,7 +262,7 @@ pub fn perturb_row_in<R: Rng + ?Sized>(p: &[f64], rho: f64, band: RhoBand, rng: 
             Some((g, _)) => gap < *g,
         };
         if better {
-            best = Some((gap, q));
+            best = Some((gap, q.clone()));
         }
     }
     let q = best.expect("at least one draw").1;
