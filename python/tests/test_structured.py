@@ -66,7 +66,7 @@ def test_extended_vi_with_polish_finds_the_exhaustive_maximin():
     # never exceed the exhaustive maximum, and the polish step can only improve on extended VI alone. Measured on
     # seeds 0-39: with 2 choices per state (16 members) the polished result is the maximin on 40/40 (extended VI
     # alone 18/40); with 3 choices per state (81 members) on 37/40 (alone 8/40; the misses are local optima of
-    # single-state moves, at most 4% below the maximum). The thresholds below are those measurements on seeds 0-11.
+    # single- and paired-state moves, 0.2-4% below the maximum). The thresholds below are those measurements on seeds 0-11.
     for alts, want in ((1, 12), (2, 10)):
         hits = raw_hits = 0
         for seed in range(12):

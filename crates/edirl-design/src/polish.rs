@@ -15,7 +15,7 @@
 //! scores the best `max_evals` exactly. Cost per pass: one exact regret for the current environment (values and
 //! occupancies for the screen) plus `max_evals` exact regrets, scored in parallel.
 
-use crate::regret::{bayesian_regret, belief_values, RegretOptions};
+use crate::regret::{bayesian_regret, belief_values, BeliefSolvers, RegretOptions};
 use edirl_birl::Belief;
 use edirl_envset::StructuredSet;
 use edirl_mdp::{greedy_policy, q_values, Transitions};
@@ -95,8 +95,10 @@ pub fn polish(
     if !opts.enabled() {
         return out;
     }
-    // Exact regret of each candidate (a list of (state, choice) changes from `cur`), in parallel, in order.
-    let score = |cur: &[usize], cands: &[Vec<(usize, usize)>]| -> Vec<f64> {
+    // Exact regret of each candidate (a list of (state, choice) changes from `cur`), in parallel, in order. On
+    // stochastic sets, from the solvers of the current environment (`solvers`, one per pass): a candidate
+    // differs from it in one or two states, so each sample's solve is a low-rank update of its kept inverse.
+    let score = |cur: &[usize], solvers: Option<&BeliefSolvers>, cands: &[Vec<(usize, usize)>]| -> Vec<f64> {
         cands
             .par_iter()
             .map(|m| {
@@ -105,7 +107,13 @@ pub fn polish(
                     c[s] = k;
                 }
                 let t = set.compose(&c).expect("polish choices are valid");
-                bayesian_regret(&t, belief, gamma, initial, regret).regret
+                match solvers {
+                    Some(b) => {
+                        let dirty: Vec<usize> = m.iter().map(|&(s, _)| s).collect();
+                        b.regret_of_variant(&t, &dirty, belief, gamma, initial).regret
+                    }
+                    None => bayesian_regret(&t, belief, gamma, initial, regret).regret,
+                }
             })
             .collect()
     };
@@ -128,9 +136,14 @@ pub fn polish(
         if moves.is_empty() {
             break;
         }
+        let t_cur = set.compose(&cur).expect("polish choices are valid");
+        let solvers = BeliefSolvers::new(t_cur.clone(), belief, gamma);
         if moves.len() > opts.max_evals {
-            let t = set.compose(&cur).expect("polish choices are valid");
-            let vals = belief_values(&t, belief, gamma, regret);
+            let t = t_cur;
+            let vals = match &solvers {
+                Some(b) => b.values(),
+                None => belief_values(&t, belief, gamma, regret),
+            };
             out.evaluated += 1;
             let scores = screen(set, &t, belief, &vals, gamma, initial, &moves);
             let mut order: Vec<usize> = (0..moves.len()).collect();
@@ -141,7 +154,7 @@ pub fn polish(
             moves = order.into_iter().map(|i| moves[i]).collect();
         }
         let singles: Vec<Vec<(usize, usize)>> = moves.iter().map(|&m| vec![m]).collect();
-        let scored = score(&cur, &singles);
+        let scored = score(&cur, solvers.as_ref(), &singles);
         out.evaluated += singles.len();
         // Strict improvement of a deterministic score: the walk cannot revisit an environment.
         if let Some(b) = best_of(&scored, cur_regret) {
@@ -168,7 +181,7 @@ pub fn polish(
         pairs.sort_by(|a, b| b.0.total_cmp(&a.0));
         pairs.truncate(opts.max_evals);
         let cands: Vec<Vec<(usize, usize)>> = pairs.iter().map(|&(_, i, j)| vec![moves[i], moves[j]]).collect();
-        let scored = score(&cur, &cands);
+        let scored = score(&cur, solvers.as_ref(), &cands);
         out.evaluated += cands.len();
         let Some(b) = best_of(&scored, cur_regret) else { break };
         for &(s, k) in &cands[b] {
@@ -247,8 +260,10 @@ fn occupancy(t: &Transitions, pi: &[usize], gamma: f64, initial: &[f64]) -> Vec<
             if m == 0.0 {
                 continue;
             }
-            for (j, p) in t.row(s, a).iter() {
-                next[j] += m * p;
+            match t.row(s, a) {
+                // Dense rows as one vectorised axpy (adding `m * 0.0` leaves every entry as it is).
+                edirl_mdp::Row::Dense(p) => next.iter_mut().zip(p).for_each(|(n, &x)| *n += m * x),
+                row => row.iter().for_each(|(j, p)| next[j] += m * p),
             }
         }
         let change = d.iter().zip(&next).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);

@@ -106,6 +106,67 @@ pub fn belief_values(t: &Transitions, belief: &Belief, gamma: f64, opts: RegretO
     BeliefValues { mean: v_mean, samples }
 }
 
+/// A belief's samples and mean solved in one stochastic environment, with their policy-iteration solvers kept,
+/// so that the regret of an environment differing from it in a few states ([`BeliefSolvers::regret_of_variant`])
+/// costs low-rank updates of the kept inverses instead of new ones (the polish step scores such neighbours).
+pub struct BeliefSolvers {
+    t: Transitions,
+    mean_reward: Vec<f64>,
+    mean: (PolicySolver, Vec<f64>),
+    samples: Vec<(PolicySolver, Vec<f64>)>,
+}
+
+impl BeliefSolvers {
+    /// Solve every sample and the mean in `t` (as [`belief_values`] does); `None` where policy iteration does not
+    /// suit `t` (deterministic transitions).
+    pub fn new(t: Transitions, belief: &Belief, gamma: f64) -> Option<BeliefSolvers> {
+        if !PolicySolver::suits(&t) {
+            return None;
+        }
+        let mean_reward = belief.mean();
+        let mut ps = PolicySolver::default();
+        let mut v_mean = vec![0.0; t.n_states()];
+        ps.solve(&t, &mean_reward, gamma, &mut v_mean, 100);
+        let mut pool = InversePool::new(BELIEF_POOL);
+        let samples = belief
+            .samples
+            .iter()
+            .map(|r| {
+                let (mut s, mut v) = (ps.clone(), v_mean.clone());
+                s.solve_pooled(&t, r, gamma, &mut v, 100, &mut pool);
+                (s, v)
+            })
+            .collect();
+        Some(BeliefSolvers { t, mean_reward, mean: (ps, v_mean), samples })
+    }
+
+    /// The values in the environment they were solved in.
+    pub fn values(&self) -> BeliefValues {
+        BeliefValues { mean: self.mean.1.clone(), samples: self.samples.iter().map(|(_, v)| v.clone()).collect() }
+    }
+
+    /// `min_pi BR_P(t, pi)` for `t`, which differs from this environment only in the rows of the states `dirty`
+    /// (exact policy iteration from each solver's policy; the same value as [`bayesian_regret`] up to rounding).
+    pub fn regret_of_variant(
+        &self,
+        t: &Transitions,
+        dirty: &[usize],
+        belief: &Belief,
+        gamma: f64,
+        initial: &[f64],
+    ) -> Regret {
+        let solve = |(ps, v0): &(PolicySolver, Vec<f64>), r: &[f64]| {
+            let (mut ps, mut v) = (ps.clone(), v0.clone());
+            ps.solve_variant(&self.t, t, dirty, r, gamma, &mut v, 100);
+            value_at_init(&v, initial)
+        };
+        let mean_reward_value = solve(&self.mean, &self.mean_reward);
+        let total: f64 = self.samples.iter().zip(&belief.samples).map(|(s, r)| solve(s, r)).sum();
+        let mean_optimal_value = total / self.samples.len() as f64;
+        Regret { mean_optimal_value, mean_reward_value, regret: mean_optimal_value - mean_reward_value }
+    }
+}
+
 /// `BR_P(T, pi)` for a given policy (exact policy evaluation for each sample).
 pub fn bayesian_regret_of_policy(
     t: &Transitions,
@@ -168,5 +229,40 @@ mod tests {
         // With the default tolerance the error stays within the stated bound 2 * tol * gamma / (1 - gamma).
         let r = bayesian_regret(&hub(), &b, 0.9, &point_mass(3, 0), RegretOptions::default());
         assert!(r.regret.abs() <= 2.0 * 1e-7 * 9.0);
+    }
+
+    #[test]
+    fn regret_of_a_variant_equals_the_regret_from_scratch() {
+        // A 30-state, 3-action dense random MDP, 40 reward samples, and variants that replace every action's
+        // row at one, two or five states: the low-rank path must give bayesian_regret's value.
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let (ns, na, gamma) = (30, 3, 0.9);
+        let row = |rng: &mut rand_chacha::ChaCha8Rng| -> Vec<(usize, f64)> {
+            let w: Vec<f64> = (0..ns).map(|_| rng.random::<f64>().powi(5)).collect();
+            let z: f64 = w.iter().sum();
+            w.iter().enumerate().map(|(j, x)| (j, x / z)).collect()
+        };
+        let rows: Vec<Vec<(usize, f64)>> = (0..ns * na).map(|_| row(&mut rng)).collect();
+        let t = Transitions::from_rows(ns, na, rows.clone()).unwrap();
+        let samples: Vec<Vec<f64>> = (0..40).map(|_| (0..ns).map(|_| rng.random::<f64>()).collect()).collect();
+        let belief = Belief::new(samples).unwrap();
+        let init = point_mass(ns, 0);
+        let solvers = BeliefSolvers::new(t.clone(), &belief, gamma).expect("stochastic");
+        let opts = RegretOptions { vi_tol: 1e-12 };
+        let here = bayesian_regret(&t, &belief, gamma, &init, opts).regret;
+        assert!((solvers.regret_of_variant(&t, &[], &belief, gamma, &init).regret - here).abs() < 1e-9);
+        for dirty in [vec![0], vec![7, 19], vec![1, 4, 9, 16, 25]] {
+            let mut new_rows = rows.clone();
+            for &s in &dirty {
+                for a in 0..na {
+                    new_rows[s * na + a] = row(&mut rng);
+                }
+            }
+            let tv = Transitions::from_rows(ns, na, new_rows).unwrap();
+            let want = bayesian_regret(&tv, &belief, gamma, &init, opts).regret;
+            let got = solvers.regret_of_variant(&tv, &dirty, &belief, gamma, &init).regret;
+            assert!((got - want).abs() < 1e-9, "{dirty:?}: {got} vs {want}");
+        }
     }
 }

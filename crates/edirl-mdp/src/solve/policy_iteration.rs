@@ -210,7 +210,7 @@ impl PolicySolver {
         col_major_mat_vec(&base.inv, ns, reward, &mut sc.v0);
         v.copy_from_slice(&sc.v0);
         if !sc.changed.is_empty() {
-            woodbury_correction(t, gamma, base, &self.policy, &mut sc, v);
+            woodbury_correction(t, t, gamma, base, &self.policy, &mut sc, v);
         }
         self.scratch = sc;
         // The products belong to the last `solve`'s values, not to these.
@@ -223,7 +223,27 @@ impl PolicySolver {
     /// an evaluation is not finite (a singular system, `gamma >= 1`, non-finite rewards) or after `max_iters`
     /// evaluations.
     pub fn solve(&mut self, t: &Transitions, reward: &[f64], gamma: f64, v: &mut [f64], max_iters: usize) -> usize {
-        self.solve_inner(t, reward, gamma, v, max_iters, None)
+        self.solve_inner(t, reward, gamma, v, max_iters, None, None)
+    }
+
+    /// [`PolicySolver::solve`] in `t`, a variant of the transition function `base_t` this solver's inverse was
+    /// built for, differing from it only in the rows of the states `dirty` (every action's rows there may
+    /// differ; all other rows must be equal). Those states join the low-rank update, so a solve in an
+    /// environment one state away from the solver's costs a few `O(S^2)` evaluations instead of a new `O(S^3)`
+    /// inverse. Afterwards the solver is for `t`: an inverse still built for `base_t` is dropped.
+    #[allow(clippy::too_many_arguments)]
+    pub fn solve_variant(
+        &mut self,
+        base_t: &Transitions,
+        t: &Transitions,
+        dirty: &[usize],
+        reward: &[f64],
+        gamma: f64,
+        v: &mut [f64],
+        max_iters: usize,
+    ) -> usize {
+        assert_eq!((base_t.n_states(), base_t.n_actions()), (t.n_states(), t.n_actions()), "variant shape");
+        self.solve_inner(t, reward, gamma, v, max_iters, None, Some((base_t, dirty)))
     }
 
     /// [`PolicySolver::solve`], taking inverses from `pool` before building new ones and adding the ones it
@@ -237,9 +257,10 @@ impl PolicySolver {
         max_iters: usize,
         pool: &mut InversePool,
     ) -> usize {
-        self.solve_inner(t, reward, gamma, v, max_iters, Some(pool))
+        self.solve_inner(t, reward, gamma, v, max_iters, Some(pool), None)
     }
 
+    #[allow(clippy::too_many_arguments)]
     fn solve_inner(
         &mut self,
         t: &Transitions,
@@ -248,8 +269,13 @@ impl PolicySolver {
         v: &mut [f64],
         max_iters: usize,
         mut pool: Option<&mut InversePool>,
+        mut variant: Option<(&Transitions, &[usize])>,
     ) -> usize {
         let (ns, na) = (t.n_states(), t.n_actions());
+        if self.policy.len() != ns || self.base.is_none() {
+            // Nothing built for the variant's base: an ordinary solve.
+            variant = None;
+        }
         assert_eq!(reward.len(), ns, "reward length");
         assert_eq!(v.len(), ns, "value length");
         if self.policy.len() != ns {
@@ -277,9 +303,16 @@ impl PolicySolver {
             if !stale(&self.base) {
                 let base = self.base.as_ref().expect("base");
                 sc.changed.clear();
-                sc.changed.extend((0..ns).filter(|&s| self.policy[s] != base.policy[s]));
+                match variant {
+                    Some((_, dirty)) => {
+                        sc.changed.extend((0..ns).filter(|&s| self.policy[s] != base.policy[s] || dirty.contains(&s)))
+                    }
+                    None => sc.changed.extend((0..ns).filter(|&s| self.policy[s] != base.policy[s])),
+                }
             }
             if stale(&self.base) || sc.changed.len() > Self::max_rank(ns) {
+                // A new base is built for (or taken from a pool of) `t` itself.
+                variant = None;
                 let pooled = pool.as_deref().and_then(|p| p.closest(&self.policy, gamma, Self::max_rank(ns)));
                 sc.changed.clear();
                 if let Some(b) = pooled {
@@ -310,7 +343,8 @@ impl PolicySolver {
             }
             v.copy_from_slice(&sc.v0);
             if !sc.changed.is_empty() {
-                woodbury_correction(t, gamma, base, &self.policy, &mut sc, v);
+                let base_t = variant.map_or(t, |(b, _)| b);
+                woodbury_correction(t, base_t, gamma, base, &self.policy, &mut sc, v);
             }
             if !v.iter().all(|x| x.is_finite()) {
                 fallback(v, &mut self.products);
@@ -339,6 +373,10 @@ impl PolicySolver {
             }
         };
         self.scratch = sc;
+        if variant.is_some() {
+            // The inverse belongs to `base_t`, not to `t`.
+            self.base = None;
+        }
         result
     }
 }
@@ -376,6 +414,7 @@ fn col_major_mat_vec_impl(a: &[f64], n: usize, x: &[f64], out: &mut [f64]) {
 /// `v = A r` (see [`PolicySolver`]). Same AVX2 dispatch as [`sweep_dense`](super::sweeps::sweep_dense).
 fn woodbury_correction(
     t: &Transitions,
+    t_base: &Transitions,
     gamma: f64,
     base: &PolicyInverse,
     policy: &[usize],
@@ -386,28 +425,30 @@ fn woodbury_correction(
     {
         if std::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU supports AVX2 (checked just above).
-            return unsafe { woodbury_correction_avx2(t, gamma, base, policy, sc, v) };
+            return unsafe { woodbury_correction_avx2(t, t_base, gamma, base, policy, sc, v) };
         }
     }
-    woodbury_correction_impl(t, gamma, base, policy, sc, v)
+    woodbury_correction_impl(t, t_base, gamma, base, policy, sc, v)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn woodbury_correction_avx2(
     t: &Transitions,
+    t_base: &Transitions,
     gamma: f64,
     base: &PolicyInverse,
     policy: &[usize],
     sc: &mut Scratch,
     v: &mut [f64],
 ) {
-    woodbury_correction_impl(t, gamma, base, policy, sc, v)
+    woodbury_correction_impl(t, t_base, gamma, base, policy, sc, v)
 }
 
 #[inline(always)]
 fn woodbury_correction_impl(
     t: &Transitions,
+    t_base: &Transitions,
     gamma: f64,
     base: &PolicyInverse,
     policy: &[usize],
@@ -416,13 +457,14 @@ fn woodbury_correction_impl(
 ) {
     let ns = t.n_states();
     let k = sc.changed.len();
-    // Rows x_i = gamma (P(.|c_i, pi(c_i)) - P(.|c_i, pi_0(c_i))), dense.
+    // Rows x_i = gamma (P(.|c_i, pi(c_i)) - P_0(.|c_i, pi_0(c_i))), dense, where P_0 is the transition function
+    // the base inverse was built for (`t` itself except in a variant solve).
     if sc.x.len() < k * ns {
         sc.x.resize(k * ns, 0.0);
     }
     for (i, &c) in sc.changed.iter().enumerate() {
         let xi = &mut sc.x[i * ns..(i + 1) * ns];
-        match (t.row(c, policy[c]), t.row(c, base.policy[c])) {
+        match (t.row(c, policy[c]), t_base.row(c, base.policy[c])) {
             (crate::transitions::Row::Dense(pn), crate::transitions::Row::Dense(po)) => {
                 for ((x, &a), &b) in xi.iter_mut().zip(pn).zip(po) {
                     *x = gamma * (a - b);
@@ -433,7 +475,7 @@ fn woodbury_correction_impl(
                 for (j, p) in row_entries(t, c, policy[c]) {
                     xi[j] += gamma * p;
                 }
-                for (j, p) in row_entries(t, c, base.policy[c]) {
+                for (j, p) in row_entries(t_base, c, base.policy[c]) {
                     xi[j] -= gamma * p;
                 }
             }
