@@ -46,12 +46,25 @@ pub struct NewArgs {
     pub mdp: Option<PathBuf>,
     #[arg(long)]
     pub env_set: Option<PathBuf>,
-    /// Settings (JSON; the fields of `SessionSettings`: birl, design_samples, design, candidates, evi, expert).
+    /// Settings (JSON; the fields of `SessionSettings`: birl, design_samples, design, candidates, evi, method,
+    /// info, expert).
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// How the next environment is chosen (overrides the settings file's `method`): ed (maximin regret, the
+    /// default), info (expected information gain about the reward), dr (random), fixed (always the base).
+    #[arg(long, value_enum)]
+    pub method: Option<SessionMethod>,
     /// Maze lava reward (the paper: -1; the authors' code: -10).
     #[arg(long, allow_hyphen_values = true, default_value_t = -1.0)]
     pub lava: f64,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SessionMethod {
+    Ed,
+    Info,
+    Dr,
+    Fixed,
 }
 
 #[derive(Args)]
@@ -80,7 +93,15 @@ pub struct ServeArgs {
 pub fn session(a: SessionArgs, g: Global) -> Result<()> {
     match a.cmd {
         SessionCmd::New(n) => {
-            let settings = read_settings(n.config.as_deref())?;
+            let mut settings = read_settings(n.config.as_deref())?;
+            if let Some(m) = n.method {
+                settings.method = match m {
+                    SessionMethod::Ed => edirl_design::Chooser::Ed,
+                    SessionMethod::Info => edirl_design::Chooser::Info,
+                    SessionMethod::Dr => edirl_design::Chooser::Dr,
+                    SessionMethod::Fixed => edirl_design::Chooser::Fixed,
+                };
+            }
             let s = match (&n.maze, &n.mdp, &n.env_set) {
                 (Some(m), None, None) => {
                     let maze = match m.as_str() {

@@ -131,3 +131,25 @@ fn serve_warns_beyond_loopback() {
     assert_eq!(err.lines().filter(|l| l.contains("warning")).count(), 1, "{err}");
     assert!(err.contains("other machines can reach"), "{err}");
 }
+
+#[test]
+fn session_new_takes_the_design_method() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path().join("s");
+    let ds = d.to_str().unwrap();
+    ok(&["--quiet", "session", "new", ds, "--maze", "original", "--method", "info"]);
+    let cfg: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("session.json")).unwrap()).unwrap();
+    assert_eq!(cfg["method"], "info");
+    // The default is maximin regret; an unknown method is refused before anything is written.
+    let e = dir.path().join("e");
+    ok(&["--quiet", "session", "new", e.to_str().unwrap(), "--maze", "original"]);
+    let cfg: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(e.join("session.json")).unwrap()).unwrap();
+    assert_eq!(cfg["method"], "ed");
+    let bad = dir.path().join("bad");
+    let o = edirl(&["session", "new", bad.to_str().unwrap(), "--maze", "original", "--method", "greedy"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--method"));
+    assert!(!bad.exists());
+}

@@ -13,7 +13,10 @@
 //! `sum_i w_i d_i(s) gamma (max_a T'_{s,a}.V_i - max_a T_{s,a}.V_i)` (weights `1/n` for the samples and `-1` for
 //! the mean, `d_i` the discounted occupancy of sample `i`'s optimal policy from the initial distribution), and
 //! scores the best `max_evals` exactly. Cost per pass: one exact regret for the current environment (values and
-//! occupancies for the screen) plus `max_evals` exact regrets, scored in parallel.
+//! occupancies for the screen) plus `max_evals` exact regrets, scored in parallel. On stochastic sets the pass
+//! keeps the current environment's policy-iteration solvers ([`BeliefSolvers`]) and scores each neighbour, which
+//! differs in one or two states, by low-rank updates of their inverses (`PolicySolver::solve_variant`): exact,
+//! at a fraction of a from-scratch regret's cost.
 
 use crate::regret::{bayesian_regret, belief_values, BeliefSolvers, RegretOptions};
 use edirl_birl::Belief;

@@ -1,6 +1,6 @@
 //! Learning foundations for the continuous-control side of edirl: small CPU MLPs with explicit backward passes
-//! ([`nn`]), an environment trait whose members are parametrised by a serialisable *design* ([`env`]), and PPO for
-//! continuous actions ([`ppo`]).
+//! ([`nn`]), an environment trait whose members are parametrised by a serialisable *design* ([`env`](mod@env)),
+//! and PPO for continuous actions ([`ppo`]).
 //!
 //! Problem and solver are separate: an environment ([`env::Env`]) knows nothing about learning, and
 //! [`ppo::train`] only needs a factory producing environments plus a [`ppo::PpoConfig`].

@@ -26,7 +26,7 @@ use edirl_birl::{seed, BirlConfig, BoltzmannExpert, PosteriorSummary, Progress, 
 use edirl_core::engine::Proposal as EngineProposal;
 use edirl_core::{Engine, EngineError, Schedule};
 use edirl_design::edbirl::{BirlLearner, ChooserDesigner, TransitionCache};
-use edirl_design::{Chooser, EnvironmentChooser, EviOptions, RoundRecord, SetChooser};
+use edirl_design::{Chooser, EnvironmentChooser, EviOptions, InfoOptions, RoundRecord, SetChooser};
 use edirl_envs::maze::{Cell, MazeLayout};
 use edirl_envset::{load_env_set, save_env_set, EnvId, EnvironmentSet};
 use edirl_experiments::maze::{parse_maze_id, DesignMode, MazeChooser, MazeConfig};
@@ -165,8 +165,20 @@ pub struct SessionConfig {
     pub candidates: usize,
     #[serde(default)]
     pub evi: EviOptions,
+    /// How the next environment is chosen: `ed` (maximin regret, the default), `info` (expected information gain
+    /// about the reward, beyond the paper), `dr` (uniformly at random) or `fixed` (always the base).
+    #[serde(default = "default_method")]
+    pub method: Chooser,
+    /// The information-gain method's settings (`trajectories` and `horizon` 0: one demonstration of the expert
+    /// model's horizon, what a session asks for each round).
+    #[serde(default)]
+    pub info: InfoOptions,
     pub expert: ExpertModel,
     pub seed: u64,
+}
+
+fn default_method() -> Chooser {
+    Chooser::Ed
 }
 
 fn default_design() -> DesignMode {
@@ -186,6 +198,8 @@ pub struct SessionSettings {
     pub design: DesignMode,
     pub candidates: usize,
     pub evi: EviOptions,
+    pub method: Chooser,
+    pub info: InfoOptions,
     pub expert: ExpertModel,
 }
 
@@ -199,6 +213,8 @@ impl Default for SessionSettings {
             design: maze.design,
             candidates: maze.candidates,
             evi: EviOptions::default(),
+            method: Chooser::Ed,
+            info: InfoOptions::default(),
             expert: ExpertModel { beta: maze.expert_beta, horizon: maze.horizon },
         }
     }
@@ -378,6 +394,7 @@ impl Session {
         if s.design_samples == 0 {
             return Err(invalid("settings: design_samples: need at least one"));
         }
+        s.info.validate().map_err(|e| invalid(format!("settings: info.{e}")))?;
         let cfg_path = file(dir, SESSION_FILE);
         if cfg_path.exists() {
             return Err(FileError::new(&cfg_path, "a session already exists here; use another folder").into());
@@ -394,6 +411,8 @@ impl Session {
             design: s.design,
             candidates: s.candidates,
             evi: s.evi,
+            method: s.method,
+            info: s.info,
             expert: s.expert,
             seed,
         };
@@ -421,6 +440,7 @@ impl Session {
             check_count("expert.horizon", config.expert.horizon, MAX_HORIZON).map_err(bad)?;
             check_count("candidates", config.candidates, MAX_CANDIDATES).map_err(bad)?;
             config.evi.validate().map_err(|e| bad(format!("evi.{e}")))?;
+            config.info.validate().map_err(|e| bad(format!("info.{e}")))?;
         }
         let world = match &config.problem {
             Problem::Maze { grid, goal_reward, lava_reward, slip, gamma } => {
@@ -868,6 +888,8 @@ impl Session {
         };
         let mut maze_chooser;
         let mut set_chooser;
+        // A session asks for one demonstration per round, of the expert model's horizon.
+        let info = self.config.info.resolved(1, self.config.expert.horizon);
         let chooser: &mut dyn EnvironmentChooser = match &self.world {
             World::Maze { base, slip, gamma, .. } => {
                 let cfg = MazeConfig {
@@ -877,19 +899,20 @@ impl Session {
                     candidates: self.config.candidates,
                     design_samples: self.config.design_samples,
                     polish: self.config.evi.polish,
+                    birl_beta: self.config.birl.beta,
+                    trajectories_per_round: 1,
+                    horizon: self.config.expert.horizon,
+                    info,
                     ..Default::default()
                 };
-                maze_chooser = MazeChooser::new(base.clone(), Chooser::Ed, cfg);
+                maze_chooser = MazeChooser::new(base.clone(), self.config.method, cfg);
                 maze_chooser.evi = self.config.evi;
                 &mut maze_chooser
             }
             World::Files { set, .. } => {
-                let info = edirl_design::InfoCriterion {
-                    opts: edirl_design::InfoOptions::default(),
-                    beta: self.config.birl.beta,
-                };
+                let info = edirl_design::InfoCriterion { opts: info, beta: self.config.birl.beta };
                 set_chooser =
-                    SetChooser { set, method: Chooser::Ed, evi: self.config.evi, candidate_subset: None, info };
+                    SetChooser { set, method: self.config.method, evi: self.config.evi, candidate_subset: None, info };
                 &mut set_chooser
             }
         };
@@ -1033,6 +1056,49 @@ mod tests {
         // Reopening gives the same state.
         let again = Session::open(&d).unwrap();
         assert_eq!(again.proposal().unwrap(), Some(p2));
+    }
+
+    /// `method` chooses the designer: information gain and the fixed base work on mazes and on files, each
+    /// proposal is reproducible (reopening and proposing again gives it back), and `fixed` always proposes the
+    /// base; an unknown method is refused with the field.
+    #[test]
+    fn sessions_design_by_the_configured_method() {
+        let dir = tempfile::tempdir().unwrap();
+        for (k, method) in [Chooser::Info, Chooser::Fixed, Chooser::Dr].into_iter().enumerate() {
+            let mut st = small();
+            st.method = method;
+            st.info.samples = 8;
+            st.info.candidates = 4;
+            let d = dir.path().join(format!("m{k}"));
+            let s = Session::create_maze(&d, &MazeLayout::original(), 1.0, -1.0, 0.0, st, 3).unwrap();
+            let p1 = s.propose(&()).unwrap();
+            let t = s.simulate().unwrap();
+            s.observe(t, None, Source::Simulated).unwrap();
+            let p2 = s.propose(&()).unwrap();
+            assert_eq!(p2.round, 2, "{method:?}");
+            if method == Chooser::Fixed {
+                assert_eq!((p1.env.0.as_str(), p2.env.0.as_str()), ("base", "base"));
+            }
+            assert!(p2.regret.is_finite() && p2.regret >= -1e-9, "{method:?}: the designer records the regret");
+            let again = Session::open(&d).unwrap();
+            assert_eq!(again.config.method, method);
+            assert_eq!(again.proposal().unwrap(), Some(p2), "{method:?}");
+        }
+        let d = dir.path().join("bad");
+        Session::create_maze(&d, &MazeLayout::original(), 1.0, -1.0, 0.0, small(), 3).unwrap();
+        let p = d.join(SESSION_FILE);
+        let mut cfg: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+        cfg["method"] = "greedy".into();
+        std::fs::write(&p, cfg.to_string()).unwrap();
+        let e = Session::open(&d).err().unwrap().to_string();
+        assert!(e.contains("session.json") && e.contains("method"), "{e}");
+        let mut bad = small();
+        bad.info.samples = 0;
+        let e = Session::create_maze(&dir.path().join("b2"), &MazeLayout::original(), 1.0, -1.0, 0.0, bad, 3)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains("info.samples"), "{e}");
     }
 
     /// A person's rationality is unknown: with `birl.infer_beta` a session infers it with the reward, and the
@@ -1322,5 +1388,16 @@ mod tests {
         let p = s.propose(&()).unwrap();
         assert_eq!(p.round, 2);
         assert!(p.maze.is_none());
+        // The information-gain designer on the candidate set: it needs the horizon, which the session fills in.
+        let mut st = small();
+        st.expert.horizon = 3;
+        st.method = Chooser::Info;
+        st.info.samples = 8;
+        let s = Session::create_files(&dir.path().join("i"), &mdp, &set, st, 1).unwrap();
+        s.propose(&()).unwrap();
+        let t = s.simulate().unwrap();
+        s.observe(t, None, Source::Simulated).unwrap();
+        let p = s.propose(&()).unwrap();
+        assert!(p.round == 2 && ["a-only", "b-only"].contains(&p.env.0.as_str()), "{p:?}");
     }
 }
