@@ -15,7 +15,13 @@ use pyo3::types::{PyDict, PyList};
 use std::sync::Arc;
 
 /// Check gamma, the initial distribution and the tolerance against `n_states`.
-fn common(py: Python<'_>, gamma: f64, initial: &Bound<'_, PyAny>, ns: usize, vi_tol: f64) -> PyResult<Vec<f64>> {
+pub(crate) fn common(
+    py: Python<'_>,
+    gamma: f64,
+    initial: &Bound<'_, PyAny>,
+    ns: usize,
+    vi_tol: f64,
+) -> PyResult<Vec<f64>> {
     check_discount(gamma).map_err(mdp_error)?;
     if !(vi_tol.is_finite() && vi_tol > 0.0) {
         return Err(value_error(format!("vi_tol: must be positive, got {vi_tol}")));

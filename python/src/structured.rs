@@ -2,13 +2,13 @@
 //! design over them: extended value iteration with the polish step, or exhaustive search on tiny sets.
 
 use crate::birl::belief_of;
-use crate::convert::{f64_array, index_vector, mdp_error, value_error, vector};
+use crate::convert::{f64_array, index_vector, mdp_error, value_error};
+use crate::design::common;
 use crate::mdp::{transitions_of, PyTransitions};
 use edirl_design::exhaustive::exhaustive_search;
 use edirl_design::{extended_value_iteration, EviOptions, PolishOptions, RegretOptions};
 use edirl_envset::{EnvId, StateChoice, StructuredSet};
 use edirl_mdp::error::check_distribution;
-use edirl_mdp::mdp::check_discount;
 use edirl_mdp::PROB_TOLERANCE;
 use numpy::IntoPyArray;
 use pyo3::prelude::*;
@@ -184,12 +184,7 @@ pub fn structured_design<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     let set = set.get().0.clone();
     let ns = set.n_states();
-    check_discount(gamma).map_err(mdp_error)?;
-    let init = vector(py, "initial", initial)?;
-    if init.len() != ns {
-        return Err(value_error(format!("initial: expected {ns} probabilities, found {}", init.len())));
-    }
-    check_distribution("initial", &init, PROB_TOLERANCE).map_err(mdp_error)?;
+    let init = common(py, gamma, initial, ns, vi_tol)?;
     let belief = belief_of(py, "samples", samples)?;
     if belief.n_states() != ns {
         return Err(value_error(format!("samples: rewards have {} states, the set has {ns}", belief.n_states())));

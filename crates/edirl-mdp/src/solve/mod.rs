@@ -48,6 +48,24 @@ mod tests {
         Transitions::deterministic(2, 2, &[0, 1, 1, 0]).unwrap()
     }
 
+    /// `ns * na` random rows `(s', p)` over all `ns` successors, weights `u^power` for uniform `u` (a larger
+    /// power concentrates each row on fewer successors), normalised.
+    pub(super) fn random_rows(
+        rng: &mut rand_chacha::ChaCha8Rng,
+        ns: usize,
+        na: usize,
+        power: i32,
+    ) -> Vec<Vec<(usize, f64)>> {
+        use rand::Rng;
+        (0..ns * na)
+            .map(|_| {
+                let w: Vec<f64> = (0..ns).map(|_| rng.random::<f64>().powi(power)).collect();
+                let z: f64 = w.iter().sum();
+                w.iter().enumerate().map(|(j, x)| (j, x / z)).collect()
+            })
+            .collect()
+    }
+
     #[test]
     fn hand_computed_two_state() {
         let t = two_state();

@@ -624,6 +624,7 @@ fn gauss_jordan_impl(b: &mut [f64], n: usize) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::solve::tests::random_rows;
     use crate::solve::{policy_evaluation, solve, EvalMethod, Policy};
 
     #[test]
@@ -653,13 +654,7 @@ mod tests {
         use rand::{Rng, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
         let (ns, na, gamma) = (30, 3, 0.9);
-        let rows: Vec<Vec<(usize, f64)>> = (0..ns * na)
-            .map(|_| {
-                let w: Vec<f64> = (0..ns).map(|_| rng.random::<f64>().powi(6)).collect();
-                let z: f64 = w.iter().sum();
-                w.iter().enumerate().map(|(j, x)| (j, x / z)).collect()
-            })
-            .collect();
+        let rows = random_rows(&mut rng, ns, na, 6);
         for t in [Transitions::from_rows(ns, na, rows.clone()).unwrap(), Transitions::sparse(ns, na, rows).unwrap()] {
             let mut r: Vec<f64> = (0..ns).map(|_| rng.random::<f64>()).collect();
             let mut ps = PolicySolver::default();
@@ -702,13 +697,7 @@ mod tests {
         use rand::{Rng, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
         let (ns, na, gamma) = (40, 4, 0.9);
-        let rows: Vec<Vec<(usize, f64)>> = (0..ns * na)
-            .map(|_| {
-                let w: Vec<f64> = (0..ns).map(|_| rng.random::<f64>().powi(8)).collect();
-                let z: f64 = w.iter().sum();
-                w.iter().enumerate().map(|(j, x)| (j, x / z)).collect()
-            })
-            .collect();
+        let rows = random_rows(&mut rng, ns, na, 8);
         let t = Transitions::from_rows(ns, na, rows).unwrap();
         let centres: Vec<Vec<f64>> = (0..2).map(|_| (0..ns).map(|_| rng.random::<f64>()).collect()).collect();
         let mut start = PolicySolver::default();
@@ -732,13 +721,7 @@ mod tests {
         use rand::{Rng, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
         let (ns, na, gamma) = (24, 3, 0.95);
-        let rows: Vec<Vec<(usize, f64)>> = (0..ns * na)
-            .map(|_| {
-                let w: Vec<f64> = (0..ns).map(|_| rng.random::<f64>().powi(4)).collect();
-                let z: f64 = w.iter().sum();
-                w.iter().enumerate().map(|(j, x)| (j, x / z)).collect()
-            })
-            .collect();
+        let rows = random_rows(&mut rng, ns, na, 4);
         let t = Transitions::from_rows(ns, na, rows).unwrap();
         let r: Vec<f64> = (0..ns).map(|_| rng.random::<f64>()).collect();
         let mut fresh = PolicySolver::default();

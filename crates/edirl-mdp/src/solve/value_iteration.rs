@@ -198,6 +198,7 @@ pub fn value_iteration_counted(t: &Transitions, reward: &[f64], gamma: f64, opts
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::solve::tests::random_rows;
     use crate::solve::tests::two_state;
     use crate::solve::{q_values, solve};
 
@@ -208,13 +209,7 @@ mod tests {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
         for trial in 0..20 {
             let (ns, na) = (2 + trial % 7, 1 + trial % 3);
-            let rows: Vec<Vec<(usize, f64)>> = (0..ns * na)
-                .map(|_| {
-                    let w: Vec<f64> = (0..ns).map(|_| rng.random::<f64>().powi(4)).collect();
-                    let z: f64 = w.iter().sum();
-                    w.iter().enumerate().map(|(j, x)| (j, x / z)).collect()
-                })
-                .collect();
+            let rows = random_rows(&mut rng, ns, na, 4);
             let r: Vec<f64> = (0..ns).map(|_| rng.random::<f64>()).collect();
             for t in [
                 Transitions::sparse(ns, na, rows.clone()).unwrap(),
