@@ -176,8 +176,7 @@ pub fn birl(
             .ok_or_else(|| format!("no such environment (known: {:?})", by_id.keys().map(|k| &k.0).collect::<Vec<_>>()))
     })
     .map_err(|e| value_error(format!("trajectories: {e}")))?;
-    let res = py
-        .allow_threads(|| run_birl(&lik, &cfg, init.as_deref(), seed, &()))
+    let res = crate::interrupt::interruptible(py, || run_birl(&lik, &cfg, init.as_deref(), seed, &()))?
         .map_err(|e| value_error(e.to_string()))?;
     // Per-state diagnostics (the summary keeps only the worst).
     let mut rhat = vec![0.0; ns];

@@ -111,10 +111,10 @@ pub fn maximin_design<'py>(
     let belief = belief_of(py, "samples", samples)?;
     check_belief(&belief, ns)?;
     let init = common(py, gamma, initial, ns, vi_tol)?;
-    let (scored, best) = py.allow_threads(|| {
+    let (scored, best) = crate::interrupt::interruptible(py, || {
         let refs: Vec<(EnvId, &Transitions)> = cands.iter().map(|(id, t)| (id.clone(), t.as_ref())).collect();
         score_candidates(&refs, &belief, gamma, &init, RegretOptions { vi_tol }, &())
-    });
+    })?;
     let d = PyDict::new(py);
     d.set_item("best", best)?;
     d.set_item("id", scored[best].id.0.clone())?;

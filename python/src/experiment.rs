@@ -85,7 +85,7 @@ pub fn continuous_experiment(
         let text = e.to_string();
         PyValueError::new_err(text.lines().next().unwrap_or("bad arguments").trim_start_matches("error: ").to_string())
     })?;
-    py.allow_threads(|| edirl_mujoco::continuous::run_continuous(cmd.args, seed, quiet, false))
+    crate::interrupt::interruptible(py, || edirl_mujoco::continuous::run_continuous(cmd.args, seed, quiet, false))?
         .map_err(PyRuntimeError::new_err)?;
     let path = out.join("report.json");
     let text =

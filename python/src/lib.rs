@@ -7,6 +7,7 @@ mod continuous;
 mod convert;
 mod design;
 mod experiment;
+mod interrupt;
 mod maze;
 mod mdp;
 mod reward;

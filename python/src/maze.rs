@@ -66,18 +66,17 @@ pub fn maze_experiment<'py>(
     let mut cfg: MazeConfig = serde_json::from_value(value).map_err(|e| value_error(format!("settings: {e}")))?;
     cfg.methods = methods.iter().map(|m| method(m)).collect::<Result<_, _>>().map_err(value_error)?;
     cfg.validate().map_err(value_error)?;
-    let runs = py
-        .allow_threads(|| {
-            let tests = test_mazes(&base, &cfg, seed);
-            cfg.methods
-                .iter()
-                .map(|&m| {
-                    run_method(&base, &cfg, m, seed, &tests, &[], &(), &mut |_| Ok(()))
-                        .map_err(|e| format!("method {}: {e}", m.name()))
-                })
-                .collect::<Result<Vec<_>, String>>()
-        })
-        .map_err(value_error)?;
+    let runs = crate::interrupt::interruptible(py, || {
+        let tests = test_mazes(&base, &cfg, seed);
+        cfg.methods
+            .iter()
+            .map(|&m| {
+                run_method(&base, &cfg, m, seed, &tests, &[], &(), &mut |_| Ok(()))
+                    .map_err(|e| format!("method {}: {e}", m.name()))
+            })
+            .collect::<Result<Vec<_>, String>>()
+    })?
+    .map_err(value_error)?;
     let summary = serde_json::json!({
         "layout": base.to_text(),
         "settings": cfg,

@@ -212,7 +212,8 @@ pub fn structured_design<'py>(
                         .replace("regret.vi_tol", "vi_tol"),
                 )
             })?;
-            let r = py.allow_threads(|| extended_value_iteration(&set, &belief, gamma, &init, opts));
+            let r =
+                crate::interrupt::interruptible(py, || extended_value_iteration(&set, &belief, gamma, &init, opts))?;
             d.set_item("sweeps", r.sweeps)?;
             d.set_item("stop", serde_json::to_value(r.stop).ok().and_then(|v| v.as_str().map(String::from)))?;
             let ev: Vec<(String, f64)> = r.evaluated.iter().map(|(id, g)| (id.0.clone(), *g)).collect();
@@ -239,13 +240,14 @@ pub fn structured_design<'py>(
             let log10 = set.log10_size();
             let size = 10f64.powf(log10).round();
             let size_text = if log10 < 15.0 { format!("{size}") } else { format!("about 10^{log10:.1}") };
-            let best = py.allow_threads(|| exhaustive_search(&set, &belief, gamma, &init, regret, limit)).ok_or_else(
-                || {
-                    value_error(format!(
-                        "limit: the set has {size_text} members, more than limit={limit}; use method=\"extended_vi\""
-                    ))
-                },
-            )?;
+            let best = crate::interrupt::interruptible(py, || {
+                exhaustive_search(&set, &belief, gamma, &init, regret, limit)
+            })?
+            .ok_or_else(|| {
+                value_error(format!(
+                    "limit: the set has {size_text} members, more than limit={limit}; use method=\"extended_vi\""
+                ))
+            })?;
             d.set_item("members", size as u64)?;
             let c = set.parse_id(&best.id).map_err(|e| value_error(e.to_string()))?;
             (c, best.regret)

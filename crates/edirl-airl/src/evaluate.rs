@@ -26,6 +26,7 @@ pub fn evaluate_reward<E: Env>(
 ) -> Result<(Evaluation, GaussianPolicy), String> {
     let mut t = Trainer::new(&make, cfg, seed, None).map_err(|e| e.to_string())?;
     while !t.is_done() {
+        edirl_core::interrupt::check_str()?;
         t.update_with(&(), reward);
     }
     let curve = t.curve();

@@ -115,6 +115,7 @@ impl<W: World> Runner<W> {
         let disabled = self.world.disabled(&design);
         if !disabled {
             while !t.is_done() {
+                edirl_core::interrupt::check_str()?;
                 t.update_with(&(), &mut EnvReward);
             }
         }
@@ -149,6 +150,7 @@ impl<W: World> Runner<W> {
         let make = |k: usize, i: usize| world.make(&designs[k], i).expect("checked above");
         let mut run = AirlMe::new(&cfg, experts, make, spec.seed)?;
         while !run.is_done() {
+            edirl_core::interrupt::check_str()?;
             run.iterate(&());
         }
         write(out, "disc.csv", crate::stats_csv(run.stats()).as_bytes())?;
@@ -183,6 +185,7 @@ impl<W: World> Runner<W> {
         let make = |k: usize| world.make(&designs[k], 0).expect("checked above");
         let mut run = Rime::new(&cfg, experts, make, spec.seed)?;
         while !run.is_done() {
+            edirl_core::interrupt::check_str()?;
             run.iterate(&());
         }
         write(out, "rime.csv", rime_csv(run.stats(), designs.len()).as_bytes())?;
@@ -213,6 +216,7 @@ impl<W: World> Runner<W> {
         let mut f = LearnedRewardFn::new(reward, RewardScale::Online);
         let mut t = Trainer::new(&make, &ppo, spec.seed, None).map_err(|e| e.to_string())?;
         while !t.is_done() {
+            edirl_core::interrupt::check_str()?;
             t.update_with(&(), &mut f);
         }
         let policy = t.policy().clone();

@@ -161,6 +161,9 @@ pub enum BirlError {
     Config(String),
     #[error("{0}")]
     Data(String),
+    /// A stop was requested ([`edirl_core::interrupt`]) while the chains ran.
+    #[error("interrupted")]
+    Interrupted,
 }
 
 /// What one chain produced.
@@ -325,6 +328,10 @@ fn run_chain(
     const WINDOW: usize = 50;
     const PROGRESS_EVERY: usize = 256;
     for t in 0..total {
+        if t % PROGRESS_EVERY == 0 && edirl_core::interrupt::requested() {
+            // run_birl discards a chain cut short.
+            break;
+        }
         let burning = t < cfg.burn_in;
         let beta_move = cfg.infer_beta.is_some_and(|b| rng.random::<f64>() < b.move_prob);
         let accepted = if beta_move {
@@ -642,6 +649,9 @@ pub fn run_birl(
     }
     let chains: Vec<ChainResult> =
         (0..cfg.chains).into_par_iter().map(|c| run_chain(lik, cfg, init, seed, c, progress)).collect();
+    if edirl_core::interrupt::requested() {
+        return Err(BirlError::Interrupted);
+    }
     let samples: Vec<Vec<f64>> = chains.iter().flat_map(|c| c.samples.iter().cloned()).collect();
     let belief = Belief::new(samples).map_err(BirlError::Data)?;
 

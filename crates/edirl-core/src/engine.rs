@@ -180,6 +180,9 @@ pub enum EngineError {
     /// A call out of order (observe with nothing proposed, propose after the last round).
     #[error("{0}")]
     State(String),
+    /// A stop was requested ([`crate::interrupt`]) between rounds.
+    #[error("interrupted")]
+    Interrupted,
 }
 
 /// A finished round of learner `L`.
@@ -431,6 +434,7 @@ impl<L: Learner, D: Designer<L>> Engine<L, D> {
         on_round: &mut OnRound<'_, L>,
     ) -> Result<(), EngineError> {
         while !self.is_done() {
+            crate::interrupt::check().map_err(|_| EngineError::Interrupted)?;
             let p = self.propose()?.clone();
             let demos = expert.demonstrate(p.round, &p.env, p.n).map_err(EngineError::Expert)?;
             for (i, d) in demos.iter().enumerate() {

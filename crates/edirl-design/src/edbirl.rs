@@ -151,6 +151,9 @@ pub enum LoopError {
     /// The per-round callback failed (typically writing results; its message names the file).
     #[error("{0}")]
     Output(String),
+    /// A stop was requested ([`edirl_core::interrupt`]).
+    #[error("interrupted")]
+    Interrupted,
 }
 
 /// The environment a chooser picked, with its `min_pi BR` under the design belief when the chooser computed it.
@@ -455,6 +458,7 @@ impl From<EngineError> for LoopError {
             EngineError::Output(m) => LoopError::Output(m),
             // run_loop_with drives the engine in order; a state error here is a bug, reported as the design's.
             EngineError::State(m) => LoopError::Design(m),
+            EngineError::Interrupted => LoopError::Interrupted,
         }
     }
 }

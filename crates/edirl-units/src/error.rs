@@ -123,6 +123,9 @@ pub enum Error {
     /// its own.
     #[error("{0}")]
     Launcher(String),
+    /// A stop was requested ([`edirl_core::interrupt`]); see [`run_all`](crate::run_all).
+    #[error("interrupted")]
+    Interrupted,
 }
 
 impl Error {

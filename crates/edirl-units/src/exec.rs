@@ -285,7 +285,8 @@ impl Default for RunOptions {
 /// the run goes on with the units that do not depend on it. Scratch folders of killed runs are removed first.
 ///
 /// Errors (nothing has run then): the plan does not load, `jobs` is out of range, or a unit to run has a kind
-/// with no runner. The observer sees [`Event`]s; pass `&mut |_| {}` for none.
+/// with no runner. [`Error::Interrupted`] after an interrupt request ([`edirl_core::interrupt`]): no unit starts
+/// after it, the units in flight finish or stop, and those cut short leave no record (they run again next time). The observer sees [`Event`]s; pass `&mut |_| {}` for none.
 pub fn run_all(
     store: &Store,
     registry: &Registry,
@@ -329,7 +330,9 @@ pub fn run_all(
     let (mut in_flight, mut finished, mut blocked, mut seconds_sum) = (0usize, 0usize, 0usize, 0.0f64);
     // in_place_scope: this loop stays on the calling thread, so all `jobs` pool threads run units.
     pool.in_place_scope(|scope| loop {
-        while in_flight < jobs {
+        // After an interrupt request ([`edirl_core::interrupt`]) nothing new starts; the units in flight stop at
+        // their next poll.
+        while in_flight < jobs && !edirl_core::interrupt::requested() {
             let Some(i) = ready.pop_first() else { break };
             let (id, spec) = &plan.units[i];
             let Some(runner) = runners[i] else { continue };
@@ -381,6 +384,9 @@ pub fn run_all(
         });
     });
 
+    if edirl_core::interrupt::requested() {
+        return Err(Error::Interrupted);
+    }
     let units = reports
         .into_iter()
         .zip(&plan.units)
@@ -542,6 +548,11 @@ fn execute_in(
         Ok(result) => {
             let outputs = hash_outputs(scratch)?;
             (Record { outputs, result, ..base }, DONE, Outcome::Done)
+        }
+        Err(_) if edirl_core::interrupt::requested() => {
+            // Cut short by an interrupt request: nothing is recorded, so the next run starts it afresh.
+            let _ = std::fs::remove_dir_all(scratch);
+            return Ok((Outcome::Failed { message: edirl_core::interrupt::MESSAGE.into() }, None));
         }
         Err(message) => (
             Record { status: Status::Failed, error: Some(message.clone()), ..base },
