@@ -373,7 +373,7 @@ pub fn run_continuous(a: ContinuousArgs, seed: u64, quiet: bool, print_json: boo
         merge(&mut base, &over, "").map_err(|e| format!("--config: {}: {e}", path.display()))?;
         prof = serde_json::from_value(base).map_err(|e| format!("--config: {}: {e}", path.display()))?;
     }
-    prof.validate().map_err(|e| match &a.config {
+    prof.validate(&methods).map_err(|e| match &a.config {
         Some(p) => format!("--config: {}: {e}", p.display()),
         None => format!("profile {}: {e}", prof.name),
     })?;

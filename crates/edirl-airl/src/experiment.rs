@@ -109,19 +109,30 @@ pub struct Profile {
 }
 
 impl Profile {
-    /// Checks what the unit runners would only find out later.
-    pub fn validate(&self) -> Result<(), String> {
+    /// Checks what the unit runners would only find out later, for a run of `methods`: the base-design
+    /// methods (AIRL, GAIL, BC) take all `rounds x per_round` demonstrations from the base design, while ED, DR
+    /// and RIME take `per_round` from each design they choose (each at most once), so the demonstrations each
+    /// expert must roll out depend on the methods.
+    pub fn validate(&self, methods: &[Method]) -> Result<(), String> {
         let pos = |f: &str, v: usize| if v == 0 { Err(format!("{f}: must be at least 1")) } else { Ok(()) };
         pos("rounds", self.rounds)?;
         pos("per_round", self.per_round)?;
         pos("subset", self.subset)?;
         pos("rollouts", self.rollouts)?;
         pos("eval_episodes", self.eval_episodes)?;
-        if self.demos_per_design < self.rounds * self.per_round {
+        let base_methods = methods.iter().any(|m| matches!(m, Method::Airl | Method::Gail | Method::Bc));
+        if base_methods && self.demos_per_design < self.rounds * self.per_round {
             return Err(format!(
-                "demos_per_design: {} is fewer than the budget rounds x per_round = {}",
+                "demos_per_design: {} is fewer than the budget rounds x per_round = {} (AIRL, GAIL and BC take them \
+                 all from the base design)",
                 self.demos_per_design,
                 self.rounds * self.per_round
+            ));
+        }
+        if self.demos_per_design < self.per_round {
+            return Err(format!(
+                "demos_per_design: {} is fewer than per_round = {}",
+                self.demos_per_design, self.per_round
             ));
         }
         for (f, c) in [
@@ -225,7 +236,7 @@ pub fn run_experiment<W: World>(
     say: &dyn Fn(String),
 ) -> Result<Report, String> {
     let p = &plan.profile;
-    p.validate().map_err(|e| format!("profile {}: {e}", p.name))?;
+    p.validate(&plan.methods).map_err(|e| format!("profile {}: {e}", p.name))?;
     if plan.methods.is_empty() || plan.seeds.is_empty() {
         return Err("need at least one method and one seed".into());
     }

@@ -160,6 +160,22 @@ fn every_method_end_to_end_and_a_rerun_recomputes_nothing() {
     assert_eq!(a.rows, b.rows);
 }
 
+/// The base-design methods take every demonstration from the base design; ED, DR and RIME `per_round` from
+/// each design they choose.
+#[test]
+fn the_demonstrations_each_expert_needs_depend_on_the_methods() {
+    let mut p = profile();
+    p.demos_per_design = p.per_round;
+    p.validate(&[Method::Ed, Method::Dr, Method::Rime]).unwrap();
+    for m in [Method::Airl, Method::Gail, Method::Bc] {
+        let e = p.validate(&[Method::Dr, m]).unwrap_err();
+        assert!(e.starts_with("demos_per_design: 2 is fewer than the budget rounds x per_round = 6"), "{e}");
+    }
+    p.demos_per_design = p.per_round - 1;
+    let e = p.validate(&[Method::Dr]).unwrap_err();
+    assert_eq!(e, "demos_per_design: 1 is fewer than per_round = 2");
+}
+
 /// In round 2 there is one estimate: a design where actions change nothing has a value gap of exactly zero
 /// (common start states), an informative one does not, and ED picks the informative one.
 #[test]
@@ -167,7 +183,8 @@ fn ed_picks_an_informative_design_over_a_disabled_one() {
     let dir = tempfile::tempdir().unwrap();
     let mut p = plan(vec![Method::Ed], &["base", "off", "d1"]);
     p.profile.rounds = 2;
-    p.profile.demos_per_design = 4;
+    // ED takes per_round demonstrations from each design it chooses: 2 per expert suffice for 2 rounds.
+    p.profile.demos_per_design = 2;
     let n = AtomicUsize::new(0);
     let a = run(&p, dir.path(), &n);
     let scored = &a.candidates["ed/seed-0"][&2];
