@@ -3,18 +3,18 @@
 //!
 //! | task | obs | reward | terminated |
 //! |---|---|---|---|
-//! | Hopper | qpos[1..] (5), clip(qvel, ±10) (6) = 11 | Δx/dt + 1·healthy − 1e-3·Σa² | not healthy: z = qpos[1] in (.7, ∞), angle qpos[2] in (−.2, .2), all of (qpos, qvel)[2..] in (−100, 100) |
-//! | HalfCheetah | qpos[1..] (8), qvel (9) = 17 | Δx/dt − 0.1·Σa² | never |
-//! | Swimmer | qpos[2..] (3), qvel (5) = 8 | Δx/dt − 1e-4·Σa² | never |
-//! | Ant | qpos[2..] (13), qvel (14), clip(cfrc_ext[1..], ±1) (78) = 105 | Δx_torso/dt + 1·healthy − 0.5·Σa² − 5e-4·Σ clip(cfrc_ext)² | not healthy: finite state and z = qpos[2] in [.2, 1] |
-//! | Walker2d | qpos[1..] (8), clip(qvel, ±10) (9) = 17 | Δx/dt + 1·healthy − 1e-3·Σa² | not healthy: z = qpos[1] in (.8, 2), angle qpos[2] in (−1, 1) |
+//! | Hopper | `qpos[1..]` (5), clip(qvel, ±10) (6) = 11 | Δx/dt + 1·healthy − 1e-3·Σa² | not healthy: z = `qpos[1]` in (.7, ∞), angle `qpos[2]` in (−.2, .2), all of `(qpos, qvel)[2..]` in (−100, 100) |
+//! | HalfCheetah | `qpos[1..]` (8), qvel (9) = 17 | Δx/dt − 0.1·Σa² | never |
+//! | Swimmer | `qpos[2..]` (3), qvel (5) = 8 | Δx/dt − 1e-4·Σa² | never |
+//! | Ant | `qpos[2..]` (13), qvel (14), clip(`cfrc_ext[1..]`, ±1) (78) = 105 | Δx_torso/dt + 1·healthy − 0.5·Σa² − 5e-4·Σ clip(cfrc_ext)² | not healthy: finite state and z = `qpos[2]` in [.2, 1] |
+//! | Walker2d | `qpos[1..]` (8), clip(qvel, ±10) (9) = 17 | Δx/dt + 1·healthy − 1e-3·Σa² | not healthy: z = `qpos[1]` in (.8, 2), angle `qpos[2]` in (−1, 1) |
 //!
 //! Episodes truncate after [`EnvOptions::max_steps`] (1000) steps. Reset noise (v5): Hopper qpos, qvel ± U(5e-3);
 //! HalfCheetah qpos ± U(.1), qvel + .1·N(0,1); Swimmer qpos, qvel ± U(.1); Ant qpos ± U(.1), qvel + .1·N(0,1);
 //! Walker2d qpos, qvel ± U(5e-3). Frame skips 4, 5, 4, 5, 4 (dt .008, .05, .04, .05, .008).
 //!
 //! Conventions where the reference (gym 0.23 `*_v3` + the authors' wrappers) differs:
-//! - Swimmer: the reference observes positions too (10 dims) and divides obs[0] by 10 and obs[1] by 4 in `step`
+//! - Swimmer: the reference observes positions too (10 dims) and divides `obs[0]` by 10 and `obs[1]` by 4 in `step`
 //!   only (not in `reset`). [`EnvOptions::reference_swimmer_obs`] reproduces this; the default is v5's 8 dims.
 //! - Ant: the reference's v3 observation has 111 dims (cfrc_ext including the world body, likely all zero under
 //!   mujoco-py 2.x); v5 has 105 and computes cfrc_ext with `mj_rnePostConstraint` after each step, as here.

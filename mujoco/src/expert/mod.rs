@@ -7,6 +7,8 @@
 //! * `rollouts.rs`: `expert rollouts` (demonstrations as JSON Lines / .npz);
 //! * `all.rs`: `expert all` (an expert per design and the random/expert levels);
 //! * `plot.rs`: the learning-curve figure (`expert plot` and the end of `train`).
+// The clap help texts below name placeholders like <task> and <set>, which rustdoc would read as HTML.
+#![allow(rustdoc::invalid_html_tags)]
 
 use std::path::{Path, PathBuf};
 
