@@ -9,18 +9,18 @@
 //! `edirl_airl::AirlCheckpoint`) and `run.json` (task, designs, demonstration files, config, seed, iterations
 //! done, complete). All rewritten atomically after every iteration; `--resume` continues bitwise.
 
-use std::path::{Path, PathBuf};
-
 use clap::Subcommand;
 pub use edirl_airl::Kind;
 use edirl_airl::{AirlCheckpoint, AirlConfig, AirlMe, ExpertData, RewardMode};
 use edirl_learn::{trajectory, Env, PpoConfig, Trajectory};
-use indicatif::{ProgressBar, ProgressStyle};
-use serde_json::{json, Value};
+use serde_json::json;
 
-use crate::cli::{parse_design_spec, ExpertTask};
-use crate::learn::{LearnEnv, MazeLearnEnv};
-use crate::{EnvOptions, Task};
+use crate::cli::ExpertTask;
+use crate::train_run::{
+    bar_message, content_hash, demo_designs, load_demos, open_run, steps_bar, with_overrides, write_atomic,
+    DemoDesigns, RunArgs, Start,
+};
+use crate::Task;
 
 /// The `airl` and `gail` subcommands.
 #[derive(Debug, Clone, Subcommand)]
@@ -32,39 +32,11 @@ pub enum AdversarialCommand {
 /// Arguments of `airl train` / `gail train`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct TrainArgs {
-    /// maze | hopper | halfcheetah | swimmer | ant | walker
-    #[arg(long)]
-    pub task: String,
-    /// A demonstrations file written by `edirl expert rollouts` (JSON Lines); repeat for AIRL-ME, one file per
-    /// design. The design is read from the file (every line must name the same task and design).
-    #[arg(long = "demos", required = true)]
-    pub demos: Vec<PathBuf>,
-    /// Use only the first K demonstrations of each file.
-    #[arg(long)]
-    pub max_demos: Option<usize>,
-    /// The run folder (created if missing).
-    #[arg(long)]
-    pub out: PathBuf,
-    /// Iterations (overrides the preset's).
-    #[arg(long)]
-    pub iterations: Option<usize>,
-    /// JSON object of AirlConfig fields overriding the per-task preset (`ppo` may be a partial object of PpoConfig
-    /// fields); unknown fields are refused.
-    #[arg(long)]
-    pub config: Option<PathBuf>,
+    #[command(flatten)]
+    pub run: RunArgs,
     /// The generators' reward: paper (f - log pi, the default), shaped (f), authors (running-normalised g).
     #[arg(long)]
     pub reward_mode: Option<String>,
-    /// Continue an interrupted run in --out exactly; a finished identical run is left alone.
-    #[arg(long)]
-    pub resume: bool,
-    /// Stop after this many iterations in this invocation (continue with --resume).
-    #[arg(long)]
-    pub max_iterations: Option<usize>,
-    /// Hopper, Walker2d, Ant: no early termination when the robot falls (fixed 1000-step horizons; variable
-    /// horizons bias adversarial IRL). The paper kept gymnasium's default (terminate).
-    #[arg(long)]
-    pub fixed_horizon: bool,
 }
 
 /// Per-task AIRL presets after the authors' code (`../shared/docs/reference-airl.md` §1): γ_D, the discriminator
@@ -192,33 +164,9 @@ pub fn airl_preset(task: ExpertTask) -> AirlConfig {
     }
 }
 
-/// Merges a JSON object of overrides into `base`'s JSON (one level deep for objects such as `ppo`), refusing
-/// unknown fields with their path.
-pub(crate) fn merge(base: &mut Value, over: &Value, path: &str) -> Result<(), String> {
-    let (Value::Object(b), Value::Object(o)) = (base, over) else {
-        return Err(format!("{path}: expected a JSON object"));
-    };
-    for (k, v) in o {
-        let here = if path.is_empty() { k.clone() } else { format!("{path}.{k}") };
-        match b.get_mut(k) {
-            None => return Err(format!("unknown field {here:?}")),
-            Some(slot @ Value::Object(_)) if v.is_object() => merge(slot, v, &here)?,
-            Some(slot) => *slot = v.clone(),
-        }
-    }
-    Ok(())
-}
-
 fn load_config(task: ExpertTask, kind: Kind, a: &TrainArgs) -> Result<AirlConfig, String> {
-    let mut cfg = AirlConfig { kind, ..airl_preset(task) };
-    if let Some(path) = &a.config {
-        let text = edirl_mdp::io::read_text(path).map_err(|e| format!("--config: {e}"))?;
-        let over: Value = serde_json::from_str(&text).map_err(|e| format!("--config: {}: {e}", path.display()))?;
-        let mut base = serde_json::to_value(&cfg).map_err(|e| e.to_string())?;
-        merge(&mut base, &over, "").map_err(|e| format!("--config: {}: {e}", path.display()))?;
-        cfg = serde_json::from_value(base).map_err(|e| format!("--config: {}: {e}", path.display()))?;
-    }
-    if let Some(n) = a.iterations {
+    let mut cfg = with_overrides(AirlConfig { kind, ..airl_preset(task) }, a.run.config.as_deref())?;
+    if let Some(n) = a.run.iterations {
         cfg.iterations = n;
     }
     if let Some(m) = &a.reward_mode {
@@ -229,81 +177,31 @@ fn load_config(task: ExpertTask, kind: Kind, a: &TrainArgs) -> Result<AirlConfig
             _ => return Err(format!("--reward-mode: {m:?} (expected paper, shaped or authors)")),
         };
     }
-    cfg.validate().map_err(|e| match &a.config {
+    cfg.validate().map_err(|e| match &a.run.config {
         Some(p) => format!("--config: {}: {e}", p.display()),
         None => e,
     })?;
     Ok(cfg)
 }
 
-/// Reads the demonstration files: per file its design and trajectories (the first `max_demos`).
-pub(crate) fn load_demos(
-    task: ExpertTask,
-    files: &[PathBuf],
-    max_demos: Option<usize>,
-) -> Result<Vec<(String, Vec<Trajectory>)>, String> {
-    if max_demos == Some(0) {
-        return Err("--max-demos: 0; it must be at least 1".into());
-    }
-    let mut out = Vec::new();
-    for path in files {
-        let mut t = trajectory::read_jsonl(path).map_err(|e| format!("--demos: {e}"))?;
-        let design = t[0].design.clone();
-        if let Some(k) = t.iter().position(|x| x.task != task.name() || x.design != design) {
-            return Err(format!(
-                "--demos: {}: line {}: task/design {:?}/{:?}, the file starts with {:?}/{design:?} and --task is {}",
-                path.display(),
-                k + 1,
-                t[k].task,
-                t[k].design,
-                t[0].task,
-                task.name()
-            ));
-        }
-        if let Some(k) = max_demos {
-            t.truncate(k);
-        }
-        out.push((design, t));
-    }
-    Ok(out)
-}
-
 /// Runs `airl train` (`kind` Airl) or `gail train` (`kind` Gail).
 /// With `json`, prints the run record and the last iteration's statistics as JSON on stdout.
 pub fn run_adversarial(cmd: AdversarialCommand, kind: Kind, seed: u64, quiet: bool, json: bool) -> Result<(), String> {
     let AdversarialCommand::Train(a) = cmd;
-    let task = ExpertTask::parse(&a.task)?;
+    let task = ExpertTask::parse(&a.run.task)?;
     let cfg = load_config(task, kind, &a)?;
-    let demos = load_demos(task, &a.demos, a.max_demos)?;
+    let demos = load_demos(task, &a.run.demos, a.run.max_demos)?;
     // --fixed-horizon: the generator's episodes run to the time limit (recorded in run.json as well).
-    let opts = EnvOptions { terminate_when_unhealthy: !a.fixed_horizon, ..EnvOptions::default() };
-    match task {
-        ExpertTask::Mujoco(t) => {
-            let mut designs = Vec::new();
-            for (spec, _) in &demos {
-                let d = parse_design_spec(t, spec).map_err(|e| format!("--demos: design {spec:?}: {e}"))?;
-                LearnEnv::new(t, &d, opts.clone()).map_err(|e| format!("--demos: design {spec:?}: {e}"))?;
-                designs.push(d);
-            }
-            let make = move |k: usize, _i: usize| LearnEnv::new(t, &designs[k], opts.clone()).expect("checked above");
+    match demo_designs(task, &demos, a.run.fixed_horizon)? {
+        DemoDesigns::Mujoco(t, designs, opts) => {
+            let make = move |k: usize, _i: usize| DemoDesigns::mujoco(t, &designs, &opts, k);
             train_on(task, &a, cfg, &demos, make, seed, quiet, json)
         }
-        ExpertTask::Maze => {
-            let mut designs = Vec::new();
-            for (spec, _) in &demos {
-                let d =
-                    crate::cli::parse_maze_design_spec(spec).map_err(|e| format!("--demos: design {spec:?}: {e}"))?;
-                MazeLearnEnv::new(&d).map_err(|e| format!("--demos: design {spec:?}: {e}"))?;
-                designs.push(d);
-            }
-            let make = move |k: usize, _i: usize| MazeLearnEnv::new(&designs[k]).expect("checked above");
+        DemoDesigns::Maze(designs) => {
+            let make = move |k: usize, _i: usize| DemoDesigns::maze(&designs, k);
             train_on(task, &a, cfg, &demos, make, seed, quiet, json)
         }
     }
-}
-
-fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), String> {
-    edirl_mdp::io::write_atomic(path, bytes).map_err(|e| e.to_string())
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -317,13 +215,12 @@ fn train_on<E: Env>(
     quiet: bool,
     print_json: bool,
 ) -> Result<(), String> {
-    let out = &a.out;
+    let out = &a.run.out;
     let say = |msg: String| {
         if !quiet {
             eprintln!("{msg}");
         }
     };
-    std::fs::create_dir_all(out).map_err(|e| format!("--out: {}: {e}", out.display()))?;
     let designs: Vec<String> = demos.iter().map(|(d, _)| d.clone()).collect();
     let experts: Vec<ExpertData> = demos
         .iter()
@@ -340,31 +237,18 @@ fn train_on<E: Env>(
     let record = |done: usize, complete: bool| {
         json!({"task": task.name(), "method": method, "designs": designs, "demonstrations": n_demos,
                "demonstrations_sha": demo_hashes, "reward_mode": cfg.reward_mode, "config": cfg, "seed": seed,
-               "fixed_horizon": a.fixed_horizon,
+               "fixed_horizon": a.run.fixed_horizon,
                "iterations_done": done, "complete": complete})
     };
     let (record_path, ckpt_path) = (out.join("run.json"), out.join("checkpoint.json"));
-    let mut resumed = None;
-    if a.resume && record_path.exists() {
-        let prev: Value = edirl_mdp::io::read_json(&record_path).map_err(|e| format!("--resume: {e}"))?;
-        let mut same = prev.clone();
-        same["iterations_done"] = json!(cfg.iterations);
-        same["complete"] = json!(true);
-        if same != record(cfg.iterations, true) {
-            return Err(format!(
-                "--resume: {}: holds a run with another task, demonstrations, config or seed; use another --out",
-                out.display()
-            ));
-        }
-        if prev["complete"] == json!(true) {
+    let resumed = match open_run::<AirlCheckpoint>(out, a.run.resume, &record(cfg.iterations, true))? {
+        Start::Complete => {
             say(format!("{}: run already complete; nothing to do", out.display()));
             return Ok(());
         }
-        let ckpt: AirlCheckpoint = edirl_mdp::io::read_json(&ckpt_path).map_err(|e| format!("--resume: {e}"))?;
-        resumed = Some(ckpt);
-    } else if !a.resume && record_path.exists() {
-        return Err(format!("--out: {} holds a run already; pass --resume or use another folder", out.display()));
-    }
+        Start::Resume(c) => Some(c),
+        Start::Fresh => None,
+    };
     let mut run = match resumed {
         Some(c) => {
             let r = AirlMe::resume(c, experts, make).map_err(|e| format!("--resume: {e}"))?;
@@ -374,24 +258,13 @@ fn train_on<E: Env>(
         None => AirlMe::new(&cfg, experts, make, seed)?,
     };
     let steps_per_iter = (cfg.ppo.n_envs * cfg.ppo.n_steps * demos.len()) as u64;
-    let pb = if quiet { ProgressBar::hidden() } else { ProgressBar::new(steps_per_iter * cfg.iterations as u64) };
-    pb.set_style(
-        ProgressStyle::with_template("{bar:30} it {msg} {pos}/{len} steps {per_sec} eta {eta}")
-            .map_err(|e| e.to_string())?,
-    );
-    pb.set_position(run.env_steps());
+    let pb = steps_bar(quiet, steps_per_iter * cfg.iterations as u64, run.env_steps())?;
     let inc = |n: u64| pb.inc(n);
     let mut here = 0;
-    while !run.is_done() && a.max_iterations.is_none_or(|m| here < m) {
+    while !run.is_done() && a.run.max_iterations.is_none_or(|m| here < m) {
         let st = run.iterate(&inc);
         here += 1;
-        pb.set_message(format!(
-            "{}/{} | disc acc {:.2} | true return {}",
-            st.iteration,
-            cfg.iterations,
-            st.disc.accuracy,
-            st.true_return.map_or("-".into(), |r| format!("{r:.2}"))
-        ));
+        pb.set_message(bar_message(st.iteration, cfg.iterations, st.disc.accuracy, st.true_return));
         write_atomic(&ckpt_path, &serde_json::to_vec(&run.checkpoint()).map_err(|e| e.to_string())?)?;
         write_atomic(&out.join("disc.csv"), edirl_airl::stats_csv(run.stats()).as_bytes())?;
         for (k, p) in run.policies().iter().enumerate() {
@@ -430,14 +303,4 @@ fn train_on<E: Env>(
         println!("{}", json!({"run": record(run.iteration(), run.is_done()), "last": last}));
     }
     Ok(())
-}
-
-/// A short content hash (FNV-1a, 64 bit) for run records: not cryptographic, only to notice a changed input.
-pub(crate) fn content_hash(text: &str) -> String {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in text.bytes() {
-        h ^= b as u64;
-        h = h.wrapping_mul(0x0100_0000_01b3);
-    }
-    format!("{h:016x}")
 }

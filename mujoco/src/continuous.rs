@@ -22,11 +22,12 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
 
-use crate::airl_cli::{airl_preset, merge};
+use crate::airl_cli::airl_preset;
 use crate::cli::ExpertTask;
 use crate::eval_cli::evaluation_ppo;
 use crate::learn::{LearnEnv, MazeLearnEnv};
 use crate::pointmaze::{parse_maze_designs, MazeDesign};
+use crate::train_run::merge;
 use crate::{Design, EnvOptions, Task};
 
 /// Arguments of `edirl continuous`.

@@ -25,6 +25,7 @@ pub mod ray;
 pub mod rime_cli;
 mod rng;
 mod snapshot;
+pub mod train_run;
 
 use std::path::PathBuf;
 

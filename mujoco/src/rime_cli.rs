@@ -9,18 +9,17 @@
 //! `edirl_airl::RimeCheckpoint`) and `run.json` (task, designs, demonstration files, config, seed, iterations
 //! done, complete). All rewritten atomically after every iteration; `--resume` continues bitwise.
 
-use std::path::{Path, PathBuf};
-
 use clap::Subcommand;
 use edirl_airl::{rime_csv, ExpertData, Rime, RimeCheckpoint, RimeConfig};
 use edirl_learn::{trajectory, Env, Trajectory};
-use indicatif::{ProgressBar, ProgressStyle};
-use serde_json::{json, Value};
+use serde_json::json;
 
-use crate::airl_cli::{content_hash, load_demos, merge};
-use crate::cli::{parse_design_spec, ExpertTask};
-use crate::learn::{LearnEnv, MazeLearnEnv};
-use crate::{EnvOptions, Task};
+use crate::cli::ExpertTask;
+use crate::train_run::{
+    bar_message, content_hash, demo_designs, load_demos, open_run, steps_bar, with_overrides, write_atomic,
+    DemoDesigns, RunArgs, Start,
+};
+use crate::Task;
 
 /// The `rime` subcommands.
 #[derive(Debug, Clone, Subcommand)]
@@ -32,35 +31,8 @@ pub enum RimeCommand {
 /// Arguments of `rime train`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct RimeArgs {
-    /// maze | hopper | halfcheetah | swimmer | ant | walker
-    #[arg(long)]
-    pub task: String,
-    /// A demonstrations file written by `edirl expert rollouts` (JSON Lines), one per design; repeat the flag.
-    /// The design is read from the file (every line must name the same task and design).
-    #[arg(long = "demos", required = true)]
-    pub demos: Vec<PathBuf>,
-    /// Use only the first K demonstrations of each file (the paper: 10 per design, 5 on the maze).
-    #[arg(long)]
-    pub max_demos: Option<usize>,
-    /// The run folder (created if missing).
-    #[arg(long)]
-    pub out: PathBuf,
-    /// Iterations (overrides the preset's).
-    #[arg(long)]
-    pub iterations: Option<usize>,
-    /// JSON object of RimeConfig fields overriding the per-task preset (`ppo` may be a partial object of
-    /// PpoConfig fields); unknown fields are refused.
-    #[arg(long)]
-    pub config: Option<PathBuf>,
-    /// Continue an interrupted run in --out exactly; a finished identical run is left alone.
-    #[arg(long)]
-    pub resume: bool,
-    /// Stop after this many iterations in this invocation (continue with --resume).
-    #[arg(long)]
-    pub max_iterations: Option<usize>,
-    /// Hopper, Walker2d, Ant: no early termination when the robot falls (fixed 1000-step horizons).
-    #[arg(long)]
-    pub fixed_horizon: bool,
+    #[command(flatten)]
+    pub run: RunArgs,
 }
 
 /// Per-task RIME presets: the reference code's settings (`../shared/docs/reference-rime.md` §1: 2048 steps per
@@ -85,18 +57,11 @@ pub fn rime_preset(task: ExpertTask) -> RimeConfig {
 }
 
 fn load_config(task: ExpertTask, a: &RimeArgs) -> Result<RimeConfig, String> {
-    let mut cfg = rime_preset(task);
-    if let Some(path) = &a.config {
-        let text = edirl_mdp::io::read_text(path).map_err(|e| format!("--config: {e}"))?;
-        let over: Value = serde_json::from_str(&text).map_err(|e| format!("--config: {}: {e}", path.display()))?;
-        let mut base = serde_json::to_value(&cfg).map_err(|e| e.to_string())?;
-        merge(&mut base, &over, "").map_err(|e| format!("--config: {}: {e}", path.display()))?;
-        cfg = serde_json::from_value(base).map_err(|e| format!("--config: {}: {e}", path.display()))?;
-    }
-    if let Some(n) = a.iterations {
+    let mut cfg = with_overrides(rime_preset(task), a.run.config.as_deref())?;
+    if let Some(n) = a.run.iterations {
         cfg.iterations = n;
     }
-    cfg.validate().map_err(|e| match &a.config {
+    cfg.validate().map_err(|e| match &a.run.config {
         Some(p) => format!("--config: {}: {e}", p.display()),
         None => format!("--iterations: {e}"),
     })?;
@@ -106,37 +71,19 @@ fn load_config(task: ExpertTask, a: &RimeArgs) -> Result<RimeConfig, String> {
 /// Runs `rime train`. With `json`, prints the run record and the last iteration's statistics on stdout.
 pub fn run_rime(cmd: RimeCommand, seed: u64, quiet: bool, json: bool) -> Result<(), String> {
     let RimeCommand::Train(a) = cmd;
-    let task = ExpertTask::parse(&a.task)?;
+    let task = ExpertTask::parse(&a.run.task)?;
     let cfg = load_config(task, &a)?;
-    let demos = load_demos(task, &a.demos, a.max_demos)?;
-    let opts = EnvOptions { terminate_when_unhealthy: !a.fixed_horizon, ..EnvOptions::default() };
-    match task {
-        ExpertTask::Mujoco(t) => {
-            let mut designs = Vec::new();
-            for (spec, _) in &demos {
-                let d = parse_design_spec(t, spec).map_err(|e| format!("--demos: design {spec:?}: {e}"))?;
-                LearnEnv::new(t, &d, opts.clone()).map_err(|e| format!("--demos: design {spec:?}: {e}"))?;
-                designs.push(d);
-            }
-            let make = move |k: usize| LearnEnv::new(t, &designs[k], opts.clone()).expect("checked above");
+    let demos = load_demos(task, &a.run.demos, a.run.max_demos)?;
+    match demo_designs(task, &demos, a.run.fixed_horizon)? {
+        DemoDesigns::Mujoco(t, designs, opts) => {
+            let make = move |k: usize| DemoDesigns::mujoco(t, &designs, &opts, k);
             train_on(task, &a, cfg, &demos, make, seed, quiet, json)
         }
-        ExpertTask::Maze => {
-            let mut designs = Vec::new();
-            for (spec, _) in &demos {
-                let d =
-                    crate::cli::parse_maze_design_spec(spec).map_err(|e| format!("--demos: design {spec:?}: {e}"))?;
-                MazeLearnEnv::new(&d).map_err(|e| format!("--demos: design {spec:?}: {e}"))?;
-                designs.push(d);
-            }
-            let make = move |k: usize| MazeLearnEnv::new(&designs[k]).expect("checked above");
+        DemoDesigns::Maze(designs) => {
+            let make = move |k: usize| DemoDesigns::maze(&designs, k);
             train_on(task, &a, cfg, &demos, make, seed, quiet, json)
         }
     }
-}
-
-fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), String> {
-    edirl_mdp::io::write_atomic(path, bytes).map_err(|e| e.to_string())
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -150,13 +97,12 @@ fn train_on<E: Env>(
     quiet: bool,
     print_json: bool,
 ) -> Result<(), String> {
-    let out = &a.out;
+    let out = &a.run.out;
     let say = |msg: String| {
         if !quiet {
             eprintln!("{msg}");
         }
     };
-    std::fs::create_dir_all(out).map_err(|e| format!("--out: {}: {e}", out.display()))?;
     let designs: Vec<String> = demos.iter().map(|(d, _)| d.clone()).collect();
     let experts: Vec<ExpertData> = demos
         .iter()
@@ -166,31 +112,18 @@ fn train_on<E: Env>(
     let demo_hashes: Vec<String> = demos.iter().map(|(_, t)| content_hash(&trajectory::to_jsonl(t))).collect();
     let record = |done: usize, complete: bool| {
         json!({"task": task.name(), "method": "rime", "designs": designs, "demonstrations": n_demos,
-               "demonstrations_sha": demo_hashes, "config": cfg, "seed": seed, "fixed_horizon": a.fixed_horizon,
+               "demonstrations_sha": demo_hashes, "config": cfg, "seed": seed, "fixed_horizon": a.run.fixed_horizon,
                "iterations_done": done, "complete": complete})
     };
     let (record_path, ckpt_path) = (out.join("run.json"), out.join("checkpoint.json"));
-    let mut resumed = None;
-    if a.resume && record_path.exists() {
-        let prev: Value = edirl_mdp::io::read_json(&record_path).map_err(|e| format!("--resume: {e}"))?;
-        let mut same = prev.clone();
-        same["iterations_done"] = json!(cfg.iterations);
-        same["complete"] = json!(true);
-        if same != record(cfg.iterations, true) {
-            return Err(format!(
-                "--resume: {}: holds a run with another task, demonstrations, config or seed; use another --out",
-                out.display()
-            ));
-        }
-        if prev["complete"] == json!(true) {
+    let resumed = match open_run::<RimeCheckpoint>(out, a.run.resume, &record(cfg.iterations, true))? {
+        Start::Complete => {
             say(format!("{}: run already complete; nothing to do", out.display()));
             return Ok(());
         }
-        let ckpt: RimeCheckpoint = edirl_mdp::io::read_json(&ckpt_path).map_err(|e| format!("--resume: {e}"))?;
-        resumed = Some(ckpt);
-    } else if !a.resume && record_path.exists() {
-        return Err(format!("--out: {} holds a run already; pass --resume or use another folder", out.display()));
-    }
+        Start::Resume(c) => Some(c),
+        Start::Fresh => None,
+    };
     let mut run = match resumed {
         Some(c) => {
             let r = Rime::resume(c, experts, make).map_err(|e| format!("--resume: {e}"))?;
@@ -200,24 +133,13 @@ fn train_on<E: Env>(
         None => Rime::new(&cfg, experts, make, seed)?,
     };
     let steps_per_iter = (cfg.ppo.n_steps * demos.len()) as u64;
-    let pb = if quiet { ProgressBar::hidden() } else { ProgressBar::new(steps_per_iter * cfg.iterations as u64) };
-    pb.set_style(
-        ProgressStyle::with_template("{bar:30} it {msg} {pos}/{len} steps {per_sec} eta {eta}")
-            .map_err(|e| e.to_string())?,
-    );
-    pb.set_position(run.env_steps());
+    let pb = steps_bar(quiet, steps_per_iter * cfg.iterations as u64, run.env_steps())?;
     let inc = |n: u64| pb.inc(n);
     let mut here = 0;
-    while !run.is_done() && a.max_iterations.is_none_or(|m| here < m) {
+    while !run.is_done() && a.run.max_iterations.is_none_or(|m| here < m) {
         let st = run.iterate(&inc);
         here += 1;
-        pb.set_message(format!(
-            "{}/{} | disc acc {:.2} | true return {}",
-            st.iteration,
-            cfg.iterations,
-            st.disc.accuracy,
-            st.true_return.map_or("-".into(), |r| format!("{r:.2}"))
-        ));
+        pb.set_message(bar_message(st.iteration, cfg.iterations, st.disc.accuracy, st.true_return));
         write_atomic(&ckpt_path, &serde_json::to_vec(&run.checkpoint()).map_err(|e| e.to_string())?)?;
         write_atomic(&out.join("rime.csv"), rime_csv(run.stats(), designs.len()).as_bytes())?;
         write_atomic(&out.join("policy.json"), &serde_json::to_vec(run.policy()).map_err(|e| e.to_string())?)?;
