@@ -240,14 +240,13 @@ pub fn structured_design<'py>(
             let log10 = set.log10_size();
             let size = 10f64.powf(log10).round();
             let size_text = if log10 < 15.0 { format!("{size}") } else { format!("about 10^{log10:.1}") };
-            let best = crate::interrupt::interruptible(py, || {
-                exhaustive_search(&set, &belief, gamma, &init, regret, limit)
-            })?
-            .ok_or_else(|| {
-                value_error(format!(
+            let best =
+                crate::interrupt::interruptible(py, || exhaustive_search(&set, &belief, gamma, &init, regret, limit))?
+                    .ok_or_else(|| {
+                        value_error(format!(
                     "limit: the set has {size_text} members, more than limit={limit}; use method=\"extended_vi\""
                 ))
-            })?;
+                    })?;
             d.set_item("members", size as u64)?;
             let c = set.parse_id(&best.id).map_err(|e| value_error(e.to_string()))?;
             (c, best.regret)
