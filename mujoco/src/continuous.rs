@@ -20,14 +20,13 @@ use edirl_learn::PpoConfig;
 use edirl_units::{Event, Store, UnitId};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
-use serde_json::{json, Value};
+use serde_json::json;
 
 use crate::airl_cli::airl_preset;
 use crate::cli::ExpertTask;
 use crate::eval_cli::evaluation_ppo;
 use crate::learn::{LearnEnv, MazeLearnEnv};
 use crate::pointmaze::{parse_maze_designs, MazeDesign};
-use crate::train_run::merge;
 use crate::{Design, EnvOptions, Task};
 
 /// Arguments of `edirl continuous`.
@@ -345,6 +344,24 @@ fn observe(pb: &ProgressBar, e: &Event) {
     }
 }
 
+/// Ctrl-C for the command line's `edirl continuous` and `edirl units run` (not for Python, which has its own
+/// handler): the first press raises [`edirl_core::interrupt`]'s flag, so no unit starts, the units in flight stop
+/// at their next iteration (leaving no record: they run again next time) and the evaluations done so far still
+/// make a report; a second press quits at once.
+pub fn stop_gracefully_on_ctrl_c() {
+    let mut presses = 0u32;
+    let installed = ctrlc::set_handler(move || {
+        presses += 1;
+        if presses > 1 {
+            std::process::exit(130);
+        }
+        edirl_core::interrupt::request();
+        eprintln!("\nedirl: stopping: the units in flight stop at their next iteration (Ctrl-C again to quit now)");
+    });
+    // Without a handler Ctrl-C still ends the process the default way, losing only the units in flight.
+    let _ = installed;
+}
+
 /// Runs `edirl continuous`.
 pub fn run_continuous(a: ContinuousArgs, seed: u64, quiet: bool, print_json: bool) -> Result<(), String> {
     let task = ExpertTask::parse(&a.task)?;
@@ -366,14 +383,7 @@ pub fn run_continuous(a: ContinuousArgs, seed: u64, quiet: bool, print_json: boo
     if methods.is_empty() {
         return Err("--methods: name at least one of ed, dr, airl, gail, bc, rime".into());
     }
-    let mut prof = profile(task, &a.profile)?;
-    if let Some(path) = &a.config {
-        let text = edirl_mdp::io::read_text(path).map_err(|e| format!("--config: {e}"))?;
-        let over: Value = serde_json::from_str(&text).map_err(|e| format!("--config: {}: {e}", path.display()))?;
-        let mut base = serde_json::to_value(&prof).map_err(|e| e.to_string())?;
-        merge(&mut base, &over, "").map_err(|e| format!("--config: {}: {e}", path.display()))?;
-        prof = serde_json::from_value(base).map_err(|e| format!("--config: {}: {e}", path.display()))?;
-    }
+    let prof = crate::train_run::with_overrides(profile(task, &a.profile)?, a.config.as_deref())?;
     prof.validate(&methods).map_err(|e| match &a.config {
         Some(p) => format!("--config: {}: {e}", p.display()),
         None => format!("profile {}: {e}", prof.name),
@@ -447,7 +457,17 @@ pub fn run_continuous(a: ContinuousArgs, seed: u64, quiet: bool, print_json: boo
     if print_json {
         println!("{}", serde_json::to_string(&report).expect("serialises"));
     }
-    Ok(())
+    match &report.stopped {
+        None => Ok(()),
+        Some(why) => Err(format!(
+            "{why}; the tables in {} hold the {} run(s) scored so far ({} not finished: {}); rerun the same \
+             command to finish them",
+            out.display(),
+            report.runs.len(),
+            report.incomplete.len(),
+            report.incomplete.join("; ")
+        )),
+    }
 }
 
 fn write_outputs(out: &Path, report: &Report, seconds: f64) -> Result<(), String> {
@@ -460,6 +480,13 @@ fn write_outputs(out: &Path, report: &Report, seconds: f64) -> Result<(), String
         p.profile.name,
         p.seeds.len()
     );
+    if let Some(why) = &report.stopped {
+        md.push_str(&format!(
+            "**Partial:** the evaluations stopped short ({why}); these rows hold only the runs whose every \
+             evaluation is done. Not finished: {}. Rerun the same command to finish them.\n\n",
+            report.incomplete.join("; ")
+        ));
+    }
     md.push_str(&table_markdown(report));
     md.push_str(&format!(
         "\nWall-clock of this invocation: {seconds:.0} s (units done earlier are not recomputed).\n\n"

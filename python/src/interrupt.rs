@@ -43,12 +43,5 @@ pub fn interruptible<T: Send, F: FnOnce() -> T + Send>(py: Python<'_>, f: F) -> 
     if let Some(e) = interrupted {
         return Err(e);
     }
-    out.map_err(|p| {
-        let msg = p
-            .downcast_ref::<&str>()
-            .map(|s| s.to_string())
-            .or_else(|| p.downcast_ref::<String>().cloned())
-            .unwrap_or_else(|| "(no message)".into());
-        PyRuntimeError::new_err(format!("edirl panicked: {msg}"))
-    })
+    out.map_err(|p| PyRuntimeError::new_err(format!("edirl panicked: {}", edirl_core::panic_message(&*p))))
 }

@@ -54,7 +54,12 @@ def test_ctrl_c_stops_a_continuous_experiment_that_a_rerun_then_completes(tmp_pa
     done = [p for p in units.glob("*/done.json")]
     failed = [p for p in units.glob("*/failed.json")]
     assert not failed, "a unit cut short must leave no failure record"
-    assert not (out / "report.json").exists()
+    report = out / "report.json"
+    if report.exists():
+        # The interrupt came during the evaluations: the report is partial, and says so.
+        with open(report) as f:
+            partial = json.load(f)
+        assert partial["stopped"] and partial["incomplete"], partial
     # Interrupted part-way: some units finished and stay done, not all of them.
     whole = len(list((tmp_path / "whole" / "units" / "units").glob("*/done.json")))
     assert 0 < len(done) < whole, (len(done), whole, elapsed)

@@ -222,6 +222,14 @@ pub struct Report {
     pub budget: BTreeMap<String, Vec<(usize, f64, f64)>>,
     /// Per unit kind: units and seconds (the cost of every unit is in `units.csv`).
     pub cost: BTreeMap<String, (usize, f64)>,
+    /// Why the evaluations stopped short (an interrupt, a failed unit), if they did: then the tables hold only
+    /// the runs whose every evaluation is done, and [`Report::incomplete`] names the others.
+    #[serde(default)]
+    pub stopped: Option<String>,
+    /// The runs left out of the tables because some of their evaluations are not done (`method/seed-S, N
+    /// demonstrations: k of n evaluations`); empty for a finished experiment.
+    #[serde(default)]
+    pub incomplete: Vec<String>,
 }
 
 /// Runs the plan with the units in `out/units`, on `backend` (`Backend::Local { jobs }`, or a cluster's
@@ -432,12 +440,24 @@ pub fn run_experiment<W: World>(
         evals.push(row);
     }
     say(format!("evaluations: {} units", all_evals.len()));
-    exec.run(all_evals)?;
+    // An interrupt or a failed evaluation still leaves a report: of the runs whose every evaluation is done
+    // (units run in plan order, so runs finish one after another), so a long run stopped part-way keeps its table.
+    let stopped = exec.run(all_evals).err();
 
     // 4. Scores and tables.
     let mut runs = Vec::new();
     let mut budget_runs = Vec::new();
+    let mut incomplete = Vec::new();
     for ((method, seed, n, what), row) in scored.iter().zip(&evals) {
+        let done = row.iter().filter(|(_, _, id)| store.done_record(id).is_some()).count();
+        if done < row.len() {
+            incomplete.push(format!(
+                "{}/seed-{seed}, {n} demonstrations: {done} of {} evaluations",
+                method.name(),
+                row.len()
+            ));
+            continue;
+        }
         let mut by_set: BTreeMap<String, Vec<(String, f64, f64)>> = BTreeMap::new();
         for (set, d, id) in row {
             let path = store.output(id, "evaluation.json").map_err(|e| e.to_string())?;
@@ -509,7 +529,18 @@ pub fn run_experiment<W: World>(
         }
     }
     edirl_core::files::write_atomic(&out.join("units.csv"), units_csv.as_bytes()).map_err(|e| e.to_string())?;
-    Ok(Report { plan: plan.clone(), levels, rows, runs, selections, candidates, budget: budget_fig, cost })
+    Ok(Report {
+        plan: plan.clone(),
+        levels,
+        rows,
+        runs,
+        selections,
+        candidates,
+        budget: budget_fig,
+        cost,
+        stopped,
+        incomplete,
+    })
 }
 
 /// RIME's designs for a run seed: those DR-AIRL draws with the same seed (the paper: "we select environments

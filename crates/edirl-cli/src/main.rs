@@ -216,10 +216,14 @@ fn main() -> ExitCode {
         Cmd::Bc(c) => edirl_mujoco::eval_cli::run_bc(c, g.seed, g.quiet, g.json).map_err(anyhow::Error::msg),
         #[cfg(feature = "mujoco")]
         Cmd::Continuous(a) => {
+            edirl_mujoco::continuous::stop_gracefully_on_ctrl_c();
             edirl_mujoco::continuous::run_continuous(a, g.seed, g.quiet, g.json).map_err(anyhow::Error::msg)
         }
         #[cfg(feature = "mujoco")]
-        Cmd::Units(c) => edirl_mujoco::continuous::run_units(c, g.quiet).map_err(anyhow::Error::msg),
+        Cmd::Units(c) => {
+            edirl_mujoco::continuous::stop_gracefully_on_ctrl_c();
+            edirl_mujoco::continuous::run_units(c, g.quiet).map_err(anyhow::Error::msg)
+        }
         #[cfg(not(feature = "mujoco"))]
         Cmd::Continuous { .. } => Err(no_mujoco("continuous")),
         #[cfg(not(feature = "mujoco"))]

@@ -13,3 +13,12 @@ pub mod stats;
 
 pub use engine::{Design, Designer, Engine, EngineError, Expert, Learner, Proposal, Round, Schedule, Stream};
 pub use progress::Progress;
+
+/// The message of a caught panic (`std::panic::catch_unwind`, a joined thread): its `&str` or `String` payload,
+/// or "(no message)".
+pub fn panic_message(p: &(dyn std::any::Any + Send)) -> String {
+    p.downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| p.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "(no message)".into())
+}

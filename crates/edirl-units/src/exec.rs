@@ -286,7 +286,8 @@ impl Default for RunOptions {
 ///
 /// Errors (nothing has run then): the plan does not load, `jobs` is out of range, or a unit to run has a kind
 /// with no runner. [`Error::Interrupted`] after an interrupt request ([`edirl_core::interrupt`]): no unit starts
-/// after it, the units in flight finish or stop, and those cut short leave no record (they run again next time). The observer sees [`Event`]s; pass `&mut |_| {}` for none.
+/// after it, the units in flight finish or stop, and those cut short leave no record (they run again next time).
+/// The observer sees [`Event`]s; pass `&mut |_| {}` for none.
 pub fn run_all(
     store: &Store,
     registry: &Registry,
@@ -526,7 +527,7 @@ fn execute_in(
     let start = Instant::now();
     let ran = resolve_inputs(store, spec).map_err(|e| e.to_string()).and_then(|inputs| {
         catch_unwind(AssertUnwindSafe(|| runner.run(spec, &inputs, scratch)))
-            .unwrap_or_else(|p| Err(format!("the runner panicked: {}", panic_message(&*p))))
+            .unwrap_or_else(|p| Err(format!("the runner panicked: {}", edirl_core::panic_message(&*p))))
     });
     let seconds = start.elapsed().as_secs_f64();
     let ran = ran.and_then(|result| match [DONE, FAILED].into_iter().find(|f| scratch.join(f).exists()) {
@@ -565,13 +566,6 @@ fn execute_in(
     write_atomic(scratch, file, &bytes)?;
     store.commit(id, scratch)?;
     Ok((outcome, Some(seconds)))
-}
-
-fn panic_message(p: &(dyn std::any::Any + Send)) -> String {
-    p.downcast_ref::<&str>()
-        .map(|s| s.to_string())
-        .or_else(|| p.downcast_ref::<String>().cloned())
-        .unwrap_or_else(|| "(no message)".into())
 }
 
 /// Where a unit stands in a store.
