@@ -24,8 +24,10 @@ import json
 import os
 import shutil
 import socket
+import queue
 import subprocess
 import sys
+import threading
 import time
 from typing import Any, Callable, Dict, Iterator, List, Optional, Sequence
 
@@ -96,11 +98,21 @@ def _start_ray(ray: Any, address: Optional[str], num_cpus: Optional[int]) -> boo
 
 
 def _run_batch(
-    ray: Any, jobs: Sequence[Dict[str, Any]], binary: str, out_dir: str, max_retries: int
+    ray: Any,
+    jobs: Sequence[Dict[str, Any]],
+    binary: str,
+    out_dir: str,
+    max_retries: int,
+    cancelled: Callable[[], bool] = lambda: False,
 ) -> Iterator[Dict[str, Any]]:
     """Submits every job at once, each after the jobs it depends on (Ray holds a task until its arguments, the
     dependencies' results, are ready), and yields one result per unit that ran, as they finish. Units blocked by
-    a failed dependency yield nothing."""
+    a failed dependency yield nothing.
+
+    Once ``cancelled()`` is true (checked every 0.2 s), or on ``KeyboardInterrupt``, the unfinished tasks are
+    cancelled: a running one gets ``KeyboardInterrupt``, which kills its ``edirl`` process (so the unit leaves
+    no record and runs again next time), a waiting one never starts; they yield nothing. The units that finish
+    meanwhile are still yielded."""
     module = sys.modules.get(__name__)
     if __name__ != "__main__" and module is not None:
         # Ship this module's code with the task: workers need ray, not this package. (`__main__` and modules
@@ -124,22 +136,38 @@ def _run_batch(
                 state[uid] = False
         return state[uid]
 
-    while pending:
-        ready, _ = ray.wait(list(pending), num_returns=1)
-        for ref in ready:
-            uid = pending.pop(ref)
+    stopping = False
+
+    def cancel_pending() -> None:
+        for ref in pending:
             try:
-                res = ray.get(ref)
-            except Exception as e:  # the task raised (retries exhausted), or a dependency's error reached it
-                state[uid] = False
-                if any(not succeeded(d) for d in deps_of[uid]):
+                ray.cancel(ref)
+            except Exception:  # already finished, or its worker is gone
+                pass
+
+    try:
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1, timeout=0.2)
+            if not stopping and cancelled():
+                stopping = True
+                cancel_pending()
+            for ref in ready:
+                uid = pending.pop(ref)
+                try:
+                    res = ray.get(ref)
+                except Exception as e:  # the task raised (retries exhausted), or a dependency's error reached it
+                    state[uid] = False
+                    if stopping or any(not succeeded(d) for d in deps_of[uid]):
+                        continue
+                    yield {"id": uid, "ok": False, "error": _one_line(e) or type(e).__name__}
                     continue
-                yield {"id": uid, "ok": False, "error": _one_line(e) or type(e).__name__}
-                continue
-            state[uid] = bool(res.get("ok"))
-            if "blocked_by" in res:
-                continue
-            yield res
+                state[uid] = bool(res.get("ok"))
+                if "blocked_by" in res:
+                    continue
+                yield res
+    except KeyboardInterrupt:
+        cancel_pending()
+        raise
 
 
 def _store_units(out_dir: str) -> str:
@@ -318,7 +346,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ``{"event": "ready", "cpus": N}`` (or ``{"event": "error", "message": ...}`` and exits 3). Then, per line
     ``{"jobs": [{"id", "kind", "deps"}, ...]}`` on stdin (dependency order), it submits one Ray task per unit,
     each running ``BINARY units run DIR ID``, and writes ``{"event": "finished", "id", "ok", "error"}`` per unit
-    that ran and ``{"event": "batch_done"}`` at the end of the batch. EOF on stdin stops it (and a local instance).
+    that ran and ``{"event": "batch_done"}`` at the end of the batch. A line ``{"cancel": true}`` during a batch
+    cancels its unfinished units (see :func:`_run_batch`); the batch then ends as usual. EOF on stdin stops it
+    (and a local instance), cancelling a batch in progress.
     """
     p = argparse.ArgumentParser(prog="python -m edirl.ray_exec", description=main.__doc__)
     p.add_argument("--address", default="local")
@@ -348,13 +378,36 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except Exception as e:  # connection refused, bad address, ...
         say(event="error", message=f"--address {args.address}: cannot start or reach Ray: {_one_line(e)}")
         return 3
-    try:
-        say(event="ready", cpus=ray.cluster_resources().get("CPU"))
+    # stdin is read on its own thread, so a cancel request reaches a batch in progress.
+    batches: "queue.Queue[Optional[str]]" = queue.Queue()
+    cancel = threading.Event()
+
+    def read_stdin() -> None:
         for line in sys.stdin:
             if not line.strip():
                 continue
+            try:
+                is_cancel = bool(json.loads(line).get("cancel"))
+            except (ValueError, AttributeError):
+                is_cancel = False  # the batch loop reports the bad line
+            if is_cancel:
+                cancel.set()
+            else:
+                batches.put(line)
+        cancel.set()
+        batches.put(None)
+
+    threading.Thread(target=read_stdin, daemon=True).start()
+    try:
+        say(event="ready", cpus=ray.cluster_resources().get("CPU"))
+        while True:
+            line = batches.get()
+            if line is None:
+                break
+            cancel.clear()
             jobs = json.loads(line)["jobs"]
-            for res in _run_batch(ray, jobs, args.binary, os.path.abspath(args.dir), args.max_retries):
+            out_dir = os.path.abspath(args.dir)
+            for res in _run_batch(ray, jobs, args.binary, out_dir, args.max_retries, cancel.is_set):
                 say(event="finished", id=res["id"], ok=bool(res.get("ok")), error=res.get("error"))
             say(event="batch_done")
     except Exception as e:

@@ -3,7 +3,8 @@
 //! by default, since they need a Python with `ray`: `scripts/test-ray.sh` installs it in a venv and runs them with
 //! `EDIRL_RAY_PYTHON` set. They check that a tiny maze experiment on Ray gives the outputs of the local executor
 //! (the SHA-256 of every output in `done.json`), that a rerun runs nothing, and that a lost Ray worker costs only
-//! its unit (Ray retries it; its half-written scratch folder is cleaned).
+//! its unit (Ray retries it; its half-written scratch folder is cleaned), and that Ctrl-C cancels the units in
+//! flight and a rerun completes the run.
 
 #![cfg(feature = "mujoco")]
 
@@ -219,4 +220,58 @@ exec '{bin}' "$@"
     assert_eq!(attempts.lines().count(), evals.len() + 2, "nothing done was run again");
     // No scratch folder is left (units_of checks) and the outputs are those of an uninterrupted run.
     same_outputs(&reference, &work);
+}
+
+#[test]
+#[ignore = "needs Python with ray: scripts/test-ray.sh"]
+fn ctrl_c_cancels_the_ray_units_in_flight_and_a_rerun_completes_the_run() {
+    let py = ray_python();
+    let dir = tempfile::tempdir().unwrap();
+    let (reference, work) = (dir.path().join("reference"), dir.path().join("work"));
+    tiny(&reference, &[]);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_edirl"))
+        .args(TINY)
+        .args(["1", "--out", work.to_str().unwrap(), "--executor", "ray", "--address", "local", "--jobs", "2"])
+        .args(["--ray-python", &py])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Once units run on Ray (the first done.json), SIGINT to the edirl process alone (not its process group:
+    // the Ray driver must hear of it from edirl, as when Python's Ctrl-C handler raises the flag).
+    let done = |p: &Path| -> usize {
+        std::fs::read_dir(p.join("units/units"))
+            .map(|d| d.filter_map(Result::ok).filter(|e| e.path().join("done.json").exists()).count())
+            .unwrap_or(0)
+    };
+    let start = std::time::Instant::now();
+    while done(&work) == 0 {
+        assert!(start.elapsed().as_secs() < 300, "no unit finished on Ray");
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    let sent = std::time::Instant::now();
+    assert!(Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap().success());
+    let status = child.wait().unwrap();
+    let mut err = String::new();
+    std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut err).unwrap();
+    assert_eq!(status.code(), Some(2), "{err}");
+    assert!(err.contains("interrupted"), "{err}");
+    assert!(sent.elapsed().as_secs() < 60, "took {:?} to stop", sent.elapsed());
+    let cut = done(&work);
+    let all = units_of(&reference).len();
+    assert!(cut < all, "interrupted after every unit had run ({cut} of {all})");
+    let failed = std::fs::read_dir(work.join("units/units"))
+        .unwrap()
+        .filter_map(Result::ok)
+        .filter(|e| e.path().join("failed.json").exists())
+        .count();
+    assert_eq!(failed, 0, "a cancelled unit must leave no failure record");
+    // No unit process of this folder runs on (the cancelled tasks killed theirs).
+    std::thread::sleep(std::time::Duration::from_secs(2));
+    let ps = Command::new("pgrep").args(["-f", &format!("units run {}", work.display())]).output().unwrap();
+    assert!(ps.stdout.is_empty(), "unit processes still run: {}", String::from_utf8_lossy(&ps.stdout));
+
+    tiny(&work, &["--executor", "ray", "--ray-python", &py]);
+    same_outputs(&reference, &work);
+    assert_eq!(std::fs::read(reference.join("table.csv")).unwrap(), std::fs::read(work.join("table.csv")).unwrap());
 }

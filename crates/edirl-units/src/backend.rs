@@ -103,6 +103,8 @@ impl Backend<'_> {
 /// (else failed, with a message that asks whether the folder is shared with the workers); a [`Launched::Failed`]
 /// is [`Outcome::Failed`]; the units downstream of a failure are [`Outcome::Blocked`]; a unit the launcher never
 /// reported is failed ("the launcher did not report it"). Reports for units not in the batch are ignored.
+/// [`Error::Interrupted`] after an interrupt request ([`edirl_core::interrupt`]): nothing is launched after it,
+/// and a [`ProcessLauncher`] asks its process to cancel the batch's unfinished units.
 pub fn run_external(
     store: &Store,
     registry: &Registry,
@@ -132,6 +134,9 @@ pub fn run_external(
     observer(&Event::Planned { units: n, already_done: n - to_run.len(), to_run: to_run.len() });
     if jobs.is_empty() {
         return Ok(finish(&plan.units, reports));
+    }
+    if edirl_core::interrupt::requested() {
+        return Err(Error::Interrupted);
     }
 
     let pos: HashMap<&UnitId, usize> = to_run.iter().enumerate().map(|(k, &i)| (&plan.units[i].0, k)).collect();
@@ -216,6 +221,10 @@ pub fn run_external(
         }
     };
     launcher.launch(store, &jobs, &mut on_report).map_err(Error::Launcher)?;
+    if edirl_core::interrupt::requested() {
+        // The launcher cancelled what had not finished: those units ran nowhere and left no record.
+        return Err(Error::Interrupted);
+    }
     for &i in &to_run {
         if reports[i].is_none() {
             let (id, spec) = &plan.units[i];
@@ -305,9 +314,14 @@ mod process {
     use crate::spec::UnitId;
     use crate::store::Store;
     use std::collections::VecDeque;
-    use std::io::{BufRead, BufReader, Lines, Write};
-    use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
+    use std::io::{BufRead, BufReader, Write};
+    use std::process::{Child, ChildStdin, Command, Stdio};
+    use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
     use std::sync::{Arc, Mutex};
+    use std::time::Duration;
+
+    /// How often a launcher waiting for its process's next line checks for an interrupt request.
+    const POLL: Duration = Duration::from_millis(100);
 
     /// A [`Launcher`] that is a long-lived child process speaking JSON lines (the Ray driver is one):
     ///
@@ -316,6 +330,9 @@ mod process {
     /// * per batch, this side writes one line `{"jobs": [{"id", "kind", "deps"}, ...]}` to its stdin; the process
     ///   answers `{"event": "finished", "id": ID, "ok": true|false, "error": "..."}` per unit that ran, then
     ///   `{"event": "batch_done"}`;
+    /// * after an interrupt request ([`edirl_core::interrupt`]) during a batch, this side writes `{"cancel":
+    ///   true}`: the process cancels the units not finished (they leave no record), reports those that finished
+    ///   meanwhile and ends the batch with `batch_done`;
     /// * closing its stdin asks it to exit.
     ///
     /// Other stdout lines are ignored; stderr is kept (its last lines name the cause when the process dies). The
@@ -329,9 +346,12 @@ mod process {
     struct Session {
         child: Child,
         stdin: Option<ChildStdin>,
-        lines: Lines<BufReader<ChildStdout>>,
+        /// The process's stdout lines, read on their own thread so the wait can check for interrupts.
+        lines: Receiver<std::io::Result<String>>,
         stderr: Arc<Mutex<VecDeque<String>>>,
         cpus: Option<f64>,
+        /// Whether this batch's cancel request has been written.
+        cancelled: bool,
     }
 
     impl ProcessLauncher {
@@ -380,7 +400,16 @@ mod process {
             }
             let stdin = child.stdin.take();
             let stdout = child.stdout.take().ok_or("no stdout")?;
-            let mut s = Session { child, stdin, lines: BufReader::new(stdout).lines(), stderr, cpus: None };
+            let (tx, lines) = mpsc::channel();
+            std::thread::spawn(move || {
+                for line in BufReader::new(stdout).lines() {
+                    let end = line.is_err();
+                    if tx.send(line).is_err() || end {
+                        break;
+                    }
+                }
+            });
+            let mut s = Session { child, stdin, lines, stderr, cpus: None, cancelled: false };
             match self.next(&mut s)? {
                 Message::Ready { cpus } => {
                     s.cpus = cpus;
@@ -393,14 +422,23 @@ mod process {
         /// The next protocol message; the process's end (or an error message) is an error.
         fn next(&self, s: &mut Session) -> Result<Message, String> {
             loop {
-                match s.lines.next() {
-                    Some(Ok(line)) => match parse_message(&line) {
+                match s.lines.recv_timeout(POLL) {
+                    Ok(Ok(line)) => match parse_message(&line) {
                         Some(Message::Error { message }) => return Err(message),
                         Some(m) => return Ok(m),
                         None => continue,
                     },
-                    Some(Err(e)) => return Err(format!("{}: reading its output: {e}", self.program)),
-                    None => {
+                    Ok(Err(e)) => return Err(format!("{}: reading its output: {e}", self.program)),
+                    Err(RecvTimeoutError::Timeout) => {
+                        if edirl_core::interrupt::requested() && !s.cancelled {
+                            s.cancelled = true;
+                            // A process that died meanwhile shows up as the end of its output.
+                            if let Some(stdin) = s.stdin.as_mut() {
+                                let _ = stdin.write_all(b"{\"cancel\": true}\n").and_then(|_| stdin.flush());
+                            }
+                        }
+                    }
+                    Err(RecvTimeoutError::Disconnected) => {
                         let status = s.child.wait().map(|st| st.to_string()).unwrap_or_else(|e| e.to_string());
                         // Give the stderr thread a moment to drain what the process printed last.
                         std::thread::sleep(std::time::Duration::from_millis(100));
@@ -425,6 +463,7 @@ mod process {
                 *guard = Some(self.spawn()?);
             }
             let s = guard.as_mut().expect("just set");
+            s.cancelled = false;
             let line = batch_line(jobs);
             let stdin = s.stdin.as_mut().ok_or("the launcher's stdin is closed")?;
             if let Err(e) = stdin.write_all(line.as_bytes()).and_then(|_| stdin.flush()) {
