@@ -182,6 +182,44 @@ fn read_jsonl(path: &Path) -> Vec<Value> {
 }
 
 #[test]
+fn fixed_horizon_training_never_ends_an_episode_early() {
+    let dir = tmp("fixed");
+    let design = format!("{}:1", reference_env_sets_dir().join("hopper/demo.json").display());
+    let lengths = |out: &Path| -> Vec<u64> {
+        let csv = std::fs::read_to_string(out.join("curve.csv")).unwrap();
+        csv.lines().skip(1).map(|l| l.rsplit(',').next().unwrap().parse().unwrap()).collect()
+    };
+    let run = |name: &str, extra: &[&str]| -> PathBuf {
+        let out = dir.join(name);
+        let o = out.display().to_string();
+        ok(&[&["expert", "train", "--task", "hopper", "--design", &design, "--out", &o, "--steps", "4096"], extra]
+            .concat());
+        out
+    };
+    // An untrained Hopper falls within a few dozen steps: early termination ends those episodes there ...
+    let terminating = lengths(&run("terminating", &[]));
+    assert!(terminating.iter().any(|&n| n < 200), "{terminating:?}");
+    // ... while with fixed horizons every finished episode lasts the full 1,000 steps (4 in 4,096 steps).
+    let fixed_dir = run("fixed", &["--fixed-horizon"]);
+    let fixed = lengths(&fixed_dir);
+    assert_eq!(fixed, [1000, 1000, 1000, 1000]);
+    let rec: Value = serde_json::from_slice(&std::fs::read(fixed_dir.join("train.json")).unwrap()).unwrap();
+    assert_eq!(rec["fixed_horizon"], true);
+    // A resume must ask for the same horizons; the maze has nothing to fix.
+    let o = fixed_dir.display().to_string();
+    fails_naming(
+        &["expert", "train", "--task", "hopper", "--design", &design, "--out", &o, "--steps", "4096", "--resume"],
+        "--resume",
+    );
+    let maze = format!("{}:0", reference_env_sets_dir().join("maze/demo.json").display());
+    let m = dir.join("maze").display().to_string();
+    fails_naming(
+        &["expert", "train", "--task", "maze", "--design", &maze, "--out", &m, "--fixed-horizon"],
+        "--fixed-horizon",
+    );
+}
+
+#[test]
 fn maze_expert_trains_and_rolls_out() {
     let dir = tmp("maze");
     let out = dir.join("expert");

@@ -44,7 +44,8 @@ pub(super) fn all_designs(
             eprintln!("expert {}/{total}: {spec}", done + 1);
         }
         let dir = experts.join(name);
-        train(task_name, spec, &dir, steps, config, seed, true, None, true)?;
+        let run = super::train::Run { seed, resume: true, max_updates: None, quiet: true, fixed_horizon: false };
+        train(task_name, spec, &dir, steps, config, run)?;
         let policy = dir.join("policy.json");
         rollouts(&policy, task_name, spec, n, &demos.join(format!("{name}.jsonl")), None, false, seed)?;
         let curve = edirl_mdp::io::read_text(&dir.join("curve.csv")).map_err(|e| e.to_string())?;

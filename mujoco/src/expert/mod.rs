@@ -63,6 +63,10 @@ pub enum ExpertCommand {
         /// it). For running a long training in slices.
         #[arg(long)]
         max_updates: Option<usize>,
+        /// Hopper, Walker2d, Ant: no early termination when the robot falls (fixed 1000-step episodes), as
+        /// `edirl continuous` trains its experts and evaluations and `airl train --fixed-horizon` learns.
+        #[arg(long)]
+        fixed_horizon: bool,
     },
     /// Redraws DIR/curve.png from DIR/curve.csv (e.g. while a run is still training, or after changing the
     /// figure's style).
@@ -140,8 +144,9 @@ pub fn run_expert(cmd: ExpertCommand, seed: u64) -> Result<(), String> {
 /// [`run_expert`], with `quiet` hiding the progress bar and the summaries on stderr (errors are still returned).
 pub fn run_expert_with(cmd: ExpertCommand, seed: u64, quiet: bool) -> Result<(), String> {
     match cmd {
-        ExpertCommand::Train { task, design, out, steps, config, resume, max_updates } => {
-            train(&task, &design, &out, steps, config.as_deref(), seed, resume, max_updates, quiet)
+        ExpertCommand::Train { task, design, out, steps, config, resume, max_updates, fixed_horizon } => {
+            let run = train::Run { seed, resume, max_updates, quiet, fixed_horizon };
+            train(&task, &design, &out, steps, config.as_deref(), run)
         }
         ExpertCommand::Rollouts { policy, task, design, n, out, npz, stochastic } => {
             rollouts(&policy, &task, &design, n, &out, npz.as_deref(), stochastic, seed)

@@ -12,9 +12,24 @@ use edirl_learn::{CurvePoint, Env, PpoConfig};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::{json, Value};
 
-fn train_record(task: ExpertTask, design: &str, cfg: &PpoConfig, seed: u64, steps_done: u64, complete: bool) -> Value {
-    json!({"task": task.name(), "design": design, "config": cfg, "seed": seed, "steps_done": steps_done,
-           "complete": complete})
+fn train_record(job: &TrainJob, steps_done: u64, complete: bool) -> Value {
+    let mut r = json!({"task": job.task.name(), "design": job.design_spec, "config": job.cfg, "seed": job.seed,
+                       "steps_done": steps_done, "complete": complete});
+    // Only when set, so the train.json of runs from before the flag still resumes.
+    if job.fixed_horizon {
+        r["fixed_horizon"] = json!(true);
+    }
+    r
+}
+
+/// How `expert train` runs, besides what it trains.
+pub(super) struct Run {
+    pub seed: u64,
+    pub resume: bool,
+    pub max_updates: Option<usize>,
+    pub quiet: bool,
+    /// No early termination (MuJoCo tasks only).
+    pub fixed_horizon: bool,
 }
 
 /// The arguments of `expert train` once parsed.
@@ -27,42 +42,44 @@ struct TrainJob<'a> {
     resume: bool,
     max_updates: Option<usize>,
     quiet: bool,
+    fixed_horizon: bool,
 }
 
-#[allow(clippy::too_many_arguments)]
 pub(super) fn train(
     task: &str,
     design_spec: &str,
     out: &Path,
     steps: Option<u64>,
     config: Option<&Path>,
-    seed: u64,
-    resume: bool,
-    max_updates: Option<usize>,
-    quiet: bool,
+    run: Run,
 ) -> Result<(), String> {
+    let Run { seed, resume, max_updates, quiet, fixed_horizon } = run;
     let task = ExpertTask::parse(task)?;
     // Parse the design and build one environment first, so bad input fails here and not in a factory panic.
     match task {
         ExpertTask::Mujoco(t) => {
             let design = parse_design(t, design_spec)?;
-            LearnEnv::new(t, &design, EnvOptions::default()).map_err(|e| format!("--design: {e}"))?;
+            let opts = EnvOptions { terminate_when_unhealthy: !fixed_horizon, ..EnvOptions::default() };
+            LearnEnv::new(t, &design, opts.clone()).map_err(|e| format!("--design: {e}"))?;
             let cfg = load_config(task, config, steps)?;
-            let job = TrainJob { task, design_spec, out, cfg, seed, resume, max_updates, quiet };
-            train_on(&job, LearnEnv::factory(t, design, EnvOptions::default()))
+            let job = TrainJob { task, design_spec, out, cfg, seed, resume, max_updates, quiet, fixed_horizon };
+            train_on(&job, LearnEnv::factory(t, design, opts))
         }
         ExpertTask::Maze => {
+            if fixed_horizon {
+                return Err("--fixed-horizon: the maze's episodes have a fixed horizon already".into());
+            }
             let design = parse_maze_design(design_spec)?;
             MazeLearnEnv::new(&design).map_err(|e| format!("--design: {e}"))?;
             let cfg = load_config(task, config, steps)?;
-            let job = TrainJob { task, design_spec, out, cfg, seed, resume, max_updates, quiet };
+            let job = TrainJob { task, design_spec, out, cfg, seed, resume, max_updates, quiet, fixed_horizon };
             train_on(&job, MazeLearnEnv::factory(design))
         }
     }
 }
 
 fn train_on<E: Env>(job: &TrainJob, make: impl Fn(usize) -> E) -> Result<(), String> {
-    let TrainJob { task, design_spec, out, ref cfg, seed, resume, max_updates, quiet } = *job;
+    let TrainJob { task, design_spec, out, ref cfg, seed, resume, max_updates, quiet, .. } = *job;
     // Progress and summaries on stderr, unless quiet.
     let say = |msg: String| {
         if !quiet {
@@ -72,7 +89,7 @@ fn train_on<E: Env>(job: &TrainJob, make: impl Fn(usize) -> E) -> Result<(), Str
     std::fs::create_dir_all(out).map_err(|e| format!("--out: {}: {e}", out.display()))?;
     let (policy_path, record_path) = (out.join("policy.json"), out.join("train.json"));
     let (ckpt_path, csv_path) = (out.join("checkpoint.json"), out.join("curve.csv"));
-    let finished = train_record(task, design_spec, cfg, seed, cfg.total_timesteps, true);
+    let finished = train_record(job, cfg.total_timesteps, true);
     // `--resume`: a finished identical run is left alone; an interrupted one continues from its checkpoint.
     let mut resumed = None;
     if resume && record_path.exists() {
@@ -135,7 +152,7 @@ fn train_on<E: Env>(job: &TrainJob, make: impl Fn(usize) -> E) -> Result<(), Str
         trainer.checkpoint().save_json(&ckpt_path).map_err(|e| format!("{}: {e}", ckpt_path.display()))?;
         write_atomic(&policy_path, &serde_json::to_vec(trainer.policy()).map_err(|e| e.to_string())?)?;
         write_curve(&csv_path, trainer.curve())?;
-        let rec = train_record(task, design_spec, cfg, seed, trainer.env_steps(), trainer.is_done());
+        let rec = train_record(job, trainer.env_steps(), trainer.is_done());
         write_atomic(&record_path, &serde_json::to_vec_pretty(&rec).expect("records serialise"))?;
     }
     pb.finish();
