@@ -350,7 +350,9 @@ fn observe(pb: &ProgressBar, e: &Event) {
 /// make a report; a second press quits at once.
 pub fn stop_gracefully_on_ctrl_c() {
     let mut presses = 0u32;
-    let installed = ctrlc::set_handler(move || {
+    // Without a handler (one is installed already) Ctrl-C ends the process the default way, losing only the
+    // units in flight.
+    let _ = ctrlc::set_handler(move || {
         presses += 1;
         if presses > 1 {
             std::process::exit(130);
@@ -358,8 +360,6 @@ pub fn stop_gracefully_on_ctrl_c() {
         edirl_core::interrupt::request();
         eprintln!("\nedirl: stopping: the units in flight stop at their next iteration (Ctrl-C again to quit now)");
     });
-    // Without a handler Ctrl-C still ends the process the default way, losing only the units in flight.
-    let _ = installed;
 }
 
 /// Runs `edirl continuous`.

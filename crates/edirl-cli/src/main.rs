@@ -152,12 +152,7 @@ enum Cmd {
 fn main() -> ExitCode {
     // A bug must not dump a backtrace on a user: one line, then exit 101.
     std::panic::set_hook(Box::new(|info| {
-        let msg = info
-            .payload()
-            .downcast_ref::<&str>()
-            .map(|s| s.to_string())
-            .or_else(|| info.payload().downcast_ref::<String>().cloned())
-            .unwrap_or_else(|| "unknown".into());
+        let msg = edirl_core::panic_message(info.payload());
         // `edirl ... | head` closes the pipe early; that is not an error (Rust ignores SIGPIPE, so println!
         // panics instead of the process ending quietly).
         if msg.contains("Broken pipe") {

@@ -119,6 +119,18 @@ fn same_outputs(a: &Path, b: &Path) {
     }
 }
 
+/// The tiny experiment into `out` on a local Ray instance with 2 CPUs, started in the background (stderr piped).
+fn spawn_tiny_on_local_ray(out: &Path, py: &str, stdout: std::process::Stdio) -> std::process::Child {
+    Command::new(env!("CARGO_BIN_EXE_edirl"))
+        .args(TINY)
+        .args(["1", "--out", out.to_str().unwrap(), "--executor", "ray", "--address", "local", "--jobs", "2"])
+        .args(["--ray-python", py])
+        .stdout(stdout)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
 #[test]
 #[ignore = "needs Python with ray: scripts/test-ray.sh"]
 fn a_tiny_experiment_on_local_ray_matches_the_local_executor_and_a_rerun_runs_nothing() {
@@ -126,14 +138,7 @@ fn a_tiny_experiment_on_local_ray_matches_the_local_executor_and_a_rerun_runs_no
     let dir = tempfile::tempdir().unwrap();
     let (local, ray) = (dir.path().join("local"), dir.path().join("ray"));
     tiny(&local, &[]);
-    let child = Command::new(env!("CARGO_BIN_EXE_edirl"))
-        .args(TINY)
-        .args(["1", "--out", ray.to_str().unwrap(), "--executor", "ray", "--address", "local", "--jobs", "2"])
-        .args(["--ray-python", &py])
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = spawn_tiny_on_local_ray(&ray, &py, std::process::Stdio::piped());
     let pid = child.id() as u64;
     let o = child.wait_with_output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -229,14 +234,7 @@ fn ctrl_c_cancels_the_ray_units_in_flight_and_a_rerun_completes_the_run() {
     let dir = tempfile::tempdir().unwrap();
     let (reference, work) = (dir.path().join("reference"), dir.path().join("work"));
     tiny(&reference, &[]);
-    let mut child = Command::new(env!("CARGO_BIN_EXE_edirl"))
-        .args(TINY)
-        .args(["1", "--out", work.to_str().unwrap(), "--executor", "ray", "--address", "local", "--jobs", "2"])
-        .args(["--ray-python", &py])
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = spawn_tiny_on_local_ray(&work, &py, std::process::Stdio::null());
     // Once units run on Ray (the first done.json), SIGINT to the edirl process alone (not its process group:
     // the Ray driver must hear of it from edirl, as when Python's Ctrl-C handler raises the flag).
     let done = |p: &Path| -> usize {
