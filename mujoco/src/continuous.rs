@@ -473,12 +473,18 @@ pub fn run_continuous(a: ContinuousArgs, seed: u64, quiet: bool, print_json: boo
 fn write_outputs(out: &Path, report: &Report, seconds: f64) -> Result<(), String> {
     let p = &report.plan;
     let mut md = format!(
-        "# {} on {}: profile {}, {} run(s) per method\n\nNormalised scores (100 = the design's expert, 0 = its untrained \
+        "# {} on {}: profile {}, {}\n\nNormalised scores (100 = the design's expert, 0 = its untrained \
          policy), mean ± standard error across runs; 25% / 75%: per-run quantiles across designs, averaged.\n\n",
         p.methods.iter().map(|m| m.label()).collect::<Vec<_>>().join(", "),
         report.levels.keys().next().map_or("", |_| "the demo and test sets"),
         p.profile.name,
-        p.seeds.len()
+        // A partial report scores fewer runs than planned for some methods: the table's `runs` column says how
+        // many.
+        if report.stopped.is_some() {
+            format!("{} run(s) per method planned, fewer scored (see the runs column)", p.seeds.len())
+        } else {
+            format!("{} run(s) per method", p.seeds.len())
+        }
     );
     if let Some(why) = &report.stopped {
         md.push_str(&format!(

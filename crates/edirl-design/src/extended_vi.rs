@@ -24,7 +24,7 @@ use serde::{Deserialize, Serialize};
 
 /// Settings of extended value iteration.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct EviOptions {
     /// Converged when a sweep changes no choice and no value by more than this.
     pub tol: f64,

@@ -21,13 +21,14 @@
 use crate::regret::{bayesian_regret, belief_values, BeliefSolvers, RegretOptions};
 use edirl_birl::Belief;
 use edirl_envset::StructuredSet;
+use edirl_mdp::transitions::dense_dot;
 use edirl_mdp::{greedy_policy, q_values, Transitions};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Settings of the polish step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct PolishOptions {
     /// Improvement passes at most; 0 turns polishing off.
     pub max_passes: usize,
@@ -148,7 +149,8 @@ pub fn polish(
                 None => belief_values(&t, belief, gamma, regret),
             };
             out.evaluated += 1;
-            let scores = screen(set, &t, belief, &vals, gamma, initial, &moves);
+            let occupancy = solvers.as_ref().and_then(|b| b.occupancies(gamma, initial));
+            let scores = screen(set, &t, belief, &vals, occupancy, gamma, initial, &moves);
             let mut order: Vec<usize> = (0..moves.len()).collect();
             // Highest estimate first; the sort is stable, so ties keep (state, choice) order.
             order.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]));
@@ -199,12 +201,16 @@ pub fn polish(
 }
 
 /// First-order estimates of the regret change of each single-state change `(s, k)` from `t` (see the module
-/// docs).
+/// docs). `known`: the lanes' occupancies (samples, then the mean) if already known exactly (stochastic
+/// sets, from the kept solvers' inverses); otherwise each lane's greedy policy is read off its values and its
+/// occupancy found by fixed-point iteration.
+#[allow(clippy::too_many_arguments)]
 fn screen(
     set: &StructuredSet,
     t: &Transitions,
     belief: &Belief,
     vals: &crate::regret::BeliefValues,
+    known: Option<Vec<Vec<f64>>>,
     gamma: f64,
     initial: &[f64],
     moves: &[(usize, usize)],
@@ -219,29 +225,68 @@ fn screen(
         .map(|(v, r)| (v.as_slice(), r.as_slice(), 1.0 / n as f64))
         .chain(std::iter::once((vals.mean.as_slice(), mean.as_slice(), -1.0)))
         .collect();
-    let occupancy: Vec<Vec<f64>> = lanes
-        .par_iter()
-        .map(|(v, r, _)| {
-            let pi = greedy_policy(&q_values(t, r, gamma, v), t.n_actions());
-            occupancy(t, &pi, gamma, initial)
+    let occupancy: Vec<Vec<f64>> = known.unwrap_or_else(|| {
+        lanes
+            .par_iter()
+            .map(|(v, r, _)| {
+                let pi = greedy_policy(&q_values(t, r, gamma, v), t.n_actions());
+                occupancy(t, &pi, gamma, initial)
+            })
+            .collect()
+    });
+    // `max_a T_{s,a}.V` of every lane at every state a move touches: it does not depend on the choice moved to.
+    let ns = t.n_states();
+    let mut touched = vec![false; ns];
+    moves.iter().for_each(|&(s, _)| touched[s] = true);
+    let old: Vec<Option<Vec<f64>>> = (0..ns)
+        .into_par_iter()
+        .map(|s| {
+            touched[s].then(|| {
+                lanes
+                    .iter()
+                    .zip(&occupancy)
+                    .map(|((v, _, _), d)| {
+                        // Lanes that never visit `s` contribute nothing (mazes: most of them).
+                        if d[s] == 0.0 {
+                            return 0.0;
+                        }
+                        (0..t.n_actions()).map(|a| t.expect(s, a, v)).fold(f64::NEG_INFINITY, f64::max)
+                    })
+                    .collect()
+            })
         })
         .collect();
     moves
         .par_iter()
         .map(|&(s, k)| {
             let rows = &set.choice(s, k).rows;
+            // Rows denser than a quarter of the states are expanded once, so each lane's backups are contiguous
+            // dot products (vectorised) instead of gathers; sparse ones (mazes) stay as they are.
+            let dense: Option<Vec<Vec<f64>>> = rows.iter().any(|r| r.len() * 4 > ns).then(|| {
+                rows.iter()
+                    .map(|r| {
+                        let mut d = vec![0.0; ns];
+                        r.iter().for_each(|&(j, p)| d[j] += p);
+                        d
+                    })
+                    .collect()
+            });
+            let old = old[s].as_ref().expect("every moved state is touched");
             lanes
                 .iter()
                 .zip(&occupancy)
-                .map(|((v, _, w), d)| {
+                .zip(old)
+                .map(|(((v, _, w), d), &old)| {
                     if d[s] == 0.0 {
                         return 0.0;
                     }
-                    let new = rows
-                        .iter()
-                        .map(|row| row.iter().map(|&(j, p)| p * v[j]).sum::<f64>())
-                        .fold(f64::NEG_INFINITY, f64::max);
-                    let old = (0..t.n_actions()).map(|a| t.expect(s, a, v)).fold(f64::NEG_INFINITY, f64::max);
+                    let new = match &dense {
+                        Some(dr) => dr.iter().map(|row| dense_dot(row, v)).fold(f64::NEG_INFINITY, f64::max),
+                        None => rows
+                            .iter()
+                            .map(|row| row.iter().map(|&(j, p)| p * v[j]).sum::<f64>())
+                            .fold(f64::NEG_INFINITY, f64::max),
+                    };
                     w * d[s] * gamma * (new - old)
                 })
                 .sum()
@@ -337,13 +382,19 @@ mod tests {
             let vals = belief_values(&t, &b, gamma, EXACT);
             let r0 = vals.regret(&init).regret;
             let moves: Vec<(usize, usize)> = (0..ns).map(|s| (s, 1)).collect();
-            let est = screen(&set, &t, &b, &vals, gamma, &init, &moves);
-            for (&(s, k), &e) in moves.iter().zip(&est) {
+            // Occupancies by fixed-point iteration, and exact ones from the kept solvers' inverses.
+            let known = BeliefSolvers::new(t.clone(), &b, gamma).and_then(|x| x.occupancies(gamma, &init));
+            assert!(known.is_some(), "stochastic sets keep their inverses");
+            let iterated = screen(&set, &t, &b, &vals, None, gamma, &init, &moves);
+            let from_inverses = screen(&set, &t, &b, &vals, known, gamma, &init, &moves);
+            for (i, &(s, k)) in moves.iter().enumerate() {
                 let mut c = base.clone();
                 c[s] = k;
                 let exact = bayesian_regret(&set.compose(&c).unwrap(), &b, gamma, &init, EXACT).regret - r0;
                 if exact.abs() > 1e-7 {
-                    assert!((e - exact).abs() <= 0.05 * exact.abs(), "seed {seed}, state {s}: {e} vs {exact}");
+                    for e in [iterated[i], from_inverses[i]] {
+                        assert!((e - exact).abs() <= 0.05 * exact.abs(), "seed {seed}, state {s}: {e} vs {exact}");
+                    }
                     checked += 1;
                 }
             }

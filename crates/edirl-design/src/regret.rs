@@ -145,6 +145,18 @@ impl BeliefSolvers {
         BeliefValues { mean: self.mean.1.clone(), samples: self.samples.iter().map(|(_, v)| v.clone()).collect() }
     }
 
+    /// The discounted state occupancy from `initial` of every sample's optimal policy, then of the mean's (the
+    /// polish step's screen), exact from the kept inverses ([`PolicySolver::occupancy`]), in parallel; `None`
+    /// if some solver has no inverse (a solve fell back on value iteration).
+    pub fn occupancies(&self, gamma: f64, initial: &[f64]) -> Option<Vec<Vec<f64>>> {
+        use rayon::prelude::*;
+        self.samples
+            .par_iter()
+            .chain(rayon::iter::once(&self.mean))
+            .map(|(ps, _)| ps.occupancy(&self.t, gamma, initial))
+            .collect()
+    }
+
     /// `min_pi BR_P(t, pi)` for `t`, which differs from this environment only in the rows of the states `dirty`
     /// (exact policy iteration from each solver's policy; the same value as [`bayesian_regret`] up to rounding).
     pub fn regret_of_variant(

@@ -239,6 +239,14 @@ pub fn perturb_row<R: Rng + ?Sized>(p: &[f64], rho: f64, rng: &mut R) -> Vec<f64
 /// `band.bounds(rho)` from `p`; after [`PERTURB_ATTEMPTS`] draws the one closest to that band is returned (for
 /// [`RhoBand::Strict`], pulled back to distance `rho` if it lies beyond). `rho = 0` returns `p` unchanged.
 /// Panics if `rho` is negative or not finite.
+///
+/// The rejection loop does not draw the zero entries of `p` one by one. They all share the parameter 0.1, and
+/// their L1 contribution is just their total mass. So each attempt draws one Gamma variable per non-zero entry
+/// and one, of shape `0.1 k0`, for the `k0` zero entries together. Only the accepted draw splits that mass
+/// among them, by an independent `Dirichlet(0.1, ..., 0.1)`. This is exact: Gamma variables summed are a Gamma
+/// of the summed shape, independent of their proportions, and acceptance depends only on the sum. Base rows of
+/// the experiment have ~12 non-zero entries out of 50, so an attempt costs ~13 draws instead of 50 (and no
+/// logarithms: every shape is at least 0.1, where plain Gamma draws cannot underflow).
 pub fn perturb_row_in<R: Rng + ?Sized>(p: &[f64], rho: f64, band: RhoBand, rng: &mut R) -> Vec<f64> {
     assert!(rho >= 0.0 && rho.is_finite(), "perturbation size rho = {rho} must be finite and non-negative");
     if rho == 0.0 {
@@ -246,26 +254,10 @@ pub fn perturb_row_in<R: Rng + ?Sized>(p: &[f64], rho: f64, band: RhoBand, rng: 
     }
     let (lo, hi) = band.bounds(rho);
     let alpha: Vec<f64> = p.iter().map(|&x| (5.0 / rho) * x.max(0.0) + 0.1).collect();
-    let mut sampler = DirichletSampler::new(&alpha);
-    let mut q = Vec::with_capacity(p.len());
-    let mut best: Option<(f64, Vec<f64>)> = None;
-    for _ in 0..PERTURB_ATTEMPTS {
-        sampler.sample_into(rng, &mut q);
-        let d = l1_distance(&q, p);
-        // Distance to the band, 0 inside it.
-        let gap = (lo - d).max(d - hi).max(0.0);
-        if gap == 0.0 {
-            return q;
-        }
-        let better = match &best {
-            None => true,
-            Some((g, _)) => gap < *g,
-        };
-        if better {
-            best = Some((gap, q.clone()));
-        }
-    }
-    let q = best.expect("at least one draw").1;
+    let q = match AggregatedDirichlet::new(p, &alpha) {
+        Some(mut agg) => agg.draw_in_band(p, lo, hi, rng),
+        None => plain_draw_in_band(p, &alpha, lo, hi, rng),
+    };
     let d = l1_distance(&q, p);
     if band == RhoBand::Strict && d > rho {
         // p + (rho / d) (q - p): a convex combination of two distributions at L1 distance rho from p.
@@ -273,6 +265,127 @@ pub fn perturb_row_in<R: Rng + ?Sized>(p: &[f64], rho: f64, band: RhoBand, rng: 
         return p.iter().zip(&q).map(|(&a, &b)| ((1.0 - w) * a + w * b).max(0.0)).collect();
     }
     q
+}
+
+/// Distance of `d` to the band `[lo, hi]`, 0 inside it.
+fn band_gap(d: f64, lo: f64, hi: f64) -> f64 {
+    (lo - d).max(d - hi).max(0.0)
+}
+
+/// The rejection loop on whole Dirichlet draws (the reference's algorithm), for parameters below
+/// [`AggregatedDirichlet::MIN_SHAPE`]: the first draw in the band, else the closest of [`PERTURB_ATTEMPTS`].
+fn plain_draw_in_band<R: Rng + ?Sized>(p: &[f64], alpha: &[f64], lo: f64, hi: f64, rng: &mut R) -> Vec<f64> {
+    let mut sampler = DirichletSampler::new(alpha);
+    let mut q = Vec::with_capacity(p.len());
+    let mut best: Option<(f64, Vec<f64>)> = None;
+    for _ in 0..PERTURB_ATTEMPTS {
+        sampler.sample_into(rng, &mut q);
+        let gap = band_gap(l1_distance(&q, p), lo, hi);
+        if gap == 0.0 {
+            return q;
+        }
+        if best.as_ref().is_none_or(|(g, _)| gap < *g) {
+            best = Some((gap, q.clone()));
+        }
+    }
+    best.expect("at least one draw").1
+}
+
+/// `Dirichlet(alpha)` for a row `p` whose zero entries (parameter 0.1 each) are drawn as one aggregate during
+/// rejection (see [`perturb_row_in`]).
+struct AggregatedDirichlet {
+    /// Indices of the non-zero entries of `p`.
+    nonzero: Vec<usize>,
+    /// Indices of the zero entries.
+    zero: Vec<usize>,
+    /// One Gamma per non-zero entry, then (if there are zero entries) one of shape `0.1 k0`.
+    gammas: Vec<Gamma<f64>>,
+    /// The zero entries' own parameter (0.1), for the final split.
+    zero_gamma: Option<Gamma<f64>>,
+}
+
+impl AggregatedDirichlet {
+    /// Smallest parameter drawn by plain Gamma sampling: `Gamma(a + 1) U^(1/a)` keeps far from underflow for
+    /// `1/a <= 10` (`U >= 2^-53`, so `U^10 >= 2^-530`). The experiment's parameters are all at least 0.1.
+    const MIN_SHAPE: f64 = 0.1;
+
+    /// `None` if some parameter is below [`Self::MIN_SHAPE`] or the zero entries' parameters differ.
+    fn new(p: &[f64], alpha: &[f64]) -> Option<Self> {
+        if alpha.iter().any(|&a| !(a >= Self::MIN_SHAPE && a.is_finite())) {
+            return None;
+        }
+        let (zero, nonzero): (Vec<usize>, Vec<usize>) = (0..p.len()).partition(|&i| p[i] <= 0.0);
+        let a0 = zero.first().map(|&i| alpha[i]);
+        if zero.iter().any(|&i| Some(alpha[i]) != a0) {
+            return None;
+        }
+        let mut gammas: Vec<Gamma<f64>> =
+            nonzero.iter().map(|&i| Gamma::new(alpha[i], 1.0).expect("shape >= 0.1")).collect();
+        if let Some(a0) = a0 {
+            gammas.push(Gamma::new(a0 * zero.len() as f64, 1.0).expect("shape >= 0.1"));
+        }
+        let zero_gamma = a0.map(|a0| Gamma::new(a0, 1.0).expect("shape >= 0.1"));
+        Some(AggregatedDirichlet { nonzero, zero, gammas, zero_gamma })
+    }
+
+    /// The first draw whose L1 distance to `p` lies in `[lo, hi]`, else the closest of [`PERTURB_ATTEMPTS`].
+    fn draw_in_band<R: Rng + ?Sized>(&mut self, p: &[f64], lo: f64, hi: f64, rng: &mut R) -> Vec<f64> {
+        let mut x = vec![0.0; self.gammas.len()];
+        let mut best: Option<(f64, Vec<f64>)> = None;
+        for _ in 0..PERTURB_ATTEMPTS {
+            for (v, g) in x.iter_mut().zip(&self.gammas) {
+                *v = g.sample(rng);
+            }
+            let total: f64 = x.iter().sum();
+            if !(total > 0.0 && total.is_finite()) {
+                continue;
+            }
+            x.iter_mut().for_each(|v| *v /= total);
+            let mut d: f64 = self.nonzero.iter().zip(&x).map(|(&i, &v)| (v - p[i]).abs()).sum();
+            if !self.zero.is_empty() {
+                d += x[self.nonzero.len()];
+            }
+            let gap = band_gap(d, lo, hi);
+            if gap == 0.0 {
+                return self.expand(&x, p.len(), rng);
+            }
+            if best.as_ref().is_none_or(|(g, _)| gap < *g) {
+                best = Some((gap, x.clone()));
+            }
+        }
+        match best {
+            Some((_, x)) => self.expand(&x, p.len(), rng),
+            // Every total degenerate (not reachable with shapes >= 0.1): the base row itself.
+            None => p.to_vec(),
+        }
+    }
+
+    /// The full row from the aggregated draw `x`: the zero entries' mass split by `Dirichlet(0.1, ..., 0.1)`.
+    fn expand<R: Rng + ?Sized>(&self, x: &[f64], n: usize, rng: &mut R) -> Vec<f64> {
+        let mut q = vec![0.0; n];
+        for (&i, &v) in self.nonzero.iter().zip(x) {
+            q[i] = v;
+        }
+        if let Some(g) = &self.zero_gamma {
+            let mass = x[self.nonzero.len()];
+            let mut sum = 0.0;
+            for &i in &self.zero {
+                q[i] = g.sample(rng);
+                sum += q[i];
+            }
+            if sum > 0.0 && sum.is_finite() {
+                for &i in &self.zero {
+                    q[i] *= mass / sum;
+                }
+            } else {
+                // Not reachable with shape 0.1 (see MIN_SHAPE); an even split keeps the row a distribution.
+                for &i in &self.zero {
+                    q[i] = mass / self.zero.len() as f64;
+                }
+            }
+        }
+        q
+    }
 }
 
 /// Round to `decimals` decimals.
@@ -435,6 +548,54 @@ mod tests {
         }
         let p = m.row(0, 0);
         assert_eq!(perturb_row(&p, 0.0, &mut r), p);
+    }
+
+    /// The aggregated sampler of `perturb_row_in` draws from the same distribution as the plain rejection loop
+    /// over whole Dirichlet draws: per-entry means and second moments (which an even split of the zero entries'
+    /// mass, or a wrong aggregate shape, would break), and the mean and spread of the L1 distance agree within
+    /// five standard errors, for several rho and both bands.
+    #[test]
+    fn aggregated_perturbation_matches_plain_rejection() {
+        let m = RandomMdp::from_seed(50, 4, 3);
+        let p = m.row(0, 0);
+        let zeros = p.iter().filter(|&&x| x == 0.0).count();
+        assert!(zeros > 20, "the row under test needs zero entries, has {zeros}");
+        let n = 6_000;
+        for (rho, band) in [(0.5, RhoBand::Code), (0.1, RhoBand::Code), (1.0, RhoBand::Strict)] {
+            let (lo, hi) = band.bounds(rho);
+            let alpha: Vec<f64> = p.iter().map(|&x| (5.0 / rho) * x + 0.1).collect();
+            let (mut r1, mut r2) = (rng(21), rng(22));
+            // Moments: per entry E[q], E[q^2], then E[d], E[d^2] for the L1 distance d.
+            let moments = |draw: &mut dyn FnMut() -> Vec<f64>| {
+                let mut acc = vec![0.0; 2 * 50 + 2];
+                let mut acc2 = vec![0.0; 2 * 50 + 2];
+                for _ in 0..n {
+                    let q = draw();
+                    let d = l1_distance(&q, &p);
+                    let feats: Vec<f64> = q.iter().copied().chain(q.iter().map(|v| v * v)).chain([d, d * d]).collect();
+                    for ((a, a2), f) in acc.iter_mut().zip(acc2.iter_mut()).zip(feats) {
+                        *a += f / n as f64;
+                        *a2 += f * f / n as f64;
+                    }
+                }
+                let var: Vec<f64> = acc.iter().zip(&acc2).map(|(m, m2)| (m2 - m * m).max(0.0) / n as f64).collect();
+                (acc, var)
+            };
+            let (fast, fast_var) = moments(&mut || perturb_row_in(&p, rho, band, &mut r1));
+            let (plain, plain_var) = moments(&mut || {
+                // The strict band's pull-back only acts on fallbacks, which these rho do not reach.
+                plain_draw_in_band(&p, &alpha, lo, hi, &mut r2)
+            });
+            for k in 0..fast.len() {
+                let se = (fast_var[k] + plain_var[k]).sqrt();
+                assert!(
+                    (fast[k] - plain[k]).abs() <= 5.0 * se + 1e-12,
+                    "rho {rho}, feature {k}: {} vs {} (se {se})",
+                    fast[k],
+                    plain[k]
+                );
+            }
+        }
     }
 
     #[test]

@@ -379,6 +379,12 @@ impl TestSetSpec {
 
     /// The test-set loss of each estimate (as [`test_set_losses`]), generating each environment on the fly.
     pub fn losses(&self, mdp: &RandomMdp, estimates: &[&[f64]]) -> Vec<f64> {
+        if self.rho == 0.0 {
+            // Every member is the base itself (a perturbation of size 0 changes nothing): solve it once. The
+            // average still sums `len()` copies in order, so the result is bitwise that of solving each copy.
+            let once = env_losses(&mdp.transitions, &mdp.reward, estimates, mdp.gamma);
+            return average_rows(&vec![once; self.len()], estimates.len());
+        }
         let per_env: Vec<Vec<f64>> = (0..self.len())
             .into_par_iter()
             .map(|j| env_losses(&self.environment(mdp, j), &mdp.reward, estimates, mdp.gamma))
@@ -722,6 +728,12 @@ mod tests {
         assert_eq!(partial.instances, 2);
         assert_eq!(partial.n_states, 50);
         assert!(serde_json::from_str::<RandomMdpConfig>(r#"{"instance": 2}"#).is_err());
+        // Nested settings are partial too: missing fields of `evi` and its `polish` take their defaults.
+        let evi: RandomMdpConfig =
+            serde_json::from_str(r#"{"evi": {"max_evaluated": 0, "polish": {"max_passes": 1}}}"#).unwrap();
+        assert_eq!((evi.evi.max_evaluated, evi.evi.tol, evi.evi.max_sweeps), (0, c.evi.tol, c.evi.max_sweeps));
+        assert_eq!((evi.evi.polish.max_passes, evi.evi.polish.max_evals), (1, c.evi.polish.max_evals));
+        assert!(serde_json::from_str::<RandomMdpConfig>(r#"{"evi": {"max_evaluate": 0}}"#).is_err());
     }
 
     #[test]

@@ -218,6 +218,65 @@ impl PolicySolver {
         v.iter().all(|x| x.is_finite())
     }
 
+    /// The discounted state occupancy `d = omega^T (I - gamma P_pi)^{-1}` of the current policy from the
+    /// initial distribution `omega`, exactly, from the cached inverse: the transposed Woodbury update
+    /// `d = omega^T A + z^T X A` with `K^T z = (omega^T A)_C`, `K = I - X A U` the same `k x k` matrix as in
+    /// the evaluation, `C` the `k` states where the policy differs from the base's. `O(S^2 + k^2 S + k^3)`,
+    /// where fixed-point iteration to a relative `1e-6` costs `O(S^2 log(1e-6) / log(gamma))` (~130 sweeps at
+    /// gamma 0.9). `t` must be the transition function the last [`PolicySolver::solve`] (or `solve_pooled`, or
+    /// [`PolicySolver::evaluate`]) used; `None` if there is no inverse for `gamma` (none built yet, or dropped
+    /// by a variant solve) or the system is singular.
+    pub fn occupancy(&self, t: &Transitions, gamma: f64, initial: &[f64]) -> Option<Vec<f64>> {
+        let ns = t.n_states();
+        assert_eq!(initial.len(), ns, "initial distribution length");
+        let base = self.base.as_ref()?;
+        if base.gamma != gamma || base.policy.len() != ns || self.policy.len() != ns {
+            return None;
+        }
+        // a = omega^T A: entry c is omega . (column c of A), contiguous in the column-major inverse.
+        let mut d: Vec<f64> =
+            base.inv.chunks_exact(ns).map(|col| crate::transitions::dense_dot(initial, col)).collect();
+        let changed: Vec<usize> = (0..ns).filter(|&s| self.policy[s] != base.policy[s]).collect();
+        let k = changed.len();
+        if k > 0 {
+            // Rows x_i = gamma (P(.|c_i, pi(c_i)) - P(.|c_i, pi_0(c_i))), dense.
+            let mut x = vec![0.0; k * ns];
+            for (i, &c) in changed.iter().enumerate() {
+                let xi = &mut x[i * ns..(i + 1) * ns];
+                for (j, p) in row_entries(t, c, self.policy[c]) {
+                    xi[j] += gamma * p;
+                }
+                for (j, p) in row_entries(t, c, base.policy[c]) {
+                    xi[j] -= gamma * p;
+                }
+            }
+            // K^T (row-major): K^T[j][i] = K[i][j] = delta_ij - x_i . (column c_j of A).
+            let mut kt = vec![0.0; k * k];
+            for i in 0..k {
+                let xi = &x[i * ns..(i + 1) * ns];
+                for (j, &c) in changed.iter().enumerate() {
+                    let col = &base.inv[c * ns..(c + 1) * ns];
+                    kt[j * k + i] = f64::from(u8::from(i == j)) - crate::transitions::dense_dot(xi, col);
+                }
+            }
+            let mut z: Vec<f64> = changed.iter().map(|&c| d[c]).collect();
+            if !solve_small(&mut kt, &mut z, k) {
+                return None;
+            }
+            // w = X^T z, then d += w^T A.
+            let mut w = vec![0.0; ns];
+            for (i, &zi) in z.iter().enumerate() {
+                for (o, &xv) in w.iter_mut().zip(&x[i * ns..(i + 1) * ns]) {
+                    *o += zi * xv;
+                }
+            }
+            for (o, col) in d.iter_mut().zip(base.inv.chunks_exact(ns)) {
+                *o += crate::transitions::dense_dot(&w, col);
+            }
+        }
+        d.iter().all(|x| x.is_finite()).then_some(d)
+    }
+
     /// Solve `V*` for `reward` into `v`; returns the number of policy evaluations. `v` on entry is only used to
     /// pick the first policy when there is none yet. Falls back on value iteration (from the last evaluation) if
     /// an evaluation is not finite (a singular system, `gamma >= 1`, non-finite rewards) or after `max_iters`
@@ -745,6 +804,69 @@ mod tests {
         // Singular (gamma 1 on a cycle): refused, not a wrong answer.
         let cyc = Transitions::deterministic(2, 1, &[1, 0]).unwrap();
         assert!(!PolicySolver::default().evaluate(&cyc, &[0.0, 1.0], 1.0, &[0, 0], &mut [0.0; 2]));
+    }
+
+    #[test]
+    fn occupancy_matches_a_direct_solve() {
+        // The solved policy (which may already differ from the base policy of its inverse), and policies with a
+        // few and with max_rank more changes (all on the Woodbury path): d must solve (I - gamma P_pi)^T d =
+        // omega, checked by its residual and by the identity d . r = omega . V^pi for a random reward; and the
+        // base policy itself (k = 0, no update).
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(13);
+        let (ns, na, gamma) = (24, 3, 0.9);
+        let rows = random_rows(&mut rng, ns, na, 4);
+        let t = Transitions::from_rows(ns, na, rows).unwrap();
+        let omega: Vec<f64> = {
+            let w: Vec<f64> = (0..ns).map(|_| rng.random::<f64>()).collect();
+            let z: f64 = w.iter().sum();
+            w.iter().map(|x| x / z).collect()
+        };
+        let r: Vec<f64> = (0..ns).map(|_| rng.random::<f64>()).collect();
+        let mut ps = PolicySolver::default();
+        let mut v = vec![0.0; ns];
+        assert!(ps.occupancy(&t, gamma, &omega).is_none(), "no inverse yet");
+        ps.solve(&t, &r, gamma, &mut v, 100);
+        let base = ps.policy.clone();
+        for k in [0, 1, 3, PolicySolver::max_rank(ns)] {
+            let mut pi = base.clone();
+            for a in pi.iter_mut().take(k) {
+                *a = (*a + 1 + rng.random_range(0..na - 1)) % na;
+            }
+            // Keep the base inverse: set the policy by hand (evaluate would rebuild past max_rank).
+            ps.policy = pi.clone();
+            let d = ps.occupancy(&t, gamma, &omega).expect("an inverse");
+            // Residual of d - gamma P_pi^T d = omega.
+            let mut res = omega.clone();
+            for (j, rj) in res.iter_mut().enumerate() {
+                *rj -= d[j];
+            }
+            for s in 0..ns {
+                for (j, p) in row_entries(&t, s, pi[s]) {
+                    res[j] += gamma * p * d[s];
+                }
+            }
+            let err = res.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+            assert!(err < 1e-12, "k = {k}: residual {err}");
+            let vpi = policy_evaluation(&t, &r, gamma, &Policy::Deterministic(pi.clone()), EvalMethod::Exact).unwrap();
+            let lhs: f64 = d.iter().zip(&r).map(|(a, b)| a * b).sum();
+            let rhs: f64 = omega.iter().zip(&vpi).map(|(a, b)| a * b).sum();
+            assert!((lhs - rhs).abs() < 1e-11, "k = {k}: {lhs} vs {rhs}");
+            assert!((d.iter().sum::<f64>() - 1.0 / (1.0 - gamma)).abs() < 1e-11);
+        }
+        ps.policy = ps.base.as_ref().unwrap().policy.clone();
+        let d = ps.occupancy(&t, gamma, &omega).unwrap();
+        let a: Vec<f64> = ps
+            .base
+            .as_ref()
+            .unwrap()
+            .inv
+            .chunks_exact(ns)
+            .map(|c| c.iter().zip(&omega).map(|(x, y)| x * y).sum())
+            .collect();
+        let err = d.iter().zip(&a).fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
+        assert!(err < 1e-12, "k = 0 is omega^T A itself: error {err}");
+        assert!(ps.occupancy(&t, 0.5, &omega).is_none(), "an inverse for another discount");
     }
 
     #[test]
