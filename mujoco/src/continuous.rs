@@ -65,6 +65,10 @@ pub struct ContinuousArgs {
     /// Print the resolved profile and exit.
     #[arg(long)]
     pub print_profile: bool,
+    /// Run nothing: write the tables from the units of --out that are done (a run killed part-way through its
+    /// evaluations); exit 2, naming what is missing, if some are not.
+    #[arg(long)]
+    pub report_only: bool,
     #[arg(long, short, default_value = "edirl-continuous")]
     pub out: PathBuf,
 }
@@ -393,6 +397,10 @@ pub fn run_continuous(a: ContinuousArgs, seed: u64, quiet: bool, print_json: boo
         return Ok(());
     }
 
+    if a.report_only && !a.out.join("units").join("plan.jsonl").exists() {
+        return Err(format!("--report-only: {} holds no run to report on", a.out.display()));
+    }
+
     // The sets, copied into the output folder (the units' keys refer to these copies).
     let shipped = crate::assets_dir().join("env-sets").join(task.name());
     let demo_src = a.demo_set.clone().unwrap_or_else(|| shipped.join("demo.json"));
@@ -437,12 +445,11 @@ pub fn run_continuous(a: ContinuousArgs, seed: u64, quiet: bool, print_json: boo
         }
     };
     let started = std::time::Instant::now();
+    let backend = if a.report_only { edirl_units::Backend::ReportOnly } else { executor.backend() };
     let report = match task {
-        ExpertTask::Maze => {
-            run_experiment(Arc::new(maze_world(out, &spec)?), &plan, out, executor.backend(), &obs, &say)?
-        }
+        ExpertTask::Maze => run_experiment(Arc::new(maze_world(out, &spec)?), &plan, out, backend, &obs, &say)?,
         ExpertTask::Mujoco(t) => {
-            run_experiment(Arc::new(mujoco_world(t, out, &spec)?), &plan, out, executor.backend(), &obs, &say)?
+            run_experiment(Arc::new(mujoco_world(t, out, &spec)?), &plan, out, backend, &obs, &say)?
         }
     };
     pb.finish_and_clear();

@@ -74,6 +74,33 @@ mod with_mujoco {
         let (list, _) = ok(&["units", "list", o]);
         assert!(list.contains("expert") && list.contains("evaluate") && list.contains("done"), "{list}");
         fails(&["units", "run", o, "0123"], "id");
+
+        // --report-only: on the finished folder, the same table; with an evaluation unit gone (a run killed in
+        // its evaluations), a partial table, exit 2, and nothing run; then an ordinary rerun completes it.
+        let report_only: Vec<&str> = args.iter().copied().chain(["--report-only"]).collect();
+        ok(&report_only);
+        assert_eq!(std::fs::read_to_string(out.join("table.csv")).unwrap(), table);
+        let units = std::fs::read_to_string(out.join("units.csv")).unwrap();
+        let eval_id = units
+            .lines()
+            .find_map(|l| {
+                let f: Vec<&str> = l.split(',').collect();
+                (f.get(1) == Some(&"evaluate")).then(|| f[0].to_string())
+            })
+            .expect("an evaluation unit in units.csv");
+        let unit_dir = out.join("units").join("units").join(&eval_id);
+        assert!(unit_dir.exists(), "{}", unit_dir.display());
+        std::fs::remove_dir_all(&unit_dir).unwrap();
+        let o2 = edirl(&report_only);
+        let err = String::from_utf8_lossy(&o2.stderr);
+        assert_eq!(o2.status.code(), Some(2), "{err}");
+        assert!(err.contains("report only: 1 needed unit(s) not done"), "{err}");
+        assert!(std::fs::read_to_string(out.join("table.md")).unwrap().contains("**Partial:**"));
+        assert!(!unit_dir.exists(), "--report-only ran a unit");
+        ok(&args);
+        assert_eq!(std::fs::read_to_string(out.join("table.csv")).unwrap(), table);
+        let empty = dir.path().join("empty");
+        fails(&["continuous", "--profile", "tiny", "--report-only", "--out", empty.to_str().unwrap()], "--report-only");
     }
 
     #[test]

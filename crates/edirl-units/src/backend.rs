@@ -62,6 +62,10 @@ pub enum Backend<'a> {
     },
     /// On an outside launcher (see [`Launcher`]).
     External(&'a dyn Launcher),
+    /// Nowhere: the units asked for (and what they depend on) must be done already, else
+    /// [`Error::NotRun`]. For reading off what a run has finished (a report of a run that was killed) without
+    /// computing anything.
+    ReportOnly,
 }
 
 impl fmt::Debug for Backend<'_> {
@@ -69,6 +73,7 @@ impl fmt::Debug for Backend<'_> {
         match self {
             Backend::Local { jobs } => f.debug_struct("Local").field("jobs", jobs).finish(),
             Backend::External(_) => f.write_str("External"),
+            Backend::ReportOnly => f.write_str("ReportOnly"),
         }
     }
 }
@@ -90,6 +95,19 @@ impl Backend<'_> {
                 crate::run_all(store, registry, &opts, observer)
             }
             Backend::External(l) => run_external(store, registry, *l, only.as_deref(), observer),
+            Backend::ReportOnly => {
+                let plan = store.load_plan()?;
+                let sel = select(store, &plan, only.as_deref())?;
+                let missing: Vec<usize> = (0..plan.units.len()).filter(|&i| sel.reports[i].is_none()).collect();
+                match missing.first() {
+                    Some(&i) => Err(Error::NotRun {
+                        missing: missing.len(),
+                        first: plan.units[i].0.clone(),
+                        kind: plan.units[i].1.kind.clone(),
+                    }),
+                    None => Ok(Summary { units: sel.reports.into_iter().flatten().collect() }),
+                }
+            }
         }
     }
 }

@@ -126,6 +126,16 @@ pub enum Error {
     /// A stop was requested ([`edirl_core::interrupt`]); see [`run_all`](crate::run_all).
     #[error("interrupted")]
     Interrupted,
+    /// [`Backend::ReportOnly`](crate::Backend::ReportOnly) was asked for units that are not done.
+    #[error("report only: {missing} needed unit(s) not done (the first: {first}, a {kind} unit); nothing was run")]
+    NotRun {
+        /// How many of the needed units are not done.
+        missing: usize,
+        /// The first of them in plan order.
+        first: UnitId,
+        /// Its kind.
+        kind: String,
+    },
 }
 
 impl Error {

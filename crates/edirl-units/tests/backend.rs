@@ -335,3 +335,25 @@ fn a_launcher_that_dies_or_cannot_start_is_a_one_line_error() {
         .to_string();
     assert!(err.starts_with("/nonexistent/python3: cannot start it"), "{err}");
 }
+
+#[test]
+fn report_only_runs_nothing_and_names_what_is_missing() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = Store::open(dir.path()).unwrap();
+    let [a, b, _, d, _] = dag(&store);
+    run_one(&store, &registry(), &a).unwrap();
+    // d needs c, which needs a (done) and b: three needed units (b, c, d) are missing, the first in plan order b.
+    match Backend::ReportOnly.run(&store, &registry(), Some(vec![d.clone()]), &mut |_| {}) {
+        Err(Error::NotRun { missing, first, kind }) => {
+            assert_eq!((missing, first, kind.as_str()), (3, b.clone(), "toy"))
+        }
+        other => panic!("{other:?}"),
+    }
+    assert!(store.done_record(&b).is_none() && store.done_record(&d).is_none(), "nothing ran");
+    // What is done can be reported on; the units not asked for do not matter.
+    let s = Backend::ReportOnly.run(&store, &registry(), Some(vec![a.clone()]), &mut |_| {}).unwrap();
+    assert_eq!((s.ran(), s.already_done()), (0, 1));
+    run_all(&store, &registry(), &RunOptions::with_jobs(1), &mut |_| {}).unwrap();
+    let s = Backend::ReportOnly.run(&store, &registry(), None, &mut |_| {}).unwrap();
+    assert_eq!((s.ran(), s.already_done()), (0, 5));
+}
