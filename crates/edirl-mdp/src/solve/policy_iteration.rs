@@ -239,16 +239,10 @@ impl PolicySolver {
         let changed: Vec<usize> = (0..ns).filter(|&s| self.policy[s] != base.policy[s]).collect();
         let k = changed.len();
         if k > 0 {
-            // Rows x_i = gamma (P(.|c_i, pi(c_i)) - P(.|c_i, pi_0(c_i))), dense.
+            // Rows x_i = gamma (P(.|c_i, pi(c_i)) - P(.|c_i, pi_0(c_i))), dense, as in the evaluation.
             let mut x = vec![0.0; k * ns];
             for (i, &c) in changed.iter().enumerate() {
-                let xi = &mut x[i * ns..(i + 1) * ns];
-                for (j, p) in row_entries(t, c, self.policy[c]) {
-                    xi[j] += gamma * p;
-                }
-                for (j, p) in row_entries(t, c, base.policy[c]) {
-                    xi[j] -= gamma * p;
-                }
+                update_row(t, t, gamma, c, self.policy[c], base.policy[c], &mut x[i * ns..(i + 1) * ns]);
             }
             // K^T (row-major): K^T[j][i] = K[i][j] = delta_ij - x_i . (column c_j of A).
             let mut kt = vec![0.0; k * k];
@@ -522,23 +516,7 @@ fn woodbury_correction_impl(
         sc.x.resize(k * ns, 0.0);
     }
     for (i, &c) in sc.changed.iter().enumerate() {
-        let xi = &mut sc.x[i * ns..(i + 1) * ns];
-        match (t.row(c, policy[c]), t_base.row(c, base.policy[c])) {
-            (crate::transitions::Row::Dense(pn), crate::transitions::Row::Dense(po)) => {
-                for ((x, &a), &b) in xi.iter_mut().zip(pn).zip(po) {
-                    *x = gamma * (a - b);
-                }
-            }
-            _ => {
-                xi.iter_mut().for_each(|x| *x = 0.0);
-                for (j, p) in row_entries(t, c, policy[c]) {
-                    xi[j] += gamma * p;
-                }
-                for (j, p) in row_entries(t_base, c, base.policy[c]) {
-                    xi[j] -= gamma * p;
-                }
-            }
-        }
+        update_row(t, t_base, gamma, c, policy[c], base.policy[c], &mut sc.x[i * ns..(i + 1) * ns]);
     }
     // K = I - X A U (k x k, row-major) and the right-hand side X A r, then K y = X A r.
     sc.k.clear();
@@ -560,6 +538,27 @@ fn woodbury_correction_impl(
         let col = &base.inv[c * ns..(c + 1) * ns];
         for (o, &p) in v.iter_mut().zip(col) {
             *o += p * yc;
+        }
+    }
+}
+
+/// `xi = gamma (T(.|c, a) - T_base(.|c, a0))`, dense: one row of the Woodbury update's `X` (every entry of `xi`
+/// is written).
+fn update_row(t: &Transitions, t_base: &Transitions, gamma: f64, c: usize, a: usize, a0: usize, xi: &mut [f64]) {
+    match (t.row(c, a), t_base.row(c, a0)) {
+        (crate::transitions::Row::Dense(pn), crate::transitions::Row::Dense(po)) => {
+            for ((x, &p), &q) in xi.iter_mut().zip(pn).zip(po) {
+                *x = gamma * (p - q);
+            }
+        }
+        _ => {
+            xi.iter_mut().for_each(|x| *x = 0.0);
+            for (j, p) in row_entries(t, c, a) {
+                xi[j] += gamma * p;
+            }
+            for (j, p) in row_entries(t_base, c, a0) {
+                xi[j] -= gamma * p;
+            }
         }
     }
 }
