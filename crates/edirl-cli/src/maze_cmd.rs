@@ -12,6 +12,7 @@ use edirl_experiments::maze::{
 };
 use edirl_mdp::io::{read_json, write_atomic, write_json_atomic};
 use edirl_plot::{heatmap_png, maze_png, rounds_figure_png, HeatScale, RoundPanel};
+use rayon::prelude::*;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
@@ -244,93 +245,103 @@ pub fn maze(a: MazeArgs, g: Global) -> Result<()> {
         [cfg.rounds as u64, cfg.methods.len() as u64, a.seeds].iter().fold(per_round, |t, &n| t.saturating_mul(n));
     let bar = Bar::new(total, "MCMC steps", g.quiet || g.json);
     let started = std::time::Instant::now();
-    let mut runs = Vec::new();
-    let mut figures = Vec::new();
     let seeds: Vec<u64> = (0..a.seeds).map(|k| g.seed + k).collect();
-    for (k, &seed) in seeds.iter().enumerate() {
-        let tests = test_mazes(&base, &cfg, seed);
+    let tests: Vec<Vec<MazeLayout>> = seeds.iter().map(|&seed| test_mazes(&base, &cfg, seed)).collect();
+    // Every (seed, method) pair is an independent run with its own folder and random streams (derived from the
+    // seed and the method only), so they run side by side: the results are the same as one after the other, and
+    // the cores stay busy when one run's inner parallelism (two MCMC chains, the design's candidates) does not
+    // fill them. The per-round lines may interleave; each names its seed and method.
+    let jobs: Vec<(usize, Chooser)> = (0..seeds.len()).flat_map(|k| cfg.methods.iter().map(move |&m| (k, m))).collect();
+    let one = |&(k, method): &(usize, Chooser)| -> Result<(MethodRun, Vec<PathBuf>)> {
+        let seed = seeds[k];
         let seed_dir = if a.seeds == 1 { a.out.clone() } else { a.out.join(format!("seed-{seed}")) };
         let draw = match a.figures {
             FigureSel::All => true,
             FigureSel::First => k == 0,
             FigureSel::None => false,
         };
-        let mut per_seed = Vec::new();
-        for &method in &cfg.methods {
-            let dir = seed_dir.join(method.name());
-            let rounds_path = dir.join("rounds.jsonl");
-            let mut resume: Vec<RoundRecord> = Vec::new();
-            if a.resume && rounds_path.exists() {
-                let text = edirl_mdp::io::read_text(&rounds_path)?;
-                for (i, l) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
-                    let r: MazeRound = edirl_mdp::io::parse_json(&rounds_path, l)
-                        .map_err(|e| anyhow!("{}: line {}: {}", rounds_path.display(), i + 1, e.message))?;
-                    resume.push(RoundRecord {
-                        round: r.round,
-                        env: r.env,
-                        chosen_regret: Some(r.regret),
-                        demonstrations: r.demonstrations,
-                        posterior: r.posterior,
-                        design_seconds: r.design_seconds,
-                        inference_seconds: r.inference_seconds,
-                    });
-                }
-                bar.0.inc(per_round.saturating_mul(resume.len() as u64));
+        let mut figures = Vec::new();
+        let dir = seed_dir.join(method.name());
+        let rounds_path = dir.join("rounds.jsonl");
+        let mut resume: Vec<RoundRecord> = Vec::new();
+        if a.resume && rounds_path.exists() {
+            let text = edirl_mdp::io::read_text(&rounds_path)?;
+            for (i, l) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+                let r: MazeRound = edirl_mdp::io::parse_json(&rounds_path, l)
+                    .map_err(|e| anyhow!("{}: line {}: {}", rounds_path.display(), i + 1, e.message))?;
+                resume.push(RoundRecord {
+                    round: r.round,
+                    env: r.env,
+                    chosen_regret: Some(r.regret),
+                    demonstrations: r.demonstrations,
+                    posterior: r.posterior,
+                    design_seconds: r.design_seconds,
+                    inference_seconds: r.inference_seconds,
+                });
             }
-            let mut lines: Vec<String> = Vec::new();
-            let mut on_round = |r: &MazeRound| -> std::result::Result<(), String> {
-                lines.push(serde_json::to_string(r).map_err(|e| e.to_string())?);
-                write_atomic(&rounds_path, (lines.join("\n") + "\n").as_bytes()).map_err(|e| e.to_string())?;
-                if draw {
-                    let f = round_figures(&dir, &base, r).map_err(|e| format!("{e:#}"))?;
-                    figures.extend(f);
-                }
-                if !g.quiet && !g.json {
-                    bar.0.suspend(|| {
-                        let beta = r.posterior.beta_mean.map_or(String::new(), |b| format!(" beta {b:.1}"));
-                        eprintln!(
-                            "seed {seed} {:>5} round {}: goals {}/{} lava {}/{} loss {:.4} regret {:.4} R-hat {:.2} ESS {:.0} acc {:.2}{beta}",
-                            method.name(),
-                            r.round,
-                            r.goals_recovered,
-                            base.cells_of(edirl_envs::maze::Cell::Goal).len(),
-                            r.lava_identified,
-                            base.cells_of(edirl_envs::maze::Cell::Lava).len(),
-                            r.test_loss,
-                            r.regret,
-                            r.posterior.rhat_max,
-                            r.posterior.ess_min,
-                            r.posterior.acceptance
-                        )
-                    });
-                }
-                Ok(())
-            };
-            let run = run_method(&base, &cfg, method, seed, &tests, &resume, &bar, &mut on_round)
-                .map_err(|e| anyhow!("seed {seed}, method {}: {e}", method.name()))?;
-            if draw {
-                let panels: Vec<RoundPanel> = run
-                    .rounds
-                    .iter()
-                    .map(|r| RoundPanel {
-                        label: format!("round {}", r.round),
-                        maze: parse_maze_id(&base, &r.env).expect("recorded ids parse"),
-                        trajectories: r.demonstrations.iter().map(states).collect(),
-                        mean: r.posterior.mean.clone(),
-                        sd: Some(r.posterior.sd.clone()),
-                    })
-                    .collect();
-                let p = seed_dir.join(format!("{}.png", method.name()));
-                rounds_figure_png(
-                    &p,
-                    &format!("{} on the {} maze (seed {seed})", method_title(method), a.layout),
-                    &panels,
-                )?;
-                figures.push(p);
-            }
-            per_seed.push(run);
+            bar.0.inc(per_round.saturating_mul(resume.len() as u64));
         }
-        runs.push(per_seed);
+        let mut lines: Vec<String> = Vec::new();
+        let mut on_round = |r: &MazeRound| -> std::result::Result<(), String> {
+            lines.push(serde_json::to_string(r).map_err(|e| e.to_string())?);
+            write_atomic(&rounds_path, (lines.join("\n") + "\n").as_bytes()).map_err(|e| e.to_string())?;
+            if draw {
+                let f = round_figures(&dir, &base, r).map_err(|e| format!("{e:#}"))?;
+                figures.extend(f);
+            }
+            if !g.quiet && !g.json {
+                bar.0.suspend(|| {
+                    let beta = r.posterior.beta_mean.map_or(String::new(), |b| format!(" beta {b:.1}"));
+                    eprintln!(
+                        "seed {seed} {:>5} round {}: goals {}/{} lava {}/{} loss {:.4} regret {:.4} R-hat {:.2} ESS {:.0} acc {:.2}{beta}",
+                        method.name(),
+                        r.round,
+                        r.goals_recovered,
+                        base.cells_of(edirl_envs::maze::Cell::Goal).len(),
+                        r.lava_identified,
+                        base.cells_of(edirl_envs::maze::Cell::Lava).len(),
+                        r.test_loss,
+                        r.regret,
+                        r.posterior.rhat_max,
+                        r.posterior.ess_min,
+                        r.posterior.acceptance
+                    )
+                });
+            }
+            Ok(())
+        };
+        let run = run_method(&base, &cfg, method, seed, &tests[k], &resume, &bar, &mut on_round)
+            .map_err(|e| anyhow!("seed {seed}, method {}: {e}", method.name()))?;
+        if draw {
+            let panels: Vec<RoundPanel> = run
+                .rounds
+                .iter()
+                .map(|r| RoundPanel {
+                    label: format!("round {}", r.round),
+                    maze: parse_maze_id(&base, &r.env).expect("recorded ids parse"),
+                    trajectories: r.demonstrations.iter().map(states).collect(),
+                    mean: r.posterior.mean.clone(),
+                    sd: Some(r.posterior.sd.clone()),
+                })
+                .collect();
+            let p = seed_dir.join(format!("{}.png", method.name()));
+            rounds_figure_png(
+                &p,
+                &format!("{} on the {} maze (seed {seed})", method_title(method), a.layout),
+                &panels,
+            )?;
+            figures.push(p);
+        }
+        Ok((run, figures))
+    };
+    let done: Vec<Result<(MethodRun, Vec<PathBuf>)>> = jobs.par_iter().map(one).collect();
+    let mut runs: Vec<Vec<MethodRun>> = seeds.iter().map(|_| Vec::new()).collect();
+    let mut figures = Vec::new();
+    // In job order, so the first error reported is the first (seed, method) that failed.
+    for (&(k, _), res) in jobs.iter().zip(done) {
+        let (run, f) = res?;
+        runs[k].push(run);
+        figures.extend(f);
     }
     bar.finish();
     let agg = aggregate(&runs);

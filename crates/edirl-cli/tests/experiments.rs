@@ -95,6 +95,46 @@ fn maze_experiment_tiny_end_to_end() {
         }
     }
     assert!(!out.join("seed-8").join("ed.png").exists(), "figures only for the first seed by default");
+
+    // The (seed, method) runs go side by side; each must equal the same method run alone (its own random
+    // streams), apart from timings.
+    let alone = dir.path().join("alone");
+    let a = alone.display().to_string();
+    edirl(&[
+        "--quiet",
+        "maze",
+        "--method",
+        "dr",
+        "--rounds",
+        "2",
+        "--mcmc-steps",
+        "4000",
+        "--design-samples",
+        "40",
+        "--candidates",
+        "10",
+        "--test-mazes",
+        "5",
+        "--figures",
+        "none",
+        "--out",
+        &a,
+        "--seed",
+        "8",
+    ]);
+    let single: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(alone.join("summary.json")).unwrap()).unwrap();
+    let timeless = |v: &serde_json::Value| {
+        let mut v = v.clone();
+        v.as_object_mut().unwrap().remove("seconds");
+        for r in v["rounds"].as_array_mut().unwrap() {
+            let r = r.as_object_mut().unwrap();
+            r.remove("design_seconds");
+            r.remove("inference_seconds");
+        }
+        v
+    };
+    assert_eq!(timeless(&single["runs"][0][0]), timeless(&runs[1][1]), "seed 8's DR alone and beside the others");
 }
 
 #[test]
