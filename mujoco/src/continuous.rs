@@ -366,8 +366,24 @@ pub fn stop_gracefully_on_ctrl_c() {
     });
 }
 
-/// Runs `edirl continuous`.
+/// Runs `edirl continuous`; a partial report (stopped by Ctrl-C, a failed unit, or `--report-only` with units
+/// missing) is an error naming what is not finished, after the tables are written.
 pub fn run_continuous(a: ContinuousArgs, seed: u64, quiet: bool, print_json: bool) -> Result<(), String> {
+    match run_continuous_outcome(a, seed, quiet, print_json)? {
+        None => Ok(()),
+        Some(partial) => Err(partial),
+    }
+}
+
+/// [`run_continuous`], returning `Ok(Some(message))` for a partial report instead of an error: the tables and
+/// `report.json` are written either way (for callers that want the partial report, as Python's
+/// `continuous_experiment(report_only=True)`). Errors are the failures that leave no report.
+pub fn run_continuous_outcome(
+    a: ContinuousArgs,
+    seed: u64,
+    quiet: bool,
+    print_json: bool,
+) -> Result<Option<String>, String> {
     let task = ExpertTask::parse(&a.task)?;
     if a.seeds == 0 || a.seeds > 1000 {
         return Err(format!("--seeds: {}; it must be in 1..=1000", a.seeds));
@@ -394,7 +410,7 @@ pub fn run_continuous(a: ContinuousArgs, seed: u64, quiet: bool, print_json: boo
     })?;
     if a.print_profile {
         println!("{}", serde_json::to_string_pretty(&prof).expect("serialises"));
-        return Ok(());
+        return Ok(None);
     }
 
     if a.report_only && !a.out.join("units").join("plan.jsonl").exists() {
@@ -464,17 +480,16 @@ pub fn run_continuous(a: ContinuousArgs, seed: u64, quiet: bool, print_json: boo
     if print_json {
         println!("{}", serde_json::to_string(&report).expect("serialises"));
     }
-    match &report.stopped {
-        None => Ok(()),
-        Some(why) => Err(format!(
+    Ok(report.stopped.as_ref().map(|why| {
+        format!(
             "{why}; the tables in {} hold the {} run(s) scored so far ({} not finished: {}); rerun the same \
              command to finish them",
             out.display(),
             report.runs.len(),
             report.incomplete.len(),
             report.incomplete.join("; ")
-        )),
-    }
+        )
+    }))
 }
 
 fn write_outputs(out: &Path, report: &Report, seconds: f64) -> Result<(), String> {

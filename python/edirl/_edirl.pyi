@@ -267,10 +267,13 @@ def continuous_experiment(
     ray_binary: Optional[Union[str, "os.PathLike[str]"]] = None,
     ray_python: Optional[Union[str, "os.PathLike[str]"]] = None,
     quiet: bool = False,
+    report_only: bool = False,
 ) -> dict[str, Any]:
     """The paper's continuous experiment into ``out`` (``edirl continuous``, in-process, GIL released), returning
     ``report.json``: ``rows`` (Table 1 / 3), ``runs``, ``selections``, ``candidates``, ``budget``, ``cost``.
     Resumable: call again with the same arguments to continue; finished units are never rerun.
+    ``report_only=True`` runs nothing and returns the report of the units already done (partial after a killed
+    run: ``stopped`` and ``incomplete`` then say what is missing).
     ``executor="ray"`` needs ``ray_binary`` (the ``edirl`` CLI binary on every worker). ``ValueError`` for bad
     arguments (naming the flag), ``RuntimeError`` for a failed run."""
 

@@ -22,12 +22,14 @@ struct Cmd {
 /// call again with the same arguments to continue; finished units are never rerun. `executor="ray"` runs the
 /// units on a Ray cluster (`address`, default `$RAY_ADDRESS` or a local instance) and needs `ray_binary`, the
 /// `edirl` CLI binary every worker runs (the Python package does not ship one). The GIL is released while it
-/// runs. Errors: `ValueError` for bad arguments (naming the flag), `RuntimeError` for a failed run (naming the
-/// unit or file).
+/// runs. `report_only=True` runs nothing and returns the report of what `out` holds (`edirl continuous
+/// --report-only`: after a killed run, a partial report whose `stopped` and `incomplete` say what is missing;
+/// with it, a partial report is returned, not raised). Errors: `ValueError` for bad arguments (naming the flag),
+/// `RuntimeError` for a failed run (naming the unit or file), or a partial one without `report_only`.
 #[pyfunction]
 #[pyo3(signature = (
     out, *, task="maze", methods="ed,dr,airl", seeds=3, profile="small", seed=0, config=None, budget=false,
-    jobs=None, executor="local", address=None, ray_binary=None, ray_python=None, quiet=false
+    jobs=None, executor="local", address=None, ray_binary=None, ray_python=None, quiet=false, report_only=false
 ))]
 #[allow(clippy::too_many_arguments)]
 pub fn continuous_experiment(
@@ -46,6 +48,7 @@ pub fn continuous_experiment(
     ray_binary: Option<PathBuf>,
     ray_python: Option<PathBuf>,
     quiet: bool,
+    report_only: bool,
 ) -> PyResult<PyObject> {
     if executor == "ray" && ray_binary.is_none() {
         return Err(PyValueError::new_err(
@@ -81,12 +84,20 @@ pub fn continuous_experiment(
     if budget {
         argv.push("--budget".into());
     }
+    if report_only {
+        argv.push("--report-only".into());
+    }
     let cmd = Cmd::try_parse_from(&argv).map_err(|e| {
         let text = e.to_string();
         PyValueError::new_err(text.lines().next().unwrap_or("bad arguments").trim_start_matches("error: ").to_string())
     })?;
-    crate::interrupt::interruptible(py, || edirl_mujoco::continuous::run_continuous(cmd.args, seed, quiet, false))?
-        .map_err(PyRuntimeError::new_err)?;
+    let partial = crate::interrupt::interruptible(py, || {
+        edirl_mujoco::continuous::run_continuous_outcome(cmd.args, seed, quiet, false)
+    })?
+    .map_err(PyRuntimeError::new_err)?;
+    if let (Some(why), false) = (partial, report_only) {
+        return Err(PyRuntimeError::new_err(why));
+    }
     let path = out.join("report.json");
     let text =
         std::fs::read_to_string(&path).map_err(|e| PyRuntimeError::new_err(format!("{}: {e}", path.display())))?;

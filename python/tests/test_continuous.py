@@ -45,3 +45,29 @@ def test_bad_arguments_name_the_field(tmp_path, kwargs, field):
         edirl.continuous_experiment(tmp_path / "x", **args)
     assert field in str(e.value), str(e.value)
     assert "\n" not in str(e.value)
+
+
+def test_report_only_returns_the_report_of_what_is_done_and_runs_nothing(tmp_path):
+    out = tmp_path / "run"
+    args = dict(task="maze", methods="airl", seeds=1, profile="tiny", jobs=2, quiet=True)
+    with pytest.raises(RuntimeError) as e:
+        edirl.continuous_experiment(tmp_path / "empty", report_only=True, **args)
+    assert "--report-only" in str(e.value), str(e.value)
+    report = edirl.continuous_experiment(out, **args)
+    same = edirl.continuous_experiment(out, report_only=True, **args)
+    assert same["rows"] == report["rows"] and not same.get("stopped")
+    # A run killed in its evaluations: one evaluation unit gone. The partial report is returned, not raised,
+    # and the unit is not rerun.
+    with open(out / "units.csv") as f:
+        eval_id = next(line.split(",")[0] for line in f if line.split(",")[1:2] == ["evaluate"])
+    unit = out / "units" / "units" / eval_id
+    assert unit.is_dir()
+    for p in sorted(unit.rglob("*"), reverse=True):
+        p.rmdir() if p.is_dir() else p.unlink()
+    unit.rmdir()
+    partial = edirl.continuous_experiment(out, report_only=True, **args)
+    assert partial["stopped"] and partial["incomplete"], partial
+    assert not unit.exists(), "report_only ran a unit"
+    # Without report_only the same state is run to the end, and the table is the whole one again.
+    again = edirl.continuous_experiment(out, **args)
+    assert again["rows"] == report["rows"]
