@@ -237,13 +237,15 @@ pub struct AirlDesigner<'a, W: World> {
     pub scored: HashMap<usize, Vec<Candidate>>,
 }
 
-/// The spec of a policy optimised on a reward unit's `reward.json` in `design`, seeded by the design and the
-/// reward (so it is cached across rounds). Its rollouts start from states seeded by the design alone: every
-/// policy of a candidate is valued on the same start states (common random numbers), so a design where actions
-/// change nothing (a disabled one) has a value gap of exactly zero.
+/// The spec of a policy optimised on a reward unit's `reward.json` in `design` (cached across rounds: the spec,
+/// and so its id, depends only on the design, the reward, the settings and the seed). Every policy of a
+/// candidate shares one training seed and one rollout seed, both derived from the design alone (common random
+/// numbers): the best guess's policy and each estimate's start from the same network and see the same
+/// environment noise, so their value gap reflects the rewards more than the luck of two PPO runs, and a design
+/// where actions change nothing (a disabled one) has a value gap of exactly zero.
 pub fn policy_spec(task: &str, design: &str, reward: &UnitId, ppo: &PpoConfig, rollouts: usize, seed: u64) -> UnitSpec {
     let rollout_seed = edirl_core::seed::derive(seed, fnv(design));
-    let seed = edirl_core::seed::derive(seed, fnv(design) ^ fnv(reward.as_str()));
+    let seed = edirl_core::seed::derive(seed, fnv(design) ^ 0x7070_6f6c);
     let params =
         json!({"task": task, "design": design, "ppo": ppo, "rollouts": rollouts, "rollout_seed": rollout_seed});
     UnitSpec::new("policy", seed, params).with_input("reward", InputRef::unit(reward, "reward.json"))
@@ -260,15 +262,28 @@ pub fn values(reward: &LearnedReward, trajs: &[Trajectory]) -> Vec<f64> {
         .collect()
 }
 
-/// The regret estimate of reference notes §3, steps 4-5: per candidate and estimate `j`, `Δ_j = mean V*_j −
-/// mean V̄_j` (`V*_j`: values under `R_j` of the policy optimal for `R_j`; `V̄_j`: of the policy for the best
-/// guess), absolute while there is one estimate; the regret is `Σ_j Δ_j` divided by the range (max − min) of
-/// every value of the round. `star[c][j]` and `bar[c][j]` hold per-trajectory values.
+/// The regret estimate of reference notes §3, steps 4-5, with the paper's normalisation (App. B: "point estimates
+/// learned by AIRL must all be normalised with their minimum and maximum"): per candidate and estimate `j`,
+/// `Δ_j = mean V*_j − mean V̄_j` (`V*_j`: values under `R_j` of the policy optimal for `R_j`; `V̄_j`: of the
+/// policy for the best guess), absolute while there is one estimate; the regret is `Σ_j Δ_j / range_j`, where
+/// `range_j` is the range (max − min) of every value under `R_j` in the round. Each estimate's `g` has a scale of
+/// its own (AIRL fixes it only up to the discriminator's fit), so dividing the sum by one range for the round (the
+/// authors' code: the same argmax as no normalisation at all) lets the estimate with the largest scale decide;
+/// per estimate, each counts alike. `star[c][j]` and `bar[c][j]` hold per-trajectory values.
 pub fn regret_estimates(star: &[Vec<Vec<f64>>], bar: &[Vec<Vec<f64>>]) -> Vec<(Vec<f64>, f64)> {
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
-    let all = star.iter().chain(bar).flatten().flatten().copied();
-    let (lo, hi) = all.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
-    let range = if hi > lo { hi - lo } else { 1.0 };
+    let n_est = star.first().map_or(0, Vec::len);
+    let ranges: Vec<f64> = (0..n_est)
+        .map(|j| {
+            let all = star.iter().chain(bar).flat_map(|c| c[j].iter().copied());
+            let (lo, hi) = all.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
+            if hi > lo {
+                hi - lo
+            } else {
+                1.0
+            }
+        })
+        .collect();
     star.iter()
         .zip(bar)
         .map(|(s, b)| {
@@ -285,7 +300,7 @@ pub fn regret_estimates(star: &[Vec<Vec<f64>>], bar: &[Vec<Vec<f64>>]) -> Vec<(V
                     }
                 })
                 .collect();
-            let regret = gaps.iter().sum::<f64>() / range;
+            let regret = gaps.iter().zip(&ranges).map(|(g, r)| g / r).sum::<f64>();
             (gaps, regret)
         })
         .collect()
@@ -434,12 +449,27 @@ mod tests {
         assert_eq!(r[0].0, vec![8.0]);
         assert!((r[0].1 - 0.8).abs() < 1e-12);
         assert_eq!(r[1].0, vec![0.0]);
-        // Two estimates: signed gaps, summed.
+        // Two estimates: signed gaps, each over its own range, summed.
         let star = vec![vec![vec![4.0], vec![1.0]]];
         let bar = vec![vec![vec![2.0], vec![3.0]]];
         let r = regret_estimates(&star, &bar);
         assert_eq!(r[0].0, vec![2.0, -2.0]);
         assert_eq!(r[0].1, 0.0);
+        // Per-estimate ranges by hand: candidate 0's gaps (4, -100) on ranges (4, 400) give 1 - 0.25 = 0.75,
+        // candidate 1's (1, 300) give 0.25 + 0.75 = 1.
+        let star = vec![vec![vec![4.0], vec![0.0]], vec![vec![2.0], vec![400.0]]];
+        let bar = vec![vec![vec![0.0], vec![100.0]], vec![vec![1.0], vec![100.0]]];
+        let r = regret_estimates(&star, &bar);
+        assert_eq!(r[0].0, vec![4.0, -100.0]);
+        assert!((r[0].1 - 0.75).abs() < 1e-12, "{r:?}");
+        assert!((r[1].1 - 1.0).abs() < 1e-12, "{r:?}");
+        // Where the scales decide: estimate 0 says candidate 0 (gap 4 against 0, its whole range), estimate 1,
+        // whose g is ~100x larger, says candidate 1 (gap 10 against 0 on a range of 410). Raw sums (4 against 10,
+        // the argmax of one range for the round) pick candidate 1; per estimate (1 against 0.024), candidate 0.
+        let star = vec![vec![vec![4.0], vec![0.0]], vec![vec![0.0], vec![410.0]]];
+        let bar = vec![vec![vec![0.0], vec![0.0]], vec![vec![0.0], vec![400.0]]];
+        let r = regret_estimates(&star, &bar);
+        assert!(r[0].1 > r[1].1, "{r:?}");
         // A flat round has range 1, not a division by zero.
         let r = regret_estimates(&[vec![vec![1.0]]], &[vec![vec![1.0]]]);
         assert_eq!(r[0].1, 0.0);
