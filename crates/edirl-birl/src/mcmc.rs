@@ -2,7 +2,12 @@
 //!
 //! One step: propose `r'` from a random walk (with its Hastings correction where it is not symmetric), solve
 //! every distinct environment's `V*_{r'}`, and accept with probability `min(1, P(D|r') P(r') / (P(D|r) P(r)))`,
-//! all in log space. The default move is Gaussian, reflected at the bounds of a uniform prior (symmetric, and
+//! all in log space. Where every environment has a policy solver (stochastic ones), the step uses delayed
+//! acceptance (Christen & Fox 2005): the proposal is first screened with the likelihood under the current optimal
+//! policies' values at `r'` (one cached-inverse evaluation per environment, exact while those policies stay
+//! optimal), and only a proposal that passes is solved exactly and put to a second, correcting test, so that the
+//! chain still targets the exact posterior (checked against exact enumeration and quadrature in
+//! `tests/inference.rs`). The default move is Gaussian, reflected at the bounds of a uniform prior (symmetric, and
 //! irreducible on the box), so the chain targets the posterior of the continuous prior; the paper's `±step`
 //! grid move is kept as an option but is lattice-restricted (see [`crate::prior::MoveKind::Grid`]). With
 //! Gaussian moves every step also makes an exact Gibbs move along `(1, ..., 1)` on the states the data can
@@ -81,6 +86,12 @@ pub struct BirlConfig {
     pub vi_tol: f64,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub infer_beta: Option<BetaInference>,
+    /// Delayed acceptance (Christen & Fox 2005) where every environment has a policy solver: a proposal is first
+    /// screened with the likelihood under the current optimal policies' values (one `O(S^2)` evaluation per
+    /// environment, exact while those policies stay optimal) and solved exactly only if it passes; a second
+    /// test makes the chain exact. Same posterior, fewer solves (about three in four proposals are rejected).
+    #[serde(default = "yes")]
+    pub delayed_acceptance: bool,
 }
 
 fn one() -> usize {
@@ -113,6 +124,7 @@ impl Default for BirlConfig {
             target_accept: default_target(),
             vi_tol: default_vi_tol(),
             infer_beta: None,
+            delayed_acceptance: true,
         }
     }
 }
@@ -240,6 +252,34 @@ fn evaluate_with(
     ll
 }
 
+/// The delayed-acceptance screen: the log-likelihood of `r` with each environment's values `V^pi_r` of the
+/// policy `policies[e]` (the optimal policy of the state the move starts from), by `solvers[e]`'s cached inverse.
+/// Equal to the exact log-likelihood when those policies are optimal for `r`. `None` if an evaluation fails
+/// (not finite), in which case the step is decided without the screen.
+fn screen_log_likelihood(
+    lik: &Likelihood,
+    r: &[f64],
+    beta: f64,
+    policies: &[Vec<usize>],
+    solvers: &mut [Option<PolicySolver>],
+    v: &mut [Vec<f64>],
+    qv: &mut [Vec<f64>],
+    sweeps: &mut u64,
+) -> Option<f64> {
+    let mut ll = 0.0;
+    for (e, solver) in solvers.iter_mut().enumerate() {
+        let ps = solver.as_mut()?;
+        let t = &lik.envs[e].transitions;
+        if !ps.evaluate(t, r, lik.gamma, &policies[e], &mut v[e]) {
+            return None;
+        }
+        *sweeps += 1;
+        lik.continuation_values(e, &v[e], &mut qv[e]);
+        ll += lik.env_log_likelihood(e, &qv[e], beta);
+    }
+    Some(ll)
+}
+
 fn run_chain(
     lik: &Likelihood,
     cfg: &BirlConfig,
@@ -294,6 +334,10 @@ fn run_chain(
     cur.lp = cfg.prior.log_density(&cur.r);
     let mut prop = State { r: cur.r.clone(), beta: cur.beta, v: cur.v.clone(), qv: cur.qv.clone(), ll: 0.0, lp: 0.0 };
     let mut prop_solvers = solvers.clone();
+    // Delayed acceptance needs every environment's optimal policy (the policy solvers'); scratch for its screens.
+    let use_da = cfg.delayed_acceptance && solvers.iter().all(Option::is_some);
+    let mut policies: Vec<Vec<usize>> = vec![Vec::new(); ne];
+    let (mut back_v, mut back_qv) = (vec![vec![0.0; ns]; ne], vec![Vec::new(); ne]);
 
     let mut step = cfg.proposal.step;
     // Grid moves: cap the step at a quarter of the prior scale, as a move of the whole box width only mirrors a
@@ -373,23 +417,83 @@ fn run_chain(
                     }
                     prop_solvers.clone_from(&solvers);
                     let r = std::mem::take(&mut prop.r);
-                    prop.ll = evaluate_with(lik, vi, &r, cur.beta, &mut prop, &mut prop_solvers, &mut sweeps);
-                    prop.r = r;
-                    let log_alpha = (prop.ll + prop.lp) - (cur.ll + cur.lp) + log_q;
-                    let ok = !log_alpha.is_nan() && (log_alpha >= 0.0 || u.ln() < log_alpha);
-                    if ok {
-                        prop.beta = cur.beta;
-                        std::mem::swap(&mut cur, &mut prop);
-                        std::mem::swap(&mut solvers, &mut prop_solvers);
+                    // Delayed acceptance: stage 1 tests the proposal y = r' from x = cur.r with the screen
+                    // L~_x(y) (x's optimal policies' values at y): g(x, y) = min(1, e^{L~_x(y) + lp(y) - L(x) -
+                    // lp(x) + log_q}). Only a passing proposal is solved exactly; stage 2 accepts it with
+                    // min(1, e^{L(y) + lp(y) - L(x) - lp(x) + log_q} g(y, x) / g(x, y)), g(y, x) from y's optimal
+                    // policies' values at x. The product of the two stages is symmetric in x and y (detailed
+                    // balance), so the chain keeps the exact posterior; where the policies stay optimal the
+                    // screen is exact and stage 2 always accepts.
+                    let screen = if use_da {
+                        for (p, s) in policies.iter_mut().zip(&solvers) {
+                            p.clear();
+                            p.extend_from_slice(s.as_ref().expect("every environment has a solver").policy());
+                        }
+                        screen_log_likelihood(
+                            lik,
+                            &r,
+                            cur.beta,
+                            &policies,
+                            &mut prop_solvers,
+                            &mut prop.v,
+                            &mut prop.qv,
+                            &mut sweeps,
+                        )
                     } else {
-                        // Keep an inverse the proposal had to rebuild if it suits the current policy better.
-                        for (s, p) in solvers.iter_mut().zip(&prop_solvers) {
-                            if let (Some(s), Some(p)) = (s, p) {
-                                s.adopt_closer_base(p);
+                        None
+                    };
+                    let here = cur.ll + cur.lp;
+                    let stage1 = screen.map(|l| (l + prop.lp) - here + log_q);
+                    let screened_out = stage1.is_some_and(|a| a.is_nan() || (a < 0.0 && u.ln() >= a));
+                    if screened_out {
+                        prop.r = r;
+                        false
+                    } else {
+                        prop.ll = evaluate_with(lik, vi, &r, cur.beta, &mut prop, &mut prop_solvers, &mut sweeps);
+                        let mut log_alpha = (prop.ll + prop.lp) - here + log_q;
+                        if let Some(a1) = stage1 {
+                            // g(y, x): the screen of x from y's optimal policies, by y's solvers' inverses (the
+                            // values go to scratch; prop.v keeps y's V* for the next step's warm start).
+                            for (p, s) in policies.iter_mut().zip(&prop_solvers) {
+                                p.clear();
+                                p.extend_from_slice(s.as_ref().expect("every environment has a solver").policy());
+                            }
+                            let back = screen_log_likelihood(
+                                lik,
+                                &cur.r,
+                                cur.beta,
+                                &policies,
+                                &mut prop_solvers,
+                                &mut back_v,
+                                &mut back_qv,
+                                &mut sweeps,
+                            );
+                            log_alpha = match back {
+                                Some(lb) => {
+                                    let a_back = (lb + cur.lp) - (prop.ll + prop.lp) - log_q;
+                                    log_alpha + a_back.min(0.0) - a1.min(0.0)
+                                }
+                                None => f64::NAN,
+                            };
+                        }
+                        prop.r = r;
+                        // A second uniform for stage 2 (drawn only when stage 1 passes).
+                        let u2: f64 = if stage1.is_some() { rng.random() } else { u };
+                        let ok = !log_alpha.is_nan() && (log_alpha >= 0.0 || u2.ln() < log_alpha);
+                        if ok {
+                            prop.beta = cur.beta;
+                            std::mem::swap(&mut cur, &mut prop);
+                            std::mem::swap(&mut solvers, &mut prop_solvers);
+                        } else {
+                            // Keep an inverse the proposal had to rebuild if it suits the current policy better.
+                            for (s, p) in solvers.iter_mut().zip(&prop_solvers) {
+                                if let (Some(s), Some(p)) = (s, p) {
+                                    s.adopt_closer_base(p);
+                                }
                             }
                         }
+                        ok
                     }
-                    ok
                 }
             }
         };

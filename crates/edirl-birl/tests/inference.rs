@@ -216,14 +216,17 @@ fn stochastic_mdp_posterior_matches_exact_enumeration() {
         }
     }
     mean.iter_mut().for_each(|m| *m /= z);
-    for boundary in [Boundary::Clip, Boundary::Reflect] {
+    // With and without delayed acceptance (the default screens proposals with the current policies' values).
+    let cases = [(Boundary::Clip, true), (Boundary::Reflect, true), (Boundary::Reflect, false)];
+    for (boundary, delayed_acceptance) in cases {
         let c = BirlConfig {
             beta,
             proposal: Proposal { kind: MoveKind::Grid, step: 0.1, boundary, ..Default::default() },
             burn_in: 500,
-            steps: 25_000,
+            steps: 40_000,
             chains: 4,
             adapt: false,
+            delayed_acceptance,
             ..Default::default()
         };
         let res = run_birl(&lik, &c, None, 17, &()).unwrap();
@@ -233,7 +236,8 @@ fn stochastic_mdp_posterior_matches_exact_enumeration() {
             let got = res.summary.mean[s];
             assert!(
                 (got - want).abs() < 5.0 * se,
-                "{boundary:?}, state {s}: MCMC mean {got} vs exact {want} (se {se})"
+                "{boundary:?}, delayed acceptance {delayed_acceptance}, state {s}: MCMC mean {got} vs exact {want} \
+                 (se {se})"
             );
         }
     }
