@@ -256,6 +256,7 @@ fn evaluate_with(
 /// policy `policies[e]` (the optimal policy of the state the move starts from), by `solvers[e]`'s cached inverse.
 /// Equal to the exact log-likelihood when those policies are optimal for `r`. `None` if an evaluation fails
 /// (not finite), in which case the step is decided without the screen.
+#[allow(clippy::too_many_arguments)]
 fn screen_log_likelihood(
     lik: &Likelihood,
     r: &[f64],
