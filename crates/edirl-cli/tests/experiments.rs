@@ -32,25 +32,12 @@ fn maze_experiment_tiny_end_to_end() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("maze");
     let o = out.display().to_string();
-    let stdout = edirl(&[
-        "maze",
-        "--rounds",
-        "2",
-        "--mcmc-steps",
-        "4000",
-        "--design-samples",
-        "40",
-        "--candidates",
-        "10",
-        "--test-mazes",
-        "5",
-        "--seeds",
-        "2",
-        "--out",
-        &o,
-        "--seed",
-        "7",
-    ]);
+    // The tiny settings of every run in this test.
+    let tiny =
+        ["--rounds", "2", "--mcmc-steps", "4000", "--design-samples", "40", "--candidates", "10", "--test-mazes", "5"];
+    let args: Vec<&str> =
+        ["maze"].into_iter().chain(tiny).chain(["--seeds", "2", "--out", &o, "--seed", "7"]).collect();
+    let stdout = edirl(&args);
     assert!(stdout.contains("figures:") && stdout.contains("ed.png"), "{stdout}");
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
@@ -100,28 +87,12 @@ fn maze_experiment_tiny_end_to_end() {
     // streams), apart from timings.
     let alone = dir.path().join("alone");
     let a = alone.display().to_string();
-    edirl(&[
-        "--quiet",
-        "maze",
-        "--method",
-        "dr",
-        "--rounds",
-        "2",
-        "--mcmc-steps",
-        "4000",
-        "--design-samples",
-        "40",
-        "--candidates",
-        "10",
-        "--test-mazes",
-        "5",
-        "--figures",
-        "none",
-        "--out",
-        &a,
-        "--seed",
-        "8",
-    ]);
+    let args: Vec<&str> = ["--quiet", "maze", "--method", "dr"]
+        .into_iter()
+        .chain(tiny)
+        .chain(["--figures", "none", "--out", &a, "--seed", "8"])
+        .collect();
+    edirl(&args);
     let single: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(alone.join("summary.json")).unwrap()).unwrap();
     let timeless = |v: &serde_json::Value| {
