@@ -26,13 +26,19 @@ def test_ctrl_c_stops_a_long_birl_run_and_the_next_call_runs_normally():
     m = edirl.Mdp(hub(), [0.0, 1.0, 0.0], 0.9, [1.0, 0.0, 0.0])
     trajs = edirl.demonstrate(m, 5.0, 3, 4, seed=1)
     timer = interrupt_after(0.5)
+    # A backstop: should the first interrupt be lost, a second one ends the call, and the elapsed time below
+    # fails the test instead of a run of hours. thin keeps a lost interrupt from filling memory meanwhile.
+    backstop = interrupt_after(40.0)
     start = time.monotonic()
-    # 10^9 steps would take hours; the interrupt must end it at once.
-    with pytest.raises(KeyboardInterrupt):
-        edirl.birl(trajs, hub(), 0.9, beta=5.0, burn_in=0, steps=1_000_000_000, chains=2, seed=1)
-    elapsed = time.monotonic() - start
-    timer.join()
-    assert elapsed < 30, elapsed
+    try:
+        # 10^9 steps would take hours; the interrupt must end it at once.
+        with pytest.raises(KeyboardInterrupt):
+            edirl.birl(trajs, hub(), 0.9, beta=5.0, burn_in=0, steps=1_000_000_000, thin=1000, chains=2, seed=1)
+        elapsed = time.monotonic() - start
+        timer.join()
+    finally:
+        backstop.cancel()
+    assert elapsed < 30, f"the first interrupt was lost: the call ran {elapsed:.1f} s"
     # The flag was cleared: an ordinary call afterwards is not interrupted and gives the usual result.
     a = edirl.birl(trajs, hub(), 0.9, beta=5.0, burn_in=100, steps=200, chains=2, seed=1)
     b = edirl.birl(trajs, hub(), 0.9, beta=5.0, burn_in=100, steps=200, chains=2, seed=1)

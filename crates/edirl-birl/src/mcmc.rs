@@ -350,11 +350,13 @@ fn run_chain(
     };
     let (step_min, step_max) = (1e-4 * cfg.prior.scale(), cap * cfg.prior.scale());
     let total = cfg.burn_in + cfg.steps;
-    let kept = cfg.steps / cfg.thin;
+    // Reserve at most 2^20 kept draws up front: a huge `steps` that an interrupt cuts short (or a mistaken
+    // setting) must not claim the memory of draws that may never come; beyond that the buffers grow as usual.
+    let reserve = (cfg.steps / cfg.thin).min(1 << 20);
     let mut out = ChainResult {
-        samples: Vec::with_capacity(kept),
-        betas: Vec::with_capacity(kept),
-        log_posterior: Vec::with_capacity(kept),
+        samples: Vec::with_capacity(reserve),
+        betas: Vec::with_capacity(reserve),
+        log_posterior: Vec::with_capacity(reserve),
         accepted: 0,
         proposed: 0,
         final_step: step,
