@@ -265,10 +265,7 @@ pub fn maze(a: MazeArgs, g: Global) -> Result<()> {
         let rounds_path = dir.join("rounds.jsonl");
         let mut resume: Vec<RoundRecord> = Vec::new();
         if a.resume && rounds_path.exists() {
-            let text = edirl_mdp::io::read_text(&rounds_path)?;
-            for (i, l) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
-                let r: MazeRound = edirl_mdp::io::parse_json(&rounds_path, l)
-                    .map_err(|e| anyhow!("{}: line {}: {}", rounds_path.display(), i + 1, e.message))?;
+            for r in edirl_mdp::io::read_json_lines::<MazeRound>(&rounds_path)? {
                 resume.push(RoundRecord {
                     round: r.round,
                     env: r.env,

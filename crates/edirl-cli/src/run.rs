@@ -12,7 +12,7 @@ use edirl_design::edbirl::LoopError;
 use edirl_design::{run_loop, Chooser, LoopConfig, RoundRecord, SimulatedExpert};
 use edirl_envs::maze::{to_candidate_set, MazeLayout};
 use edirl_envset::{EnvId, EnvironmentSet};
-use edirl_mdp::io::{read_json, write_atomic, write_json_atomic, FileError};
+use edirl_mdp::io::{read_json, write_atomic, write_json_atomic};
 use edirl_mdp::{point_mass, solve, value_at_init, Mdp, Transitions, ViOptions};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -322,12 +322,7 @@ pub fn run(a: RunArgs, g: Global) -> Result<()> {
         let rounds_path = dir.join("rounds.jsonl");
         let mut lines: Vec<RoundLine> = Vec::new();
         if a.resume && rounds_path.exists() {
-            let text = edirl_mdp::io::read_text(&rounds_path)?;
-            for (i, l) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
-                let line: RoundLine = edirl_mdp::io::parse_json(&rounds_path, l)
-                    .map_err(|e| FileError::new(&rounds_path, format!("line {}: {}", i + 1, e.message)))?;
-                lines.push(line);
-            }
+            lines = edirl_mdp::io::read_json_lines(&rounds_path)?;
             // Demonstrations must still be valid for this problem.
             let demos: Vec<_> = lines.iter().flat_map(|l| l.record.demonstrations.iter().cloned()).collect();
             parse_trajectories(&rounds_path, &to_jsonl(&demos))?;

@@ -91,6 +91,20 @@ pub fn read_json<T: DeserializeOwned>(path: &Path) -> Result<T, FileError> {
     parse_json(path, &read_text(path)?)
 }
 
+/// Parse JSON Lines text (one `T` per non-blank line), naming the line (1-based) and the field on error.
+pub fn parse_json_lines<T: DeserializeOwned>(path: &Path, text: &str) -> Result<Vec<T>, FileError> {
+    text.lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(i, l)| parse_json(path, l).map_err(|e| FileError::new(path, format!("line {}: {}", i + 1, e.message))))
+        .collect()
+}
+
+/// Read and parse a JSON Lines file (at most [`MAX_INPUT_BYTES`]).
+pub fn read_json_lines<T: DeserializeOwned>(path: &Path) -> Result<Vec<T>, FileError> {
+    parse_json_lines(path, &read_text(path)?)
+}
+
 /// Write bytes atomically: a temporary file in the same folder, flushed, then renamed over `path`.
 /// A reader sees either the old or the new content, never a half-written file.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), FileError> {
@@ -195,6 +209,20 @@ mod tests {
         assert!(e.contains("folder"), "{e}");
         std::fs::write(&p, [0xff, 0xfe]).unwrap();
         assert!(read_text(&p).unwrap_err().to_string().contains("not UTF-8"));
+    }
+
+    #[test]
+    fn json_lines_skip_blank_lines_and_name_the_bad_one() {
+        #[derive(serde::Deserialize, Debug, PartialEq)]
+        struct Row {
+            a: u32,
+        }
+        let p = Path::new("rows.jsonl");
+        let rows: Vec<Row> = parse_json_lines(p, "{\"a\": 1}\n\n  \n{\"a\": 2}\n").unwrap();
+        assert_eq!(rows, vec![Row { a: 1 }, Row { a: 2 }]);
+        let e = parse_json_lines::<Row>(p, "{\"a\": 1}\n\n{\"a\": -1}\n").unwrap_err().to_string();
+        assert!(e.starts_with("rows.jsonl: line 3: a: "), "{e}");
+        assert!(parse_json_lines::<Row>(p, "").unwrap().is_empty());
     }
 
     #[test]

@@ -10,8 +10,8 @@ use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 pub use edirl_core::files::{
-    parse_json, read_json, read_text, read_text_capped, remove_stale_temps, write_atomic, write_json_atomic, FileError,
-    MAX_INPUT_BYTES, TEMP_SUFFIX,
+    parse_json, parse_json_lines, read_json, read_json_lines, read_text, read_text_capped, remove_stale_temps,
+    write_atomic, write_json_atomic, FileError, MAX_INPUT_BYTES, TEMP_SUFFIX,
 };
 
 /// Sparse rows in file form: `[s][a]` -> list of `(next_state, probability)`.

@@ -579,14 +579,7 @@ impl Session {
         if !p.exists() {
             return Ok(Vec::new());
         }
-        let text = read_capped(&p)?;
-        let mut out = Vec::new();
-        for (i, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
-            let h: HistoryEntry =
-                parse_json(&p, line).map_err(|e| FileError::new(&p, format!("line {}: {}", i + 1, e.message)))?;
-            out.push(h);
-        }
-        Ok(out)
+        Ok(edirl_mdp::io::parse_json_lines(&p, &read_capped(&p)?)?)
     }
 
     /// The posterior after the demonstrations the current proposal was built from.
