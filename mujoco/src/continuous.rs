@@ -15,7 +15,7 @@ use edirl_airl::experiment::{
     run_experiment, selection_counts, table_csv, table_markdown, Method, Plan, Profile, Report, Sets,
 };
 use edirl_airl::units::World;
-use edirl_airl::{AirlConfig, BcConfig, Kind, RimeConfig};
+use edirl_airl::{AirlConfig, BcConfig, Kind, PolicyMin, RimeConfig};
 use edirl_learn::PpoConfig;
 use edirl_units::{Event, Store, UnitId};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -205,6 +205,7 @@ pub fn profile(task: ExpertTask, name: &str) -> Result<Profile, String> {
                 bc,
                 inner_ppo: PpoConfig { total_timesteps: rl * batch, ..expert.clone() },
                 rollouts: 100,
+                policy_min: PolicyMin::BestGuess,
                 eval_ppo: evaluation_ppo(task),
                 eval_episodes: 10,
                 expert_ppo: PpoConfig { total_timesteps: expert_steps, ..expert },
@@ -247,6 +248,7 @@ pub fn profile(task: ExpertTask, name: &str) -> Result<Profile, String> {
                 bc,
                 inner_ppo: inner,
                 rollouts: 100,
+                policy_min: PolicyMin::BestGuess,
                 eval_ppo: eval,
                 eval_episodes: 10,
                 expert_ppo: PpoConfig { total_timesteps: 1_000_000, ..expert },
@@ -295,6 +297,7 @@ pub fn profile(task: ExpertTask, name: &str) -> Result<Profile, String> {
                 bc: BcConfig { epochs: 1, ..bc },
                 inner_ppo: small(per),
                 rollouts: 2,
+                policy_min: PolicyMin::BestGuess,
                 eval_ppo: small(per),
                 eval_episodes: 1,
                 expert_ppo: small(2 * per),

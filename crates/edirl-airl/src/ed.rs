@@ -207,6 +207,21 @@ pub enum Rule {
     Fixed,
 }
 
+/// Which policies stand for the inner `min_π` of a candidate's maximin regret (paper Eq. 5): the regret of a
+/// design is that of the *best* policy for the belief there, and the estimate knows only the policies it trained.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PolicyMin {
+    /// The best guess's policy alone (the authors' code, reference notes §3).
+    #[default]
+    BestGuess,
+    /// The least regret among every policy trained in the candidate: the best guess's and each point estimate's
+    /// (each scored against all estimates). A closer stand-in for `min_π`, and one that a failed PPO run of the
+    /// best guess cannot inflate. With a single estimate its own policy has regret 0 everywhere, so that round
+    /// falls back to the best guess.
+    AllPolicies,
+}
+
 /// One candidate's regret estimate in a round.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Candidate {
@@ -215,6 +230,10 @@ pub struct Candidate {
     pub gaps: Vec<f64>,
     /// `Σ_j Δ_j` over the round's value range.
     pub regret: f64,
+    /// The policy whose regret `regret` is: 0 for the best guess's, `1 + j` for estimate `j`'s
+    /// ([`PolicyMin::AllPolicies`]; absent in older records: the best guess).
+    #[serde(default)]
+    pub policy: usize,
 }
 
 /// Picks the next design: the base first, then by [`Rule`] among the designs not yet chosen (disabled ones
@@ -232,6 +251,8 @@ pub struct AirlDesigner<'a, W: World> {
     pub inner_ppo: PpoConfig,
     /// Stochastic rollouts per policy for the values.
     pub rollouts: usize,
+    /// The policies of the inner minimum.
+    pub policy_min: PolicyMin,
     pub seed: u64,
     /// Per round (1-based index into this), the candidates scored (ED only).
     pub scored: HashMap<usize, Vec<Candidate>>,
@@ -273,17 +294,7 @@ pub fn values(reward: &LearnedReward, trajs: &[Trajectory]) -> Vec<f64> {
 pub fn regret_estimates(star: &[Vec<Vec<f64>>], bar: &[Vec<Vec<f64>>]) -> Vec<(Vec<f64>, f64)> {
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
     let n_est = star.first().map_or(0, Vec::len);
-    let ranges: Vec<f64> = (0..n_est)
-        .map(|j| {
-            let all = star.iter().chain(bar).flat_map(|c| c[j].iter().copied());
-            let (lo, hi) = all.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
-            if hi > lo {
-                hi - lo
-            } else {
-                1.0
-            }
-        })
-        .collect();
+    let ranges = value_ranges(n_est, |j| star.iter().chain(bar).map(|c| c[j].as_slice()).collect());
     star.iter()
         .zip(bar)
         .map(|(s, b)| {
@@ -302,6 +313,50 @@ pub fn regret_estimates(star: &[Vec<Vec<f64>>], bar: &[Vec<Vec<f64>>]) -> Vec<(V
                 .collect();
             let regret = gaps.iter().zip(&ranges).map(|(g, r)| g / r).sum::<f64>();
             (gaps, regret)
+        })
+        .collect()
+}
+
+/// The range (max − min, or 1 if flat) of the values of `cells` under each estimate `j`.
+fn value_ranges<'a>(n_est: usize, cells: impl Fn(usize) -> Vec<&'a [f64]>) -> Vec<f64> {
+    (0..n_est)
+        .map(|j| {
+            let (lo, hi) = cells(j)
+                .into_iter()
+                .flatten()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| (lo.min(v), hi.max(v)));
+            if hi > lo {
+                hi - lo
+            } else {
+                1.0
+            }
+        })
+        .collect()
+}
+
+/// [`PolicyMin::AllPolicies`]: per candidate, the least normalised regret `Σ_j (mean V*_j − mean V^p_j) /
+/// range_j` over its policies `p` (0: the best guess's, `1 + i`: estimate `i`'s), with `vals[c][p][j]` the
+/// per-trajectory values under `R_j` of policy `p`'s rollouts in candidate `c` (so `V*_j = vals[c][1 + j][j]`)
+/// and `range_j` the range of every value under `R_j` in the round. Returns, per candidate, the best guess's
+/// gaps (as [`regret_estimates`]), the least regret and the policy attaining it (the first of ties). With one
+/// estimate this is [`regret_estimates`] (see [`PolicyMin::AllPolicies`]).
+pub fn min_policy_regrets(vals: &[Vec<Vec<Vec<f64>>>]) -> Vec<(Vec<f64>, f64, usize)> {
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    let n_est = vals.first().map_or(0, |c| c.len().saturating_sub(1));
+    if n_est <= 1 {
+        let star: Vec<Vec<Vec<f64>>> = vals.iter().map(|c| (0..n_est).map(|j| c[1 + j][j].clone()).collect()).collect();
+        let bar: Vec<Vec<Vec<f64>>> = vals.iter().map(|c| c[0].clone()).collect();
+        return regret_estimates(&star, &bar).into_iter().map(|(g, r)| (g, r, 0)).collect();
+    }
+    let ranges = value_ranges(n_est, |j| vals.iter().flat_map(|c| c.iter().map(move |p| p[j].as_slice())).collect());
+    vals.iter()
+        .map(|c| {
+            let star: Vec<f64> = (0..n_est).map(|j| mean(&c[1 + j][j])).collect();
+            let gaps = |p: usize| -> Vec<f64> { (0..n_est).map(|j| star[j] - mean(&c[p][j])).collect() };
+            let regret = |p: usize| gaps(p).iter().zip(&ranges).map(|(g, r)| g / r).sum::<f64>();
+            let (best_p, best_r) =
+                (1..c.len()).fold((0, regret(0)), |(bp, br), p| if regret(p) < br { (p, regret(p)) } else { (bp, br) });
+            (gaps(0), best_r, best_p)
         })
         .collect()
 }
@@ -359,20 +414,40 @@ impl<W: World> AirlDesigner<'_, W> {
         self.exec.run(units)?;
         let rewards: Vec<LearnedReward> =
             belief.estimates.iter().map(|e| self.load_reward(e)).collect::<Result<_, _>>()?;
-        let mut star = Vec::new();
-        let mut bar = Vec::new();
-        for (c, b) in bar_ids.iter().enumerate() {
-            let tb = self.trajectories(b)?;
-            bar.push(rewards.iter().map(|r| values(r, &tb)).collect::<Vec<_>>());
-            let mut row = Vec::new();
-            for (j, r) in rewards.iter().enumerate() {
-                row.push(values(r, &self.trajectories(&star_ids[c][j])?));
+        let est = match self.policy_min {
+            PolicyMin::BestGuess => {
+                let mut star = Vec::new();
+                let mut bar = Vec::new();
+                for (c, b) in bar_ids.iter().enumerate() {
+                    let tb = self.trajectories(b)?;
+                    bar.push(rewards.iter().map(|r| values(r, &tb)).collect::<Vec<_>>());
+                    let mut row = Vec::new();
+                    for (j, r) in rewards.iter().enumerate() {
+                        row.push(values(r, &self.trajectories(&star_ids[c][j])?));
+                    }
+                    star.push(row);
+                }
+                regret_estimates(&star, &bar).into_iter().map(|(g, r)| (g, r, 0)).collect::<Vec<_>>()
             }
-            star.push(row);
-        }
-        let est = regret_estimates(&star, &bar);
-        let scored: Vec<Candidate> =
-            cands.iter().zip(est).map(|(d, (gaps, regret))| Candidate { design: (*d).clone(), gaps, regret }).collect();
+            PolicyMin::AllPolicies => {
+                // vals[c][p][j]: policy p's rollouts (0: the best guess's, 1 + i: estimate i's) under R_j.
+                let mut vals = Vec::new();
+                for (c, b) in bar_ids.iter().enumerate() {
+                    let mut per_policy = Vec::new();
+                    for id in std::iter::once(b).chain(&star_ids[c]) {
+                        let t = self.trajectories(id)?;
+                        per_policy.push(rewards.iter().map(|r| values(r, &t)).collect::<Vec<_>>());
+                    }
+                    vals.push(per_policy);
+                }
+                min_policy_regrets(&vals)
+            }
+        };
+        let scored: Vec<Candidate> = cands
+            .iter()
+            .zip(est)
+            .map(|(d, (gaps, regret, policy))| Candidate { design: (*d).clone(), gaps, regret, policy })
+            .collect();
         // The first of the largest (ties broken by pool order).
         let best_c = scored.iter().enumerate().fold(0, |bi, (i, c)| if c.regret > scored[bi].regret { i } else { bi });
         let choice = Design { env: scored[best_c].design.clone(), regret: Some(scored[best_c].regret) };
@@ -473,5 +548,35 @@ mod tests {
         // A flat round has range 1, not a division by zero.
         let r = regret_estimates(&[vec![vec![1.0]]], &[vec![vec![1.0]]]);
         assert_eq!(r[0].1, 0.0);
+    }
+
+    #[test]
+    fn min_over_policies_by_hand() {
+        // vals[c][p][j]: p = 0 the best guess's policy, p = 1 + i estimate i's; two estimates.
+        // Candidate 0: the best guess's policy is poor under both (gaps 4, 4) but estimate 1's policy does well
+        // under R_0 too (gap 1, and 0 under its own R_1): the least regret is estimate 1's.
+        // Candidate 1: every other policy is poor; the best guess's is the least (gaps 2, 2).
+        let c0 = vec![vec![vec![0.0], vec![0.0]], vec![vec![4.0], vec![0.0]], vec![vec![3.0], vec![4.0]]];
+        let c1 = vec![vec![vec![2.0], vec![2.0]], vec![vec![4.0], vec![-4.0]], vec![vec![-4.0], vec![4.0]]];
+        // Ranges: under R_0 the values span -4..4 (8), under R_1 -4..4 (8).
+        let r = min_policy_regrets(&[c0.clone(), c1.clone()]);
+        assert_eq!(r[0].0, vec![4.0, 4.0], "the best guess's gaps");
+        assert_eq!(r[0].2, 2);
+        assert!((r[0].1 - 1.0 / 8.0).abs() < 1e-12, "{r:?}");
+        assert_eq!(r[1].2, 0);
+        assert!((r[1].1 - (2.0 / 8.0 + 2.0 / 8.0)).abs() < 1e-12, "{r:?}");
+        // The best-guess rule (its ranges span only the best guess's and V* values: 4 and 4) picks candidate 0
+        // (2 against 1); the minimum picks candidate 1.
+        assert!(r[1].1 > r[0].1);
+        let star: Vec<Vec<Vec<f64>>> = [&c0, &c1].iter().map(|c| vec![c[1][0].clone(), c[2][1].clone()]).collect();
+        let bar: Vec<Vec<Vec<f64>>> = [&c0, &c1].iter().map(|c| c[0].clone()).collect();
+        let b = regret_estimates(&star, &bar);
+        assert!(b[0].1 > b[1].1, "{b:?}");
+        // One estimate: the best guess's |gap|, as regret_estimates (its own policy would score 0 everywhere).
+        let one = vec![vec![vec![vec![1.0]], vec![vec![5.0]]], vec![vec![vec![3.0]], vec![vec![2.0]]]];
+        let r = min_policy_regrets(&one);
+        let e = regret_estimates(&[vec![vec![5.0]], vec![vec![2.0]]], &[vec![vec![1.0]], vec![vec![3.0]]]);
+        assert_eq!(r.iter().map(|x| (x.0.clone(), x.1)).collect::<Vec<_>>(), e);
+        assert!(r.iter().all(|x| x.2 == 0));
     }
 }

@@ -7,7 +7,7 @@ use crate::airl::AirlConfig;
 use crate::bc::BcConfig;
 use crate::ed::fnv;
 use crate::ed::{
-    airl_spec, demo_input, AirlBelief, AirlDesigner, AirlLearner, Candidate, Executor, RecordedExpert, Rule,
+    airl_spec, demo_input, AirlBelief, AirlDesigner, AirlLearner, Candidate, Executor, PolicyMin, RecordedExpert, Rule,
 };
 use crate::evaluate::{normalised_score, quantile};
 use crate::rime::RimeConfig;
@@ -95,6 +95,10 @@ pub struct Profile {
     pub inner_ppo: PpoConfig,
     /// Stochastic rollouts per inner policy.
     pub rollouts: usize,
+    /// Which of a candidate's policies stand for the inner minimum of its regret (absent in older profiles:
+    /// the best guess's alone, the authors' rule).
+    #[serde(default)]
+    pub policy_min: PolicyMin,
     /// The evaluation's fresh PPO on a learned reward.
     pub eval_ppo: PpoConfig,
     /// Mean-action episodes of the evaluation (and of GAIL's and BC's deployment).
@@ -319,6 +323,7 @@ pub fn run_experiment<W: World>(
                         subset: p.subset,
                         inner_ppo: p.inner_ppo.clone(),
                         rollouts: p.rollouts,
+                        policy_min: p.policy_min,
                         seed,
                         scored: HashMap::new(),
                     };

@@ -117,6 +117,32 @@ fn inner_policies_are_cached_across_rounds() {
     assert_eq!(a.cost["policy"].0, requested - 2);
 }
 
+/// `policy_min: all_policies` scores a candidate by the least regret among the policies already trained there:
+/// no policy is trained beyond the best-guess rule's, round 2 (one estimate) is the same, and in round 3 the
+/// best guess's gaps are the same while the regret may come from an estimate's policy.
+#[test]
+fn all_policies_minimum_reuses_the_same_policies() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut p = plan(vec![Method::Ed], &["base", "d1", "d2", "d3"]);
+    let n = AtomicUsize::new(0);
+    let best = run(&p, dir.path(), &n);
+    p.profile.policy_min = edirl_airl::PolicyMin::AllPolicies;
+    let before = n.load(Ordering::Relaxed);
+    let all = run(&p, dir.path(), &n);
+    let (b, a) = (&best.candidates["ed/seed-0"], &all.candidates["ed/seed-0"]);
+    assert_eq!(b[&2], a[&2], "round 2 has one estimate: the best guess's rule");
+    assert!(a[&2].iter().all(|c| c.policy == 0));
+    assert_eq!(b[&3].len(), a[&3].len());
+    for (cb, ca) in b[&3].iter().zip(&a[&3]) {
+        assert_eq!((&cb.design, &cb.gaps), (&ca.design, &ca.gaps));
+        assert!(ca.policy <= 2 && ca.regret.is_finite(), "{ca:?}");
+    }
+    // Only the evaluation of a different choice may run anew; no inner policy does.
+    let store = edirl_units::Store::open(dir.path().join("units")).unwrap();
+    let policies = store.plan().unwrap().iter().filter(|(_, s)| s.kind == "policy").count();
+    assert_eq!(policies, 3 * 2 + 2 * 3 - 2, "{} units started in the second run", n.load(Ordering::Relaxed) - before);
+}
+
 /// Interrupted by `kill -9` in the middle of the units, rerun: the same tables as an uninterrupted run.
 #[test]
 fn kill_9_during_a_unit_then_rerun_gives_the_same_tables() {

@@ -5,7 +5,7 @@
 #![allow(dead_code)]
 use edirl_airl::experiment::{Method, Plan, Profile, Sets};
 use edirl_airl::units::World;
-use edirl_airl::{AirlConfig, BcConfig, RimeConfig};
+use edirl_airl::{AirlConfig, BcConfig, PolicyMin, RimeConfig};
 use edirl_learn::{PointReach, PointReachDesign, PpoConfig};
 use std::collections::BTreeMap;
 
@@ -82,6 +82,7 @@ pub fn profile() -> Profile {
         bc: BcConfig { epochs: 2, ..BcConfig::default() },
         inner_ppo: ppo(960),
         rollouts: 3,
+        policy_min: PolicyMin::BestGuess,
         eval_ppo: ppo(960),
         eval_episodes: 2,
         expert_ppo: ppo(4_800),
