@@ -29,6 +29,13 @@ def test_ctrl_c_stops_a_long_birl_run_and_the_next_call_runs_normally():
     # A backstop: should the first interrupt be lost, a second one ends the call, and the elapsed time below
     # fails the test instead of a run of hours. thin keeps a lost interrupt from filling memory meanwhile.
     backstop = interrupt_after(40.0)
+    # Should both be lost, end the test process rather than let CI hang for hours.
+    def give_up():
+        print("test_interrupt: two interrupts were lost; exiting", flush=True)
+        os._exit(3)
+
+    last_resort = threading.Timer(90.0, give_up)
+    last_resort.start()
     start = time.monotonic()
     try:
         # 10^9 steps would take hours; the interrupt must end it at once.
@@ -38,6 +45,7 @@ def test_ctrl_c_stops_a_long_birl_run_and_the_next_call_runs_normally():
         timer.join()
     finally:
         backstop.cancel()
+        last_resort.cancel()
     assert elapsed < 30, f"the first interrupt was lost: the call ran {elapsed:.1f} s"
     # The flag was cleared: an ordinary call afterwards is not interrupted and gives the usual result.
     a = edirl.birl(trajs, hub(), 0.9, beta=5.0, burn_in=100, steps=200, chains=2, seed=1)
