@@ -88,23 +88,18 @@ impl Likelihood {
     /// action).
     pub fn relevant_states(&self) -> Vec<bool> {
         let mut relevant = vec![false; self.n_states];
-        for env in &self.envs {
-            let mut seen = vec![false; self.n_states];
-            let mut stack: Vec<usize> = env.visited.clone();
-            stack.iter().for_each(|&s| seen[s] = true);
-            while let Some(s) = stack.pop() {
-                for a in 0..self.n_actions {
-                    for (j, p) in env.transitions.row(s, a).iter() {
-                        if p > 0.0 && !seen[j] {
-                            seen[j] = true;
-                            stack.push(j);
-                        }
-                    }
-                }
-            }
-            relevant.iter_mut().zip(&seen).for_each(|(r, &s)| *r |= s);
+        for e in 0..self.envs.len() {
+            self.closed_states(e).into_iter().for_each(|s| relevant[s] = true);
         }
         relevant
+    }
+
+    /// The states reachable (with positive probability, in any number of steps) from a state visited in
+    /// environment `e`, ascending: a set closed under its transitions, and the only states whose values that
+    /// environment's likelihood reads (so value iteration may sweep only them, `value_iteration_within`).
+    pub fn closed_states(&self, e: usize) -> Vec<usize> {
+        let env = &self.envs[e];
+        env.transitions.reachable_from(env.visited.iter().copied())
     }
 
     /// Add the gradient of environment `e`'s log-likelihood with respect to the reward to `grad`, given that

@@ -32,7 +32,7 @@ use crate::posterior::{Belief, PosteriorSummary};
 use crate::prior::{reflect, MoveKind, Prior, Proposal};
 use crate::progress::Progress;
 use crate::seed;
-use edirl_mdp::{value_iteration, PolicySolver, ViOptions};
+use edirl_mdp::{value_iteration, value_iteration_within, PolicySolver, SingleSuccessorStart, ViOptions};
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
 use rayon::prelude::*;
@@ -208,6 +208,9 @@ struct State {
     v: Vec<Vec<f64>>,
     /// Continuation values at visited states per environment (for cheap beta moves).
     qv: Vec<Vec<f64>>,
+    /// Per single-successor environment (mazes), the greedy policy of `v`: the next proposal's solve starts
+    /// from that policy's exact values, a lower bound of its `V*` (see `SingleSuccessorStart`).
+    starts: Vec<SingleSuccessorStart>,
     ll: f64,
     lp: f64,
 }
@@ -221,6 +224,7 @@ fn evaluate_with(
     beta: f64,
     st: &mut State,
     solvers: &mut [Option<PolicySolver>],
+    closed: &[Vec<usize>],
     sweeps: &mut u64,
 ) -> f64 {
     let mut ll = 0.0;
@@ -237,13 +241,18 @@ fn evaluate_with(
                 }
             }
             None => {
-                // Deterministic (or large) environments. Start from the lower bound min(r) / (1 - gamma): values
-                // then only rise, and on mazes (absorbing goals) Gauss-Seidel from below settles in a few sweeps,
-                // where a warm start from the previous values must first walk stale high values down at rate
-                // gamma (measured ~2x more sweeps).
-                let lo = r.iter().cloned().fold(f64::INFINITY, f64::min) / (1.0 - lik.gamma);
-                st.v[e].iter_mut().for_each(|x| *x = lo);
-                *sweeps += value_iteration(t, r, lik.gamma, vi, &mut st.v[e]).sweeps as u64
+                // Deterministic (or large) environments, from a lower bound of V*_r, so that values only rise: a
+                // warm start from the previous values must first walk stale high values down at rate gamma
+                // (measured ~2x more sweeps than a cold start). On mazes the bound is the exact value of the
+                // current state's greedy policy at r: while that policy stays optimal, one sweep confirms it.
+                // Elsewhere (and for the first solve) min(r) / (1 - gamma).
+                if !st.starts[e].start(t, r, lik.gamma, &mut st.v[e], &closed[e]) {
+                    let lo = r.iter().cloned().fold(f64::INFINITY, f64::min) / (1.0 - lik.gamma);
+                    st.v[e].iter_mut().for_each(|x| *x = lo);
+                }
+                // Only the states the demonstrations can reach matter (walls and cut-off cells do not).
+                *sweeps += value_iteration_within(t, r, lik.gamma, vi, &mut st.v[e], &closed[e]).sweeps as u64;
+                st.starts[e].remember_greedy(t, &st.v[e], &closed[e]);
             }
         }
         lik.continuation_values(e, &st.v[e], &mut st.qv[e]);
@@ -294,6 +303,7 @@ fn run_chain(
     let bounds = cfg.prior.bounds();
     let vi = ViOptions { tol: cfg.vi_tol, max_sweeps: 100_000, ..Default::default() };
     let ne = lik.envs.len();
+    let closed: Vec<Vec<usize>> = (0..ne).map(|e| lik.closed_states(e)).collect();
     let mut r0: Vec<f64> = match init {
         // Only the first chain starts at the warm start; the others start from independent prior draws, so
         // that split R-hat compares dispersed starts and can flag a warm start the chains have not forgotten.
@@ -316,8 +326,15 @@ fn run_chain(
     let mut scales: Vec<f64> = relevant.iter().map(|&rel| if rel { 1.0 } else { 0.0 }).collect();
     let mut moments = Moments::new(ns);
     let mut sweeps = 0u64;
-    let mut cur =
-        State { r: r0, beta: cfg.beta, v: vec![vec![0.0; ns]; ne], qv: vec![Vec::new(); ne], ll: 0.0, lp: 0.0 };
+    let mut cur = State {
+        r: r0,
+        beta: cfg.beta,
+        v: vec![vec![0.0; ns]; ne],
+        qv: vec![Vec::new(); ne],
+        starts: vec![SingleSuccessorStart::default(); ne],
+        ll: 0.0,
+        lp: 0.0,
+    };
     // Stochastic environments are solved exactly by policy iteration warm-started from the current state's
     // policy (`PolicySolver`); deterministic ones (mazes) by value iteration from a lower bound.
     let mut solvers: Vec<Option<PolicySolver>> =
@@ -331,9 +348,17 @@ fn run_chain(
             sweeps += value_iteration(t, &r0, lik.gamma, ViOptions::span(cfg.vi_tol), &mut cur.v[e]).sweeps as u64;
         }
     }
-    cur.ll = evaluate_with(lik, vi, &r0, cur.beta, &mut cur, &mut solvers, &mut sweeps);
+    cur.ll = evaluate_with(lik, vi, &r0, cur.beta, &mut cur, &mut solvers, &closed, &mut sweeps);
     cur.lp = cfg.prior.log_density(&cur.r);
-    let mut prop = State { r: cur.r.clone(), beta: cur.beta, v: cur.v.clone(), qv: cur.qv.clone(), ll: 0.0, lp: 0.0 };
+    let mut prop = State {
+        r: cur.r.clone(),
+        beta: cur.beta,
+        v: cur.v.clone(),
+        qv: cur.qv.clone(),
+        starts: cur.starts.clone(),
+        ll: 0.0,
+        lp: 0.0,
+    };
     let mut prop_solvers = solvers.clone();
     // Delayed acceptance needs every environment's optimal policy (the policy solvers'); scratch for its screens.
     let use_da = cfg.delayed_acceptance && solvers.iter().all(Option::is_some);
@@ -417,6 +442,7 @@ fn run_chain(
                 } else {
                     for e in 0..ne {
                         prop.v[e].copy_from_slice(&cur.v[e]);
+                        prop.starts[e].copy_policy_from(&cur.starts[e]);
                     }
                     prop_solvers.clone_from(&solvers);
                     let r = std::mem::take(&mut prop.r);
@@ -452,7 +478,8 @@ fn run_chain(
                         prop.r = r;
                         false
                     } else {
-                        prop.ll = evaluate_with(lik, vi, &r, cur.beta, &mut prop, &mut prop_solvers, &mut sweeps);
+                        prop.ll =
+                            evaluate_with(lik, vi, &r, cur.beta, &mut prop, &mut prop_solvers, &closed, &mut sweeps);
                         let mut log_alpha = (prop.ll + prop.lp) - here + log_q;
                         if let Some(a1) = stage1 {
                             // g(y, x): the screen of x from y's optimal policies, by y's solvers' inverses (the

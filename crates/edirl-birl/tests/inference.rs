@@ -341,7 +341,12 @@ fn default_kernel_matches_quadrature_of_the_continuous_posterior() {
     }
 
     let c = BirlConfig { beta, burn_in: 2_000, steps: 40_000, chains: 4, ..Default::default() };
-    let res = run_birl(&lik, &c, None, 23, &()).unwrap();
+    assert_matches_quadrature(&run_birl(&lik, &c, None, 23, &()).unwrap(), &exact);
+}
+
+/// Each coordinate's posterior mean and sd within 4.5 Monte Carlo standard errors (from its ESS) of `exact`
+/// (mean, sd, fourth central moment), the errors small enough that a lattice-restricted chain fails.
+fn assert_matches_quadrature(res: &edirl_birl::mcmc::BirlResult, exact: &[(f64, f64, f64)]) {
     for (s, &(mean, sd, mu4)) in exact.iter().enumerate() {
         let series: Vec<Vec<f64>> = res.chains.iter().map(|ch| ch.samples.iter().map(|x| x[s]).collect()).collect();
         let refs: Vec<&[f64]> = series.iter().map(|x| x.as_slice()).collect();
@@ -365,6 +370,61 @@ fn default_kernel_matches_quadrature_of_the_continuous_posterior() {
             res.summary.sd[s]
         );
     }
+}
+
+/// The sampler's path for mazes (single-successor transitions: value iteration over the states the
+/// demonstrations can reach, started from the exact values of the current reward's greedy policy) targets the
+/// same continuous posterior: means and sds against exact quadrature, as above. Environment a: 0 <-> 1 on action
+/// 0, stay on action 1, and state 2 (absorbing) cannot be reached from the demonstrations' states, so a solves
+/// only {0, 1}; environment b: the cycle 0 -> 1 -> 2 -> 0 on action 0, stay on action 1.
+#[test]
+fn deterministic_environments_match_quadrature_of_the_continuous_posterior() {
+    let (ns, na, gamma, beta) = (3, 2, 0.9, 5.0);
+    let nexts = [[1, 0, 0, 1, 2, 2], [1, 0, 2, 1, 0, 2]];
+    let envs: Vec<Vec<f64>> = nexts
+        .iter()
+        .map(|next| {
+            let mut p = vec![0.0; ns * na * ns];
+            next.iter().enumerate().for_each(|(row, &j)| p[row * ns + j] = 1.0);
+            p
+        })
+        .collect();
+    let ts: Vec<Arc<Transitions>> =
+        nexts.iter().map(|next| Arc::new(Transitions::deterministic(ns, na, next).unwrap())).collect();
+    let truth = [0.0, 0.3, 1.0];
+    let mut rng = seed::rng(31, 0);
+    let expert = BoltzmannExpert { beta: 10.0, horizon: 5 };
+    let mut demos = Vec::new();
+    for (i, t) in ts.iter().enumerate() {
+        demos.extend(expert.demonstrate(&EnvId(format!("e{i}")), t, &truth, gamma, &point_mass(ns, 0), 1, &mut rng));
+    }
+    let counts: Vec<Vec<f64>> = (0..2)
+        .map(|i| {
+            let mut c = vec![0.0; ns * na];
+            for &(s, a) in &demos[i].steps {
+                c[s * na + a] += 1.0;
+            }
+            c
+        })
+        .collect();
+    let lik = Likelihood::new(gamma, ns, na, &demos, |id| Ok(ts[id.0[1..].parse::<usize>().unwrap()].clone())).unwrap();
+    assert_eq!(lik.closed_states(0), [0, 1], "environment a must exercise the reachable-states solve");
+    let ll = |r: &[f64]| reference_log_likelihood(&envs, &counts, r, gamma, beta);
+    for r in [[0.1, 0.5, 0.9], [0.7, 0.2, 0.4]] {
+        let ours = lik.log_likelihood(&r, beta, ViOptions::with_tol(1e-13));
+        assert!((ll(&r) - ours).abs() < 1e-9, "{} vs {ours}", ll(&r));
+    }
+    // The likelihood has kinks where a greedy action switches, so quadrature converges only as h^2 here: 6 and
+    // 10 panels differ by up to 1.5e-3, 10 and 16 by up to 5e-4 (measured), below a tenth of the Monte Carlo
+    // tolerance (4.5 standard errors, >= 4.5e-3 at these ESS).
+    let exact = quadrature_moments(&ll, 10);
+    let coarse = quadrature_moments(&ll, 6);
+    for (e, c) in exact.iter().zip(&coarse) {
+        assert!((e.0 - c.0).abs() < 2e-3 && (e.1 - c.1).abs() < 2e-3, "quadrature not converged: {e:?} vs {c:?}");
+    }
+    assert!((exact[2].0 - exact[0].0).abs() > 0.1, "the data must be informative: exact means {exact:?}");
+    let c = BirlConfig { beta, burn_in: 2_000, steps: 40_000, chains: 4, ..Default::default() };
+    assert_matches_quadrature(&run_birl(&lik, &c, None, 37, &()).unwrap(), &exact);
 }
 
 /// A warm start puts only the first chain at the given reward; the others start from prior draws, so chains

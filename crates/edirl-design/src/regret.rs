@@ -8,8 +8,8 @@
 
 use edirl_birl::Belief;
 use edirl_mdp::{
-    policy_evaluation, value_at_init, value_iteration, EvalMethod, InversePool, Policy, PolicySolver, Transitions,
-    ViOptions,
+    policy_evaluation, value_at_init, value_iteration, value_iteration_within, EvalMethod, InversePool, Policy,
+    PolicySolver, Transitions, ViOptions,
 };
 
 /// Inverses kept while solving a belief's samples in one environment (`S^2` numbers each: 0.6 MB at 50 states).
@@ -44,8 +44,13 @@ pub struct Regret {
 }
 
 /// `min_pi BR_P(T, pi)` for the empirical belief `belief` (see the module docs).
+///
+/// On deterministic transitions (value iteration) only the states reachable from the initial distribution are
+/// solved: the regret reads values only there, and in a maze the walls and cut-off cells are a third or more of
+/// the states.
 pub fn bayesian_regret(t: &Transitions, belief: &Belief, gamma: f64, initial: &[f64], opts: RegretOptions) -> Regret {
-    belief_values(t, belief, gamma, opts).regret(initial)
+    let closed = t.reachable_from(initial.iter().enumerate().filter(|(_, &p)| p > 0.0).map(|(s, _)| s));
+    solve_belief(t, belief, gamma, opts, &closed).regret(initial)
 }
 
 /// The optimal values in one environment of every belief sample and of the belief's mean: what
@@ -71,6 +76,13 @@ impl BeliefValues {
 
 /// Solve `V*` in `t` for the belief's mean and for every sample (each warm-started from the mean's values).
 pub fn belief_values(t: &Transitions, belief: &Belief, gamma: f64, opts: RegretOptions) -> BeliefValues {
+    let all: Vec<usize> = (0..t.n_states()).collect();
+    solve_belief(t, belief, gamma, opts, &all)
+}
+
+/// [`belief_values`], exact at the states of `closed` (a set closed under `t`); by value iteration, the other
+/// states' values are not computed.
+fn solve_belief(t: &Transitions, belief: &Belief, gamma: f64, opts: RegretOptions, closed: &[usize]) -> BeliefValues {
     let vi = ViOptions { tol: opts.vi_tol, max_sweeps: 1_000_000, ..Default::default() };
     let mean = belief.mean();
     let mut v_mean = vec![0.0; t.n_states()];
@@ -82,7 +94,7 @@ pub fn belief_values(t: &Transitions, belief: &Belief, gamma: f64, opts: RegretO
             ps.solve(t, &mean, gamma, &mut v_mean, 100);
         }
         None => {
-            value_iteration(t, &mean, gamma, vi, &mut v_mean);
+            value_iteration_within(t, &mean, gamma, vi, &mut v_mean, closed);
         }
     }
     // Inverses built for one sample serve the later samples whose optimal policies lie near it.
@@ -97,7 +109,7 @@ pub fn belief_values(t: &Transitions, belief: &Belief, gamma: f64, opts: RegretO
                     ps.clone().solve_pooled(t, r, gamma, &mut v, 100, &mut pool);
                 }
                 None => {
-                    value_iteration(t, r, gamma, vi, &mut v);
+                    value_iteration_within(t, r, gamma, vi, &mut v, closed);
                 }
             }
             v

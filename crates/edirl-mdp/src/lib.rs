@@ -22,7 +22,7 @@ pub use error::MdpError;
 pub use mdp::{point_mass, Mdp};
 pub use solve::{
     boltzmann_policy, greedy_policy, log_boltzmann_policy, policy_evaluation, q_values, solve, value_at_init,
-    value_iteration, value_iteration_counted, EvalMethod, InversePool, Policy, PolicySolver, Solution, Stopping,
-    ViOptions, ViStats,
+    value_iteration, value_iteration_counted, value_iteration_within, EvalMethod, InversePool, Policy, PolicySolver,
+    SingleSuccessorStart, Solution, Stopping, ViOptions, ViStats,
 };
 pub use transitions::{Row, Transitions, PROB_TOLERANCE};

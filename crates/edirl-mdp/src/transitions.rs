@@ -331,6 +331,32 @@ impl Transitions {
         }
     }
 
+    /// The states reachable from `starts` (with positive probability, in any number of steps, under any
+    /// actions), the starts included, ascending: the smallest set closed under these transitions that holds
+    /// them. Costs O(nnz) at most. Panics if a start is out of range (callers validate inputs first).
+    pub fn reachable_from(&self, starts: impl IntoIterator<Item = usize>) -> Vec<usize> {
+        let (ns, na) = (self.n_states(), self.n_actions());
+        let mut seen = vec![false; ns];
+        let mut stack: Vec<usize> = Vec::new();
+        for s in starts {
+            if !seen[s] {
+                seen[s] = true;
+                stack.push(s);
+            }
+        }
+        while let Some(s) = stack.pop() {
+            for a in 0..na {
+                for (j, p) in self.row(s, a).iter() {
+                    if p > 0.0 && !seen[j] {
+                        seen[j] = true;
+                        stack.push(j);
+                    }
+                }
+            }
+        }
+        (0..ns).filter(|&s| seen[s]).collect()
+    }
+
     /// The largest absolute difference between two transition functions of the same shape, over all entries.
     pub fn max_abs_diff(&self, other: &Transitions) -> f64 {
         let (ns, na) = (self.n_states(), self.n_actions());

@@ -6,18 +6,24 @@
 //! * `q_policies.rs`: [`q_values`], greedy and Boltzmann policies.
 //! * `evaluation.rs`: [`policy_evaluation`] of a [`Policy`].
 //! * `policy_iteration.rs`: exact `V*` by policy iteration with low-rank updates ([`PolicySolver`]).
+//! * `single_successor.rs`: exact policy values in O(S) on single-successor (maze) transitions, the warm start
+//!   of value iteration there ([`SingleSuccessorStart`]).
 //! * Here: [`solve`](fn@solve), the one-call solver from `V = 0`, and its [`Solution`].
 
 mod evaluation;
 mod policy_iteration;
 mod q_policies;
+mod single_successor;
 mod sweeps;
 mod value_iteration;
 
 pub use evaluation::{policy_evaluation, value_at_init, EvalMethod, Policy};
 pub use policy_iteration::{InversePool, PolicySolver, POLICY_SOLVER_MAX_STATES};
 pub use q_policies::{boltzmann_policy, greedy_policy, log_boltzmann_policy, q_values, TIE_TOLERANCE};
-pub use value_iteration::{value_iteration, value_iteration_counted, Stopping, ViOptions, ViStats};
+pub use single_successor::SingleSuccessorStart;
+pub use value_iteration::{
+    value_iteration, value_iteration_counted, value_iteration_within, Stopping, ViOptions, ViStats,
+};
 
 use crate::transitions::Transitions;
 

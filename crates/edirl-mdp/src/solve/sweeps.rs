@@ -358,9 +358,76 @@ pub(super) fn sweep_sparse(
     v: &mut [f64],
     backward: bool,
 ) -> f64 {
+    sweep_sparse_over(row_ptr, cols, probs, na, reward, gamma, v, order(ns, backward))
+}
+
+/// The sparse Gauss-Seidel sweep over the states of `states`, in that order (see [`sweep_sparse`]).
+#[allow(clippy::too_many_arguments)]
+pub(super) fn sweep_sparse_over(
+    row_ptr: &[u32],
+    cols: &[u32],
+    probs: &[f64],
+    na: usize,
+    reward: &[f64],
+    gamma: f64,
+    v: &mut [f64],
+    states: impl Iterator<Item = usize>,
+) -> f64 {
+    if cols.len() == row_ptr.len() - 1 {
+        sweep_single_over(cols, probs, na, reward, gamma, v, states)
+    } else {
+        sweep_sparse_general(row_ptr, cols, probs, na, reward, gamma, v, states)
+    }
+}
+
+/// [`sweep_sparse_over`] where every row has one successor (mazes without slip): row `s * A + a` is entry
+/// `s * A + a`, so there are no row pointers to follow and no inner loop (measured ~1.5x faster on the 9x9
+/// maze). The arithmetic is that of the general sweep, so the results are the same.
+fn sweep_single_over(
+    cols: &[u32],
+    probs: &[f64],
+    na: usize,
+    reward: &[f64],
+    gamma: f64,
+    v: &mut [f64],
+    states: impl Iterator<Item = usize>,
+) -> f64 {
     let mut change = 0.0f64;
     let mut nan = false;
-    for s in order(ns, backward) {
+    for s in states {
+        let rs = reward[s];
+        let mut best = f64::NEG_INFINITY;
+        for (&j, &p) in cols[s * na..(s + 1) * na].iter().zip(&probs[s * na..(s + 1) * na]) {
+            let j = j as usize;
+            let q = if j == s { rs / (1.0 - gamma * p) } else { rs + gamma * (p * v[j]) };
+            best = best.max(q);
+        }
+        let d = (best - v[s]).abs();
+        nan |= d.is_nan();
+        change = change.max(d);
+        v[s] = best;
+    }
+    if nan {
+        f64::NAN
+    } else {
+        change
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn sweep_sparse_general(
+    row_ptr: &[u32],
+    cols: &[u32],
+    probs: &[f64],
+    na: usize,
+    reward: &[f64],
+    gamma: f64,
+    v: &mut [f64],
+    states: impl Iterator<Item = usize>,
+) -> f64 {
+    let mut change = 0.0f64;
+    let mut nan = false;
+    for s in states {
         let mut best = f64::NEG_INFINITY;
         let rs = reward[s];
         for r in s * na..(s + 1) * na {

@@ -2,7 +2,7 @@
 //! drivers (Gauss-Seidel with the sup-norm rule, Jacobi with the span bounds). The sweeps themselves, and their
 //! AVX2 builds, are in [`sweeps`](super::sweeps).
 
-use super::sweeps::{jacobi_sweep, sweep_dense, sweep_dense_t, sweep_sparse};
+use super::sweeps::{jacobi_sweep, sweep_dense, sweep_dense_t, sweep_sparse, sweep_sparse_over};
 use crate::transitions::Transitions;
 
 /// Options of value iteration: tolerance, sweep budget and stopping rule.
@@ -119,6 +119,53 @@ pub fn value_iteration(t: &Transitions, reward: &[f64], gamma: f64, opts: ViOpti
     }
 }
 
+/// Value iteration on the states of `closed` only, a set closed under `t` (every successor of a state in it is in
+/// it, as the states reachable from some start are): their values then do not depend on the other states, and
+/// this computes them as [`value_iteration`] would, at the cost of sweeping only them. The other states' values
+/// are left as they are. Sparse transitions with [`Stopping::SupNormChange`] only; otherwise (dense storage, span
+/// bounds) it sweeps every state, as [`value_iteration`] does, which is also correct.
+///
+/// Why: in a maze the walls and the cells a demonstration cannot reach are a third or more of the states, and
+/// BIRL's likelihood needs values only where demonstrations can go (`Likelihood::closed_states` in edirl-birl).
+pub fn value_iteration_within(
+    t: &Transitions,
+    reward: &[f64],
+    gamma: f64,
+    opts: ViOptions,
+    v: &mut [f64],
+    closed: &[usize],
+) -> ViStats {
+    let ns = t.n_states();
+    assert_eq!(reward.len(), ns, "reward length");
+    assert_eq!(v.len(), ns, "value length");
+    let Transitions::Sparse { row_ptr, cols, probs, n_actions, .. } = t else {
+        return value_iteration(t, reward, gamma, opts, v);
+    };
+    if opts.stopping != Stopping::SupNormChange {
+        return value_iteration(t, reward, gamma, opts, v);
+    }
+    debug_assert!(closed.iter().all(|&s| s < ns), "a state out of range");
+    let na = *n_actions;
+    let mut stats = ViStats { sweeps: 0, last_change: f64::INFINITY, converged: false };
+    while stats.sweeps < opts.max_sweeps {
+        let change = if stats.sweeps % 2 == 1 {
+            sweep_sparse_over(row_ptr, cols, probs, na, reward, gamma, v, closed.iter().rev().copied())
+        } else {
+            sweep_sparse_over(row_ptr, cols, probs, na, reward, gamma, v, closed.iter().copied())
+        };
+        stats.sweeps += 1;
+        stats.last_change = change;
+        if change.is_nan() {
+            break;
+        }
+        if change < opts.tol {
+            stats.converged = true;
+            break;
+        }
+    }
+    stats
+}
+
 fn value_iteration_gauss_seidel(
     t: &Transitions,
     reward: &[f64],
@@ -222,6 +269,41 @@ mod tests {
                     assert!((m - sol.values[s]).abs() < 1e-9, "Bellman residual {}", (m - sol.values[s]).abs());
                 }
             }
+        }
+    }
+
+    #[test]
+    fn within_a_closed_set_matches_the_whole_mdp_there_and_leaves_the_rest() {
+        // Random sparse MDPs on 12 states whose first 7 only lead among themselves (a closed set) and whose
+        // other 5 lead anywhere.
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        for _ in 0..20 {
+            let (ns, na, inner) = (12, 3, 7);
+            let rows: Vec<Vec<(usize, f64)>> = (0..ns * na)
+                .map(|r| {
+                    let top = if r / na < inner { inner } else { ns };
+                    let (a, b) = (rng.random_range(0..top), rng.random_range(0..top));
+                    let p: f64 = rng.random_range(0.1..0.9);
+                    if a == b {
+                        vec![(a, 1.0)]
+                    } else {
+                        vec![(a, p), (b, 1.0 - p)]
+                    }
+                })
+                .collect();
+            let t = Transitions::sparse(ns, na, rows).unwrap();
+            let r: Vec<f64> = (0..ns).map(|_| rng.random::<f64>()).collect();
+            let opts = ViOptions::with_tol(1e-12);
+            let (whole, _) = value_iteration_counted(&t, &r, 0.9, opts);
+            let mut v = vec![-5.0; ns];
+            let closed: Vec<usize> = (0..inner).collect();
+            let st = value_iteration_within(&t, &r, 0.9, opts, &mut v, &closed);
+            assert!(st.converged);
+            for s in 0..inner {
+                assert!((v[s] - whole[s]).abs() < 1e-9, "state {s}: {} vs {}", v[s], whole[s]);
+            }
+            assert!(v[inner..].iter().all(|&x| x == -5.0), "states outside the set are left alone");
         }
     }
 
