@@ -216,7 +216,8 @@ struct State {
 }
 
 /// The log-likelihood of `r`, solving each environment with its policy solver if it has one (one evaluation
-/// counted as one sweep) and by warm-started value iteration otherwise.
+/// counted as one sweep) and otherwise by value iteration over `closed[e]`, the states its demonstrations reach.
+#[allow(clippy::too_many_arguments)]
 fn evaluate_with(
     lik: &Likelihood,
     vi: ViOptions,
