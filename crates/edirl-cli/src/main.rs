@@ -178,7 +178,36 @@ fn main() -> ExitCode {
         }
     };
     let g = cli.global;
-    let res = match cli.cmd {
+    // `serve` blocks in its web server for good; its handlers' parallel work must find the pool's workers free.
+    let res =
+        if matches!(cli.cmd, Cmd::Serve(_)) { dispatch(cli.cmd, g) } else { on_a_worker(|| dispatch(cli.cmd, g)) };
+    match res {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("edirl: {}", format!("{e:#}").replace('\n', " "));
+            ExitCode::from(2)
+        }
+    }
+}
+
+/// Run `f` on a worker of a rayon pool (`RAYON_NUM_THREADS` threads, or one per core), not on the main thread.
+///
+/// Why: a parallel iterator called from outside a pool hands its whole job to a worker and puts the caller to
+/// sleep until it is done, at every call; called from a worker it runs its first part in place and hands off
+/// only what idle workers steal. Training calls them many times a second (PPO steps its environments in
+/// parallel), and on this project's virtual machines each hand-off to a sleeping core costs a wake-up: an expert
+/// unit alone with `RAYON_NUM_THREADS=1` (as a Ray task runs it) took 23-28 s from the main thread against 10 s
+/// inside the local executor's pool (docs/benchmarks.md, "Units on Ray").
+fn on_a_worker<R: Send>(f: impl FnOnce() -> R + Send) -> R {
+    // The main thread's stack size, so that nothing that ran there before runs short now.
+    match rayon::ThreadPoolBuilder::new().stack_size(8 << 20).build() {
+        Ok(pool) => pool.install(f),
+        Err(_) => f(),
+    }
+}
+
+fn dispatch(cmd: Cmd, g: Global) -> anyhow::Result<()> {
+    match cmd {
         Cmd::Solve(a) => commands::solve(a, g),
         Cmd::Demo(a) => commands::demo(a, g),
         Cmd::Birl(a) => commands::birl(a, g),
@@ -235,13 +264,6 @@ fn main() -> ExitCode {
         Cmd::Gail { .. } => Err(no_mujoco("gail")),
         #[cfg(not(feature = "mujoco"))]
         Cmd::Rime { .. } => Err(no_mujoco("rime")),
-    };
-    match res {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("edirl: {}", format!("{e:#}").replace('\n', " "));
-            ExitCode::from(2)
-        }
     }
 }
 
