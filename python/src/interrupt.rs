@@ -18,7 +18,13 @@ pub fn interruptible<T: Send, F: FnOnce() -> T + Send>(py: Python<'_>, f: F) -> 
     let (tx, mut rx) = mpsc::channel::<()>();
     let (out, interrupted) = std::thread::scope(|s| {
         let worker = s.spawn(move || {
-            let out = f();
+            // On a worker of a rayon pool, so that the work's parallel iterators start in place instead of
+            // handing their whole job to a pool thread and sleeping at every call (the CLI's `on_a_worker` has
+            // the measurements: a training unit ran 2.6x faster so).
+            let out = match rayon::ThreadPoolBuilder::new().stack_size(8 << 20).build() {
+                Ok(pool) => pool.install(f),
+                Err(_) => f(),
+            };
             let _ = tx.send(());
             out
         });

@@ -49,6 +49,10 @@ pub struct Regret {
 /// solved: the regret reads values only there, and in a maze the walls and cut-off cells are a third or more of
 /// the states.
 pub fn bayesian_regret(t: &Transitions, belief: &Belief, gamma: f64, initial: &[f64], opts: RegretOptions) -> Regret {
+    assert_eq!(initial.len(), t.n_states(), "initial distribution length");
+    if PolicySolver::suits(t) {
+        return belief_values(t, belief, gamma, opts).regret(initial);
+    }
     let closed = t.reachable_from(initial.iter().enumerate().filter(|(_, &p)| p > 0.0).map(|(s, _)| s));
     solve_belief(t, belief, gamma, opts, &closed).regret(initial)
 }

@@ -33,7 +33,8 @@ impl SingleSuccessorStart {
         !self.policy.is_empty()
     }
 
-    /// The remembered policy (an action per state; empty before [`Self::remember_greedy`]).
+    /// The remembered policy (an action per state; empty before [`Self::remember_greedy`]; at states outside
+    /// the sets given there, 0 or an older greedy action).
     pub fn policy(&self) -> &[usize] {
         &self.policy
     }
@@ -74,9 +75,9 @@ impl SingleSuccessorStart {
 
     /// Write into `v`, at the states of `states` (a set closed under `t`: every successor of one of them is one
     /// of them; all states are), the exact values of the remembered policy for `reward` on `t`: a lower bound of
-    /// `V*` from which value iteration only rises. Other states are left alone. Returns false (and leaves `v`
-    /// alone) when it does not apply: no policy remembered, `t` without single successors or of another size,
-    /// or `gamma >= 1`.
+    /// `V*` from which value iteration only rises. Other states are left alone. Returns false when it does not
+    /// apply: no policy remembered, `t` without single successors or of another size, or `gamma >= 1` (then `v`
+    /// is left alone), or a cycle with `gamma p = 1` (then `v` may be partly written: start it otherwise).
     pub fn start(&mut self, t: &Transitions, reward: &[f64], gamma: f64, v: &mut [f64], states: &[usize]) -> bool {
         let ns = t.n_states();
         if !(Self::suits(t) && self.policy.len() == ns && reward.len() == ns && v.len() == ns && gamma < 1.0) {
@@ -113,6 +114,10 @@ impl SingleSuccessorStart {
                 for &c in &self.path[k..] {
                     num += prod * reward[c];
                     prod *= step(c, &self.policy).1;
+                }
+                // gamma p may reach 1 within the row-sum tolerance at gamma ~ 1: no finite policy value then.
+                if !(prod < 1.0) {
+                    return false;
                 }
                 v[s] = num / (1.0 - prod);
                 self.mark[s] = DONE;
