@@ -116,7 +116,7 @@ impl SingleSuccessorStart {
                     prod *= step(c, &self.policy).1;
                 }
                 // gamma p may reach 1 within the row-sum tolerance at gamma ~ 1: no finite policy value then.
-                if !(prod < 1.0) {
+                if prod.is_nan() || prod >= 1.0 {
                     return false;
                 }
                 v[s] = num / (1.0 - prod);
