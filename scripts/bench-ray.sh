@@ -73,3 +73,21 @@ for rep in 1 2; do
         "$init s $(echo "scale=2; ($r1 - $init) / ($r2 - $init)" | bc)x; last unit-seconds $secs;" \
         "load $(cut -d' ' -f1-3 /proc/loadavg)"
 done
+
+# 3. The same speed-up on a running instance, as a cluster user sees it: `ray start --head` once (1 CPU, then 2),
+#    each command connecting with --address instead of starting and stopping its own instance.
+ray_cli="$(dirname "$py")/ray"
+port=6391
+for rep in 1 2; do
+    for cpus in 1 2; do
+        "$ray_cli" start --head --num-cpus "$cpus" --node-ip-address 127.0.0.1 --port "$port" \
+            --include-dashboard false --disable-usage-stats > /dev/null 2>&1
+        t=$(run --executor ray --address "127.0.0.1:$port" --ray-python "$py")
+        "$ray_cli" stop --force > /dev/null 2>&1
+        if [ "$cpus" = 1 ]; then c1=$t; else c2=$t; fi
+    done
+    secs=$(for id in $experts; do grep -o '"seconds": [0-9.]*' "two/units/units/$id/done.json" | cut -d' ' -f2; done \
+        | paste -sd' ')
+    echo "two 400k-step experts on a running instance, pass $rep: 1 CPU ${c1} s, 2 CPUs ${c2} s; speed-up" \
+        "$(echo "scale=2; $c1 / $c2" | bc)x; last unit-seconds $secs; load $(cut -d' ' -f1-3 /proc/loadavg)"
+done
