@@ -245,6 +245,20 @@ fn stochastic_mdp_posterior_matches_exact_enumeration() {
     assert!((mean[2] - mean[0]).abs() > 0.1, "exact means {mean:?}");
 }
 
+/// `counts[i][s * A + a]`: how often demonstration `i` took action `a` in state `s`.
+fn step_counts(demos: &[Trajectory], ns: usize, na: usize) -> Vec<Vec<f64>> {
+    demos
+        .iter()
+        .map(|d| {
+            let mut c = vec![0.0; ns * na];
+            for &(s, a) in &d.steps {
+                c[s * na + a] += 1.0;
+            }
+            c
+        })
+        .collect()
+}
+
 /// 3 states, 2 actions, dense stochastic transitions: action 0 moves on (`s + shift mod 3`) w.p. `p_move`,
 /// action 1 stays w.p. `p_stay`; the rest spreads evenly.
 fn three_state(shift: usize, p_move: f64, p_stay: f64) -> Vec<f64> {
@@ -318,15 +332,7 @@ fn default_kernel_matches_quadrature_of_the_continuous_posterior() {
         demos.extend(expert.demonstrate(&EnvId(format!("e{i}")), t, &truth, gamma, &point_mass(ns, 0), 1, &mut rng));
     }
     assert_eq!(demos.iter().map(|d| d.steps.len()).sum::<usize>(), 10);
-    let counts: Vec<Vec<f64>> = (0..2)
-        .map(|i| {
-            let mut c = vec![0.0; ns * na];
-            for &(s, a) in &demos[i].steps {
-                c[s * na + a] += 1.0;
-            }
-            c
-        })
-        .collect();
+    let counts = step_counts(&demos, ns, na);
     let lik = Likelihood::new(gamma, ns, na, &demos, |id| Ok(ts[id.0[1..].parse::<usize>().unwrap()].clone())).unwrap();
     let ll = |r: &[f64]| reference_log_likelihood(&envs, &counts, r, gamma, beta);
     // The reference is the model the sampler uses.
@@ -398,15 +404,7 @@ fn deterministic_environments_match_quadrature_of_the_continuous_posterior() {
     for (i, t) in ts.iter().enumerate() {
         demos.extend(expert.demonstrate(&EnvId(format!("e{i}")), t, &truth, gamma, &point_mass(ns, 0), 1, &mut rng));
     }
-    let counts: Vec<Vec<f64>> = (0..2)
-        .map(|i| {
-            let mut c = vec![0.0; ns * na];
-            for &(s, a) in &demos[i].steps {
-                c[s * na + a] += 1.0;
-            }
-            c
-        })
-        .collect();
+    let counts = step_counts(&demos, ns, na);
     let lik = Likelihood::new(gamma, ns, na, &demos, |id| Ok(ts[id.0[1..].parse::<usize>().unwrap()].clone())).unwrap();
     assert_eq!(lik.closed_states(0), [0, 1], "environment a must exercise the reachable-states solve");
     let ll = |r: &[f64]| reference_log_likelihood(&envs, &counts, r, gamma, beta);

@@ -146,13 +146,21 @@ pub fn value_iteration_within(
     }
     debug_assert!(closed.iter().all(|&s| s < ns), "a state out of range");
     let na = *n_actions;
-    let mut stats = ViStats { sweeps: 0, last_change: f64::INFINITY, converged: false };
-    while stats.sweeps < opts.max_sweeps {
-        let change = if stats.sweeps % 2 == 1 {
+    gauss_seidel_until_settled(opts, |backward| {
+        if backward {
             sweep_sparse_over(row_ptr, cols, probs, na, reward, gamma, v, closed.iter().rev().copied())
         } else {
             sweep_sparse_over(row_ptr, cols, probs, na, reward, gamma, v, closed.iter().copied())
-        };
+        }
+    })
+}
+
+/// The sup-norm rule's loop: `sweep(backward)` (forward and backward in turn) returns a sweep's largest change;
+/// stop once it is below `opts.tol`, on `NaN`, or after `opts.max_sweeps`.
+fn gauss_seidel_until_settled(opts: ViOptions, mut sweep: impl FnMut(bool) -> f64) -> ViStats {
+    let mut stats = ViStats { sweeps: 0, last_change: f64::INFINITY, converged: false };
+    while stats.sweeps < opts.max_sweeps {
+        let change = sweep(stats.sweeps % 2 == 1);
         stats.sweeps += 1;
         stats.last_change = change;
         if change.is_nan() {
@@ -175,36 +183,22 @@ fn value_iteration_gauss_seidel(
 ) -> ViStats {
     let ns = t.n_states();
     let na = t.n_actions();
-    let mut stats = ViStats { sweeps: 0, last_change: f64::INFINITY, converged: false };
-    while stats.sweeps < opts.max_sweeps {
-        let backward = stats.sweeps % 2 == 1;
-        let change = match t {
-            Transitions::Dense { probs, by_next, .. } => match na {
-                1 => sweep_dense_t::<1>(by_next, ns, reward, gamma, v, backward),
-                2 => sweep_dense_t::<2>(by_next, ns, reward, gamma, v, backward),
-                3 => sweep_dense_t::<3>(by_next, ns, reward, gamma, v, backward),
-                4 => sweep_dense_t::<4>(by_next, ns, reward, gamma, v, backward),
-                5 => sweep_dense_t::<5>(by_next, ns, reward, gamma, v, backward),
-                6 => sweep_dense_t::<6>(by_next, ns, reward, gamma, v, backward),
-                7 => sweep_dense_t::<7>(by_next, ns, reward, gamma, v, backward),
-                8 => sweep_dense_t::<8>(by_next, ns, reward, gamma, v, backward),
-                _ => sweep_dense(probs, ns, na, reward, gamma, v, backward),
-            },
-            Transitions::Sparse { row_ptr, cols, probs, .. } => {
-                sweep_sparse(row_ptr, cols, probs, ns, na, reward, gamma, v, backward)
-            }
-        };
-        stats.sweeps += 1;
-        stats.last_change = change;
-        if change.is_nan() {
-            break;
+    gauss_seidel_until_settled(opts, |backward| match t {
+        Transitions::Dense { probs, by_next, .. } => match na {
+            1 => sweep_dense_t::<1>(by_next, ns, reward, gamma, v, backward),
+            2 => sweep_dense_t::<2>(by_next, ns, reward, gamma, v, backward),
+            3 => sweep_dense_t::<3>(by_next, ns, reward, gamma, v, backward),
+            4 => sweep_dense_t::<4>(by_next, ns, reward, gamma, v, backward),
+            5 => sweep_dense_t::<5>(by_next, ns, reward, gamma, v, backward),
+            6 => sweep_dense_t::<6>(by_next, ns, reward, gamma, v, backward),
+            7 => sweep_dense_t::<7>(by_next, ns, reward, gamma, v, backward),
+            8 => sweep_dense_t::<8>(by_next, ns, reward, gamma, v, backward),
+            _ => sweep_dense(probs, ns, na, reward, gamma, v, backward),
+        },
+        Transitions::Sparse { row_ptr, cols, probs, .. } => {
+            sweep_sparse(row_ptr, cols, probs, ns, na, reward, gamma, v, backward)
         }
-        if change < opts.tol {
-            stats.converged = true;
-            break;
-        }
-    }
-    stats
+    })
 }
 
 fn value_iteration_span(t: &Transitions, reward: &[f64], gamma: f64, opts: ViOptions, v: &mut [f64]) -> ViStats {
