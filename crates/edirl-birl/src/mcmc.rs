@@ -13,7 +13,10 @@
 //! Gaussian moves every step also makes an exact Gibbs move along `(1, ..., 1)` on the states the data can
 //! inform ([`Likelihood::relevant_states`]; the likelihood is constant along that line, so this needs no solve),
 //! the other states' rewards are fresh prior draws in every kept sample, and burn-in sets one move scale per
-//! coordinate (proportional to its spread) besides the common step.
+//! coordinate (proportional to its spread) besides the common step. From the last quarter of burn-in on, the
+//! reward move is by default the *block move* ([`Proposal::block_prob`](crate::Proposal)): coordinates that
+//! burn-in found correlated move together at the scale of their conditional law, reflected exactly at the box
+//! (a random walk one coordinate at a time crawls along a correlated pair's ridge).
 //! With joint inference of the expert's inverse temperature ([`BetaInference`]), some steps move beta alone (a
 //! reflected random walk, no solve), and every step also makes a scale move along the likelihood's ridge
 //! `(r, beta) -> (m + c (r - m), beta / c)`, which needs no solve either; both move sizes adapt during burn-in.
@@ -326,6 +329,21 @@ fn run_chain(
     // Per-coordinate scales of the Gaussian moves (relative to `step`), set from the burn-in draws.
     let mut scales: Vec<f64> = relevant.iter().map(|&rel| if rel { 1.0 } else { 0.0 }).collect();
     let mut moments = Moments::new(ns);
+    // Block moves (`Proposal::block_prob`): the covariance of the relevant coordinates over the second and third
+    // quarters of burn-in, then the blocks' scale adapted over the last quarter.
+    // Not with joint beta inference: there the rewards' covariance is dominated by the (r, beta) ridge that the
+    // scale move follows, and blocks fitted to it mixed far worse (R-hat 1.65 against 1.0x in
+    // `inferred_beta_recovers_the_effective_inverse_temperature`).
+    let blocks_on = gaussian
+        && cfg.adapt
+        && cfg.burn_in >= 400
+        && cfg.proposal.block_prob > 0.0
+        && n_relevant >= 2
+        && cfg.infer_beta.is_none();
+    let rel_idx: Vec<usize> = (0..ns).filter(|&i| relevant[i]).collect();
+    let mut block_cov = blocks_on.then(|| Covariance::new(n_relevant));
+    let mut blocks: Option<BlockMove> = None;
+    let mut block_window = Window::default();
     let mut sweeps = 0u64;
     let mut cur = State {
         r: r0,
@@ -406,6 +424,7 @@ fn run_chain(
             break;
         }
         let burning = t < cfg.burn_in;
+        let (mut block_move, mut block_log_q) = (false, 0.0);
         let beta_move = cfg.infer_beta.is_some_and(|b| rng.random::<f64>() < b.move_prob);
         let accepted = if beta_move {
             let b = cfg.infer_beta.expect("beta inference");
@@ -430,14 +449,23 @@ fn run_chain(
             }
             ok
         } else {
-            let moved = cfg.proposal.propose_scaled(&cur.r, step, Some(&scales), bounds, &mut rng, &mut prop.r);
+            let moved = match blocks.as_mut() {
+                Some(b) if cfg.proposal.block_prob >= 1.0 || rng.random::<f64>() < cfg.proposal.block_prob => {
+                    block_move = true;
+                    let (moved, q) = b.propose(&cur.r, 2.0 * cfg.proposal.move_prob, bounds, &mut rng, &mut prop.r);
+                    block_log_q = q;
+                    moved
+                }
+                _ => cfg.proposal.propose_scaled(&cur.r, step, Some(&scales), bounds, &mut rng, &mut prop.r),
+            };
             // Always consume the acceptance uniform so streams stay aligned whether or not anything moved.
             let u: f64 = rng.random();
             if !moved {
                 true
             } else {
                 prop.lp = cfg.prior.log_density(&prop.r);
-                let log_q = cfg.proposal.log_hastings(&cur.r, &prop.r, step, bounds);
+                let log_q =
+                    if block_move { block_log_q } else { cfg.proposal.log_hastings(&cur.r, &prop.r, step, bounds) };
                 if prop.lp == f64::NEG_INFINITY || log_q == f64::NEG_INFINITY {
                     false
                 } else {
@@ -544,12 +572,23 @@ fn run_chain(
             if t >= cfg.burn_in / 4 {
                 moments.push(&cur.r);
             }
+            if let Some(c) = block_cov.as_mut().filter(|_| t >= cfg.burn_in / 4) {
+                c.push(rel_idx.iter().map(|&i| cur.r[i]));
+            }
             if rescale_at.contains(&(t + 1)) {
                 moments.set_scales(&relevant, &mut scales, &mut step, cfg.prior.scale());
                 moments = Moments::new(ns);
             }
+            if t + 1 == rescale_at[1] {
+                blocks = block_cov.take().and_then(|c| BlockMove::from_covariance(&c, &rel_idx));
+            }
         }
-        if burning {
+        if burning && block_move {
+            if cfg.adapt {
+                let b = blocks.as_mut().expect("a block move ran");
+                block_window.adapt(accepted, &mut b.step, 1e-3, 10.0);
+            }
+        } else if burning {
             if !beta_move {
                 window_n += 1;
                 window_acc += accepted as usize;
@@ -632,6 +671,239 @@ impl Moments {
         }
         let new_mean = scales.iter().zip(relevant).filter(|(_, &r)| r).map(|(&x, _)| x).sum::<f64>() / k;
         *step *= old_mean / new_mean;
+    }
+}
+
+/// Running mean and covariance (Welford) of the relevant coordinates, for the correlated moves.
+struct Covariance {
+    n: f64,
+    mean: Vec<f64>,
+    /// Row-major `k x k` sums of centred products.
+    m2: Vec<f64>,
+    d: Vec<f64>,
+}
+
+impl Covariance {
+    fn new(k: usize) -> Self {
+        Covariance { n: 0.0, mean: vec![0.0; k], m2: vec![0.0; k * k], d: vec![0.0; k] }
+    }
+
+    fn push(&mut self, x: impl Iterator<Item = f64>) {
+        self.n += 1.0;
+        let k = self.mean.len();
+        for ((d, m), x) in self.d.iter_mut().zip(self.mean.iter_mut()).zip(x) {
+            *d = x - *m;
+            *m += *d / self.n;
+        }
+        // C += d_old d_new^T, with d_new = d_old (n - 1) / n: the usual Welford update of the co-moments.
+        let f = (self.n - 1.0) / self.n;
+        for i in 0..k {
+            let di = self.d[i];
+            let row = &mut self.m2[i * k..(i + 1) * k];
+            for (c, &dj) in row.iter_mut().zip(&self.d) {
+                *c += di * dj * f;
+            }
+        }
+    }
+}
+
+/// Cholesky factor (row-major lower triangle) of a symmetric `n x n` matrix, or `None` if it is not positive
+/// definite.
+fn cholesky(a: &[f64], n: usize) -> Option<Vec<f64>> {
+    let mut l = vec![0.0; n * n];
+    for j in 0..n {
+        let d = a[j * n + j] - (0..j).map(|p| l[j * n + p] * l[j * n + p]).sum::<f64>();
+        if !(d.is_finite() && d > 0.0) {
+            return None;
+        }
+        let d = d.sqrt();
+        l[j * n + j] = d;
+        for i in j + 1..n {
+            let x = a[i * n + j] - (0..j).map(|p| l[i * n + p] * l[j * n + p]).sum::<f64>();
+            l[i * n + j] = x / d;
+        }
+    }
+    Some(l)
+}
+
+/// One block of the correlated move: states that move together, with the precision of their conditional law.
+struct Block {
+    /// State indices.
+    states: Vec<usize>,
+    /// `P_BB`, the block of the precision matrix (row-major).
+    precision: Vec<f64>,
+    /// Lower Cholesky factor `M` of `P_BB`: `M^-T z` has the conditional covariance `P_BB^-1`.
+    chol: Vec<f64>,
+}
+
+/// The correlated move: a random scan over blocks of correlated coordinates. Burn-in's draws give the covariance
+/// `Sigma` of the relevant coordinates (shrunk a tenth of the way towards its diagonal: a well-conditioned
+/// estimate from autocorrelated draws); coordinates whose correlation exceeds 1/2 in size are joined into one
+/// block. Each block moves with probability `2 move_prob`, by `s M^-T z`, the scale of its conditional law given
+/// the other coordinates (for a lone coordinate `1 / sqrt(P_ii)`), `s` adapted in the last quarter of burn-in.
+/// Moving a whole correlated group along its ridge is what a coordinate-wise walk cannot do in one step; moving
+/// every coordinate at once would be slower in ~50 dimensions than a random scan.
+struct BlockMove {
+    blocks: Vec<Block>,
+    step: f64,
+    z: Vec<f64>,
+    d: Vec<f64>,
+    back: Vec<f64>,
+}
+
+impl BlockMove {
+    fn from_covariance(c: &Covariance, states: &[usize]) -> Option<BlockMove> {
+        let k = c.mean.len();
+        if c.n < 2.0 * k as f64 {
+            return None;
+        }
+        let mut a: Vec<f64> = c.m2.iter().map(|x| x / (c.n - 1.0)).collect();
+        for i in 0..k {
+            for j in 0..k {
+                if i != j {
+                    a[i * k + j] *= 0.9;
+                }
+            }
+            a[i * k + i] += 1e-10;
+        }
+        Self::from_sigma(&a, states)
+    }
+
+    /// Blocks and conditional scales from a covariance `a` (row-major, over `states`).
+    fn from_sigma(a: &[f64], states: &[usize]) -> Option<BlockMove> {
+        let k = states.len();
+        // P = Sigma^-1 = L^-T L^-1.
+        let l = cholesky(a, k)?;
+        let mut linv = vec![0.0; k * k];
+        for col in 0..k {
+            for i in col..k {
+                let rhs = if i == col { 1.0 } else { 0.0 };
+                let x = rhs - (col..i).map(|p| l[i * k + p] * linv[p * k + col]).sum::<f64>();
+                linv[i * k + col] = x / l[i * k + i];
+            }
+        }
+        let mut prec = vec![0.0; k * k];
+        for i in 0..k {
+            for j in 0..=i {
+                let x: f64 = (i..k).map(|p| linv[p * k + i] * linv[p * k + j]).sum();
+                prec[i * k + j] = x;
+                prec[j * k + i] = x;
+            }
+        }
+        // Blocks: connected components of |corr| > 1/2 (union-find).
+        let mut parent: Vec<usize> = (0..k).collect();
+        fn root(p: &mut [usize], mut i: usize) -> usize {
+            while p[i] != i {
+                p[i] = p[p[i]];
+                i = p[i];
+            }
+            i
+        }
+        for i in 0..k {
+            for j in 0..i {
+                let corr = a[i * k + j] / (a[i * k + i] * a[j * k + j]).sqrt();
+                if corr.abs() > 0.5 {
+                    let (ri, rj) = (root(&mut parent, i), root(&mut parent, j));
+                    parent[ri] = rj;
+                }
+            }
+        }
+        let mut members: Vec<Vec<usize>> = vec![Vec::new(); k];
+        for i in 0..k {
+            let r = root(&mut parent, i);
+            members[r].push(i);
+        }
+        let mut blocks = Vec::new();
+        let mut largest = 0;
+        for m in members.into_iter().filter(|m| !m.is_empty()) {
+            let b = m.len();
+            largest = largest.max(b);
+            let precision: Vec<f64> =
+                m.iter().flat_map(|&i| m.iter().map(move |&j| (i, j))).map(|(i, j)| prec[i * k + j]).collect();
+            let chol = cholesky(&precision, b)?;
+            blocks.push(Block { states: m.iter().map(|&i| states[i]).collect(), precision, chol });
+        }
+        // Start from a random-walk scale for the ~0.3 k coordinates that move at once.
+        Some(BlockMove {
+            blocks,
+            step: 2.38 / (0.3 * k as f64).sqrt().max(1.0),
+            z: vec![0.0; largest],
+            d: vec![0.0; largest],
+            back: vec![0.0; largest],
+        })
+    }
+
+    /// Write a move of `r` into `out`: each block with probability `p`. Returns whether anything moved and the
+    /// move's Hastings correction `log q(r | r') - log q(r' | r)` (`-inf`: refused).
+    ///
+    /// In a box `[lo, hi]` a block reflects at the bounds, exactly: each of its coordinates is lifted to the circle
+    /// `u in [lo, lo + 2w)` (`w = hi - lo`) that folds onto `[lo, hi]` (`fold(u) = u` on the first half, `2 hi - u`
+    /// on the mirrored second), at one of its two lifts drawn at random (a Gibbs move of the lift, whose law given
+    /// `r` is uniform). There the increment is `D(u) d`, `D(u)` the signs of `u`'s halves (a mirrored copy of the
+    /// posterior sees a mirrored covariance), and the reverse move from `u'` needs the increment `D(u') (u - u')`,
+    /// which differs from `-d` in the coordinates that crossed a bound; the ratio of the two Gaussian densities is
+    /// the correction. Increments of `w / 2` or more are refused (in both directions alike), so that the
+    /// displacement on the circle is unique. A lone coordinate reflects as the plain move does (symmetric).
+    fn propose<R: Rng + ?Sized>(
+        &mut self,
+        r: &[f64],
+        p: f64,
+        bounds: Option<(f64, f64)>,
+        rng: &mut R,
+        out: &mut [f64],
+    ) -> (bool, f64) {
+        out.copy_from_slice(r);
+        let (mut moved, mut log_q) = (false, 0.0);
+        for blk in &self.blocks {
+            if rng.random::<f64>() >= p {
+                continue;
+            }
+            moved = true;
+            let b = blk.states.len();
+            let (z, d, back) = (&mut self.z[..b], &mut self.d[..b], &mut self.back[..b]);
+            for z in z.iter_mut() {
+                *z = StandardNormal.sample(&mut *rng);
+            }
+            // d = s M^-T z (back substitution with the upper triangle M^T).
+            for i in (0..b).rev() {
+                let x = z[i] - (i + 1..b).map(|q| blk.chol[q * b + i] * d[q]).sum::<f64>();
+                d[i] = x / blk.chol[i * b + i];
+            }
+            d.iter_mut().for_each(|x| *x *= self.step);
+            let Some((lo, hi)) = bounds else {
+                for (&s, x) in blk.states.iter().zip(d.iter()) {
+                    out[s] += x;
+                }
+                continue;
+            };
+            if b == 1 {
+                out[blk.states[0]] = reflect(r[blk.states[0]] + d[0], lo, hi);
+                continue;
+            }
+            let w = hi - lo;
+            // (NaN increments are refused too.)
+            if !d.iter().all(|x| x.abs() < 0.5 * w) {
+                return (true, f64::NEG_INFINITY);
+            }
+            let mut crossed = false;
+            for (i, &s) in blk.states.iter().enumerate() {
+                let mirrored = rng.random::<bool>();
+                let (u, sign) = if mirrored { (2.0 * hi - r[s], -1.0) } else { (r[s], 1.0) };
+                let u2 = lo + (u + sign * d[i] - lo).rem_euclid(2.0 * w);
+                let (y, sign2) = if u2 < hi { (u2, 1.0) } else { (2.0 * hi - u2, -1.0) };
+                out[s] = y.clamp(lo, hi);
+                back[i] = -sign2 * sign * d[i];
+                crossed |= sign2 != sign;
+            }
+            if crossed {
+                // log N(back; s^2 P^-1) - log N(d; s^2 P^-1) = (d' P d - back' P back) / (2 s^2).
+                let quad = |x: &[f64]| -> f64 {
+                    (0..b).map(|i| x[i] * (0..b).map(|j| blk.precision[i * b + j] * x[j]).sum::<f64>()).sum()
+                };
+                log_q += 0.5 * (quad(d) - quad(back)) / (self.step * self.step);
+            }
+        }
+        (moved, log_q)
     }
 }
 
@@ -857,4 +1129,123 @@ pub fn run_birl(
         final_step: chains.iter().map(|c| c.final_step).collect(),
     };
     Ok(BirlResult { belief, summary, chains })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::diagnostics::ess;
+
+    /// A correlated Gaussian truncated to the unit square, centred near a corner so that block moves cross the
+    /// bounds often: `(mean, covariance)`.
+    fn corner_target() -> ([f64; 2], [f64; 4]) {
+        let (sd, rho) = (0.2, 0.9);
+        ([0.8, 0.75], [sd * sd, rho * sd * sd, rho * sd * sd, sd * sd])
+    }
+
+    fn log_target(x: &[f64]) -> f64 {
+        let (m, c) = corner_target();
+        if x.iter().any(|v| !(0.0..=1.0).contains(v)) {
+            return f64::NEG_INFINITY;
+        }
+        let det = c[0] * c[3] - c[1] * c[2];
+        let (a, b) = (x[0] - m[0], x[1] - m[1]);
+        -0.5 * (c[3] * a * a - 2.0 * c[1] * a * b + c[0] * b * b) / det
+    }
+
+    /// Means and standard deviations of the truncated target by the midpoint rule on a 1000 x 1000 grid.
+    fn exact_moments() -> [(f64, f64); 2] {
+        let n = 1000;
+        let h = 1.0 / n as f64;
+        let (mut z, mut m1, mut m2) = (0.0, [0.0; 2], [0.0; 2]);
+        for i in 0..n {
+            for j in 0..n {
+                let x = [(i as f64 + 0.5) * h, (j as f64 + 0.5) * h];
+                let w = log_target(&x).exp();
+                z += w;
+                for k in 0..2 {
+                    m1[k] += w * x[k];
+                    m2[k] += w * x[k] * x[k];
+                }
+            }
+        }
+        [0, 1].map(|k| {
+            let m = m1[k] / z;
+            (m, (m2[k] / z - m * m).sqrt())
+        })
+    }
+
+    /// Runs the block move alone as a Metropolis-Hastings kernel on the corner target, with or without its
+    /// Hastings correction; returns each coordinate's (mean, sd, ESS) over 4 chains.
+    fn run_block_chains(use_correction: bool) -> [(f64, f64, f64); 2] {
+        let (_, c) = corner_target();
+        let chains: Vec<Vec<[f64; 2]>> = (0..4u64)
+            .map(|chain| {
+                let mut mv = BlockMove::from_sigma(&c, &[0, 1]).expect("positive definite");
+                assert_eq!(mv.blocks.len(), 1, "correlation 0.9 must form one block");
+                mv.step = 1.0;
+                let mut rng = seed::rng(11, chain);
+                let (mut x, mut y) = (vec![0.5, 0.5], vec![0.0; 2]);
+                let mut lp = log_target(&x);
+                let mut out = Vec::with_capacity(200_000);
+                for _ in 0..200_000 {
+                    let (_, q) = mv.propose(&x, 1.0, Some((0.0, 1.0)), &mut rng, &mut y);
+                    let q = if use_correction || q == f64::NEG_INFINITY { q } else { 0.0 };
+                    let ly = log_target(&y);
+                    let a = ly - lp + q;
+                    if a >= 0.0 || rng.random::<f64>().ln() < a {
+                        x.copy_from_slice(&y);
+                        lp = ly;
+                    }
+                    out.push([x[0], x[1]]);
+                }
+                out
+            })
+            .collect();
+        [0, 1].map(|k| {
+            let series: Vec<Vec<f64>> = chains.iter().map(|c| c.iter().map(|x| x[k]).collect()).collect();
+            let refs: Vec<&[f64]> = series.iter().map(|s| s.as_slice()).collect();
+            let all: Vec<f64> = series.concat();
+            let m = all.iter().sum::<f64>() / all.len() as f64;
+            let sd = (all.iter().map(|x| (x - m).powi(2)).sum::<f64>() / all.len() as f64).sqrt();
+            (m, sd, ess(&refs))
+        })
+    }
+
+    /// The block move's exact reflection: on a correlated Gaussian truncated to the square, near a corner, the
+    /// chain's means and sds match quadrature within 4.5 Monte Carlo standard errors; the same chain without the
+    /// Hastings correction for bound crossings misses them by far more (so the test can fail).
+    #[test]
+    fn block_move_reflects_exactly_at_the_box() {
+        let exact = exact_moments();
+        let ours = run_block_chains(true);
+        for k in 0..2 {
+            let (m, sd, n) = ours[k];
+            let se = exact[k].1 / n.sqrt();
+            eprintln!("coordinate {k}: mean {m} vs {} (se {se}), sd {sd} vs {}, ess {n:.0}", exact[k].0, exact[k].1);
+            assert!(4.5 * se < 0.01, "too few effective samples ({n:.0}) for a test that can fail");
+            assert!((m - exact[k].0).abs() < 4.5 * se, "coordinate {k}: mean {m} vs exact {}", exact[k].0);
+            assert!((sd - exact[k].1).abs() < 6.0 * se, "coordinate {k}: sd {sd} vs exact {}", exact[k].1);
+        }
+        let wrong = run_block_chains(false);
+        let worst =
+            (0..2).map(|k| (wrong[k].0 - exact[k].0).abs() / (exact[k].1 / wrong[k].2.sqrt())).fold(0.0, f64::max);
+        eprintln!("without the correction: worst mean error {worst:.1} standard errors");
+        assert!(worst > 10.0, "the correction must matter on this target ({worst:.1} se)");
+    }
+
+    /// Blocks join correlated coordinates only, and a lone coordinate moves at its conditional scale.
+    #[test]
+    fn blocks_join_correlated_coordinates() {
+        // Coordinates 0 and 2 correlated by 0.8; 1 independent with variance 0.04.
+        let c = [0.01, 0.0, 0.008, 0.0, 0.04, 0.0, 0.008, 0.0, 0.01];
+        let mv = BlockMove::from_sigma(&c, &[3, 5, 7]).expect("positive definite");
+        let mut sizes: Vec<Vec<usize>> = mv.blocks.iter().map(|b| b.states.clone()).collect();
+        sizes.sort();
+        assert_eq!(sizes, vec![vec![3, 7], vec![5]]);
+        let lone = mv.blocks.iter().find(|b| b.states == [5]).expect("lone block");
+        // 1 / sqrt(P_ii) = 0.2 for an independent coordinate: its Cholesky factor is 1 / 0.2.
+        assert!((lone.chol[0] - 5.0).abs() < 1e-9, "{}", lone.chol[0]);
+        assert!(BlockMove::from_sigma(&[1.0, 2.0, 2.0, 1.0], &[0, 1]).is_none(), "not positive definite");
+    }
 }

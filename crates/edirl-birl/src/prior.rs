@@ -144,15 +144,33 @@ pub struct Proposal {
     pub move_prob: f64,
     #[serde(default)]
     pub boundary: Boundary,
+    /// Gaussian moves with adaptation only: the probability that a step from the last quarter of burn-in on
+    /// makes the *block move* instead of the per-coordinate one. Burn-in's draws (its second and third quarters)
+    /// give the covariance of the coordinates the data inform; coordinates correlated by more than 1/2 form a
+    /// block, and each block moves with probability `2 move_prob` at the scale of its conditional law given
+    /// the rest (so a correlated pair slides along its ridge in one step), reflected exactly at the box.
+    /// 0 keeps the per-coordinate move throughout, as does joint inference of beta.
+    #[serde(default = "default_block_prob")]
+    pub block_prob: f64,
 }
 
 fn default_move_prob() -> f64 {
     0.15
 }
 
+fn default_block_prob() -> f64 {
+    1.0
+}
+
 impl Default for Proposal {
     fn default() -> Self {
-        Proposal { kind: MoveKind::Gaussian, step: 0.1, move_prob: 0.15, boundary: Boundary::Reflect }
+        Proposal {
+            kind: MoveKind::Gaussian,
+            step: 0.1,
+            move_prob: 0.15,
+            boundary: Boundary::Reflect,
+            block_prob: default_block_prob(),
+        }
     }
 }
 
@@ -163,6 +181,9 @@ impl Proposal {
         }
         if !(self.move_prob > 0.0 && self.move_prob <= 0.5) {
             return Err(format!("proposal.move_prob: must lie in (0, 0.5], got {}", self.move_prob));
+        }
+        if !(0.0..=1.0).contains(&self.block_prob) {
+            return Err(format!("proposal.block_prob: must lie in [0, 1], got {}", self.block_prob));
         }
         if self.kind == MoveKind::Gaussian && self.boundary == Boundary::Clip {
             return Err("proposal.boundary: `clip` needs grid moves (clipped Gaussian moves pile mass on the \
@@ -318,7 +339,7 @@ mod tests {
 
     #[test]
     fn hastings_correction_by_hand() {
-        let g = |boundary| Proposal { kind: MoveKind::Grid, step: 0.1, move_prob: 0.15, boundary };
+        let g = |boundary| Proposal { kind: MoveKind::Grid, step: 0.1, move_prob: 0.15, boundary, block_prob: 0.0 };
         let b = Some((0.0, 1.0));
         let r = g(Boundary::Reflect);
         // From the border both moves land on 0.9; from 0.9 one move of two returns.
@@ -350,7 +371,7 @@ mod tests {
         let mut rng = crate::seed::rng(3, 0);
         let b = Some((0.0, 1.0));
         let run = |boundary, rng: &mut rand_chacha::ChaCha8Rng| {
-            let p = Proposal { kind: MoveKind::Gaussian, step: 0.3, move_prob: 0.5, boundary };
+            let p = Proposal { kind: MoveKind::Gaussian, step: 0.3, move_prob: 0.5, boundary, block_prob: 0.0 };
             let (mut x, mut y) = (vec![0.5], vec![0.0]);
             let (mut bins, mut on_bound) = ([0usize; 10], 0usize);
             let n = 200_000;
@@ -376,7 +397,7 @@ mod tests {
             let mut rng = crate::seed::rng(seed, 0);
             for boundary in [Boundary::Reflect, Boundary::Clip] {
                 for kind in [MoveKind::Grid, MoveKind::Gaussian] {
-                    let p = Proposal { kind, step, move_prob: 0.15, boundary };
+                    let p = Proposal { kind, step, move_prob: 0.15, boundary, block_prob: 0.0 };
                     let mut out = vec![0.0; x.len()];
                     p.propose(&x, step, Some((0.0, 1.0)), &mut rng, &mut out);
                     prop_assert!(out.iter().all(|v| (0.0..=1.0).contains(v)));

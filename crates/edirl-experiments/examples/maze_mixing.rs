@@ -26,6 +26,11 @@ fn main() {
     };
     let seeds: u64 = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(3);
     let reference = args.iter().any(|a| a == "reference");
+    // `blocks=P`: the block move's probability (`Proposal::block_prob`; 0 is the per-coordinate move alone).
+    let block_prob: f64 = args
+        .iter()
+        .find_map(|a| a.strip_prefix("blocks="))
+        .map_or(Proposal::default().block_prob, |p| p.parse().expect("blocks=P"));
     let base = MazeLayout::original();
     let (ns, gamma) = (base.n_states(), 0.9);
     let truth = base.reward(1.0, -1.0);
@@ -39,11 +44,11 @@ fn main() {
             steps: steps_per_chain,
             thin: steps_per_chain.div_ceil(2_500),
             chains: 2,
-            proposal: Proposal { kind, ..Default::default() },
+            proposal: Proposal { kind, block_prob, ..Default::default() },
             ..Default::default()
         }
     };
-    println!("kernel {kind:?}");
+    println!("kernel {kind:?}, block_prob {block_prob}");
     println!("scenario seed | all coords: max R-hat, min ESS | informed coords (n): max R-hat, min ESS | max |mean - ref| | seconds");
     for scenario in 0..2 {
         for s in 0..seeds {
@@ -72,6 +77,19 @@ fn main() {
             let t0 = Instant::now();
             let res = run_birl(&lik, &cfg(25_000, kind), None, seed::derive(s, 1), &()).unwrap();
             let secs = t0.elapsed().as_secs_f64();
+            if let Ok(dir) = std::env::var("MIXING_DUMP") {
+                // One CSV per chain: a kept state per line (for offline analysis).
+                for (c, ch) in res.chains.iter().enumerate() {
+                    let text: String = ch
+                        .samples
+                        .iter()
+                        .map(|x| x.iter().map(|v| format!("{v:.5}")).collect::<Vec<_>>().join(",") + "\n")
+                        .collect();
+                    std::fs::write(format!("{dir}/s{scenario}_seed{s}_chain{c}.csv"), text).expect("dump");
+                }
+                let inf: String = informed.iter().map(|&b| if b { "1" } else { "0" }).collect::<Vec<_>>().join(",");
+                std::fs::write(format!("{dir}/informed.csv"), inf).expect("dump");
+            }
             let (mut worst_all, mut worst_inf) = ((1.0f64, f64::INFINITY), (1.0f64, f64::INFINITY));
             for k in 0..ns {
                 let series: Vec<Vec<f64>> =
