@@ -104,7 +104,22 @@ fn main() {
             let err = if reference {
                 let long = run_birl(&lik, &cfg(250_000, MoveKind::Gaussian), None, seed::derive(s, 2), &()).unwrap();
                 let e = res.summary.mean.iter().zip(&long.summary.mean).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-                format!("{e:.4} (ref R-hat {:.3}, ESS {:.0})", long.summary.rhat_max, long.summary.ess_min)
+                // The largest error in Monte Carlo standard errors (each coordinate's sd / sqrt(bulk ESS)): about
+                // 2.5-3 over 49 coordinates if the errors are noise, more if the chain is biased.
+                let z = (0..ns)
+                    .filter(|&k| informed[k])
+                    .map(|k| {
+                        let series: Vec<Vec<f64>> =
+                            res.chains.iter().map(|c| c.samples.iter().map(|x| x[k]).collect()).collect();
+                        let refs: Vec<&[f64]> = series.iter().map(|x| x.as_slice()).collect();
+                        let se = res.summary.sd[k] / bulk_ess(&refs).sqrt();
+                        (res.summary.mean[k] - long.summary.mean[k]).abs() / se
+                    })
+                    .fold(0.0, f64::max);
+                format!(
+                    "{e:.4}, {z:.1} se (ref R-hat {:.3}, ESS {:.0})",
+                    long.summary.rhat_max, long.summary.ess_min
+                )
             } else {
                 "-".into()
             };
