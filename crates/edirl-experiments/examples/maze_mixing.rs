@@ -116,6 +116,19 @@ fn main() {
                         (res.summary.mean[k] - long.summary.mean[k]).abs() / se
                     })
                     .fold(0.0, f64::max);
+                if let Ok(dir) = std::env::var("MIXING_DUMP") {
+                    // The reference's mean and Monte Carlo standard error per coordinate.
+                    let text: String = (0..ns)
+                        .map(|k| {
+                            let series: Vec<Vec<f64>> =
+                                long.chains.iter().map(|c| c.samples.iter().map(|x| x[k]).collect()).collect();
+                            let refs: Vec<&[f64]> = series.iter().map(|x| x.as_slice()).collect();
+                            let se = long.summary.sd[k] / bulk_ess(&refs).sqrt();
+                            format!("{},{}\n", long.summary.mean[k], se)
+                        })
+                        .collect();
+                    std::fs::write(format!("{dir}/ref_s{scenario}_seed{s}_blocks{block_prob}.csv"), text).expect("dump");
+                }
                 format!(
                     "{e:.4}, {z:.1} se (ref R-hat {:.3}, ESS {:.0})",
                     long.summary.rhat_max, long.summary.ess_min
