@@ -127,12 +127,10 @@ fn main() {
                             format!("{},{}\n", long.summary.mean[k], se)
                         })
                         .collect();
-                    std::fs::write(format!("{dir}/ref_s{scenario}_seed{s}_blocks{block_prob}.csv"), text).expect("dump");
+                    std::fs::write(format!("{dir}/ref_s{scenario}_seed{s}_blocks{block_prob}.csv"), text)
+                        .expect("dump");
                 }
-                format!(
-                    "{e:.4}, {z:.1} se (ref R-hat {:.3}, ESS {:.0})",
-                    long.summary.rhat_max, long.summary.ess_min
-                )
+                format!("{e:.4}, {z:.1} se (ref R-hat {:.3}, ESS {:.0})", long.summary.rhat_max, long.summary.ess_min)
             } else {
                 "-".into()
             };
