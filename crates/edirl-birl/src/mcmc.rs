@@ -331,15 +331,7 @@ fn run_chain(
     let mut moments = Moments::new(ns);
     // Block moves (`Proposal::block_prob`): the covariance of the relevant coordinates over the second and third
     // quarters of burn-in, then the blocks' scale adapted over the last quarter.
-    // Not with joint beta inference: there the rewards' covariance is dominated by the (r, beta) ridge that the
-    // scale move follows, and blocks fitted to it mixed far worse (R-hat 1.65 against 1.0x in
-    // `inferred_beta_recovers_the_effective_inverse_temperature`).
-    let blocks_on = gaussian
-        && cfg.adapt
-        && cfg.burn_in >= 400
-        && cfg.proposal.block_prob > 0.0
-        && n_relevant >= 2
-        && cfg.infer_beta.is_none();
+    let blocks_on = block_move_applies(cfg, n_relevant);
     let rel_idx: Vec<usize> = (0..ns).filter(|&i| relevant[i]).collect();
     let mut block_cov = blocks_on.then(|| Covariance::new(n_relevant));
     let mut blocks: Option<BlockMove> = None;
@@ -672,6 +664,24 @@ impl Moments {
         let new_mean = scales.iter().zip(relevant).filter(|(_, &r)| r).map(|(&x, _)| x).sum::<f64>() / k;
         *step *= old_mean / new_mean;
     }
+}
+
+/// The most relevant coordinates for which the block move is fitted: its covariance costs `k^2` per burn-in step
+/// and memory, which beside a solve is small up to a few hundred states (mazes: 49) but not for 10^4.
+pub const MAX_BLOCK_STATES: usize = 256;
+
+/// Whether the chain switches to the block move in the last quarter of burn-in: Gaussian moves with adaptation
+/// and at least 400 burn-in steps (as for the per-coordinate scales), `block_prob > 0`, 2 to
+/// [`MAX_BLOCK_STATES`] relevant coordinates, and no joint beta inference (there the rewards' covariance is
+/// dominated by the (r, beta) ridge that the scale move follows, and blocks fitted to it mixed far worse: R-hat
+/// 1.65 in `inferred_beta_recovers_the_effective_inverse_temperature`).
+fn block_move_applies(cfg: &BirlConfig, n_relevant: usize) -> bool {
+    cfg.proposal.kind == MoveKind::Gaussian
+        && cfg.adapt
+        && cfg.burn_in >= 400
+        && cfg.proposal.block_prob > 0.0
+        && (2..=MAX_BLOCK_STATES).contains(&n_relevant)
+        && cfg.infer_beta.is_none()
 }
 
 /// Running mean and covariance (Welford) of the relevant coordinates, for the correlated moves.
@@ -1232,6 +1242,22 @@ mod tests {
             (0..2).map(|k| (wrong[k].0 - exact[k].0).abs() / (exact[k].1 / wrong[k].2.sqrt())).fold(0.0, f64::max);
         eprintln!("without the correction: worst mean error {worst:.1} standard errors");
         assert!(worst > 10.0, "the correction must matter on this target ({worst:.1} se)");
+    }
+
+    #[test]
+    fn block_move_applies_only_where_it_was_measured() {
+        let c = BirlConfig { burn_in: 400, ..Default::default() };
+        assert!(block_move_applies(&c, 49));
+        assert!(!block_move_applies(&c, 1));
+        assert!(!block_move_applies(&c, MAX_BLOCK_STATES + 1), "a k^2 covariance must not be fitted for 10^4 states");
+        assert!(!block_move_applies(&BirlConfig { burn_in: 399, ..c.clone() }, 49));
+        assert!(!block_move_applies(&BirlConfig { adapt: false, ..c.clone() }, 49));
+        let grid = BirlConfig { proposal: Proposal { kind: MoveKind::Grid, ..c.proposal }, ..c.clone() };
+        assert!(!block_move_applies(&grid, 49));
+        let off = BirlConfig { proposal: Proposal { block_prob: 0.0, ..c.proposal }, ..c.clone() };
+        assert!(!block_move_applies(&off, 49));
+        let beta = BetaInference { lo: 1.0, hi: 50.0, step: 1.0, move_prob: 0.2 };
+        assert!(!block_move_applies(&BirlConfig { infer_beta: Some(beta), ..c }, 49));
     }
 
     /// Blocks join correlated coordinates only, and a lone coordinate moves at its conditional scale.
