@@ -670,15 +670,22 @@ impl Moments {
 /// and memory, which beside a solve is small up to a few hundred states (mazes: 49) but not for 10^4.
 pub const MAX_BLOCK_STATES: usize = 256;
 
-/// Whether the chain switches to the block move in the last quarter of burn-in: Gaussian moves with adaptation
-/// and at least 400 burn-in steps (as for the per-coordinate scales), `block_prob > 0`, 2 to
-/// [`MAX_BLOCK_STATES`] relevant coordinates, and no joint beta inference (there the rewards' covariance is
-/// dominated by the (r, beta) ridge that the scale move follows, and blocks fitted to it mixed far worse: R-hat
-/// 1.65 in `inferred_beta_recovers_the_effective_inverse_temperature`).
+/// Burn-in draws per relevant coordinate that the block move's covariance window (half of burn-in) must hold.
+/// The maze's 25,000-step burn-in gives 255 per coordinate, and the block move mixes better there; the random
+/// MDPs' 1,000 give 10, from chains whose ESS is 3-6, and blocks fitted to that made the chains stick (R-hat
+/// 1.83-1.89 against 1.24-1.75, acceptance 0.4-0.5, higher losses: docs/benchmarks.md).
+pub const BLOCK_DRAWS_PER_STATE: usize = 100;
+
+/// Whether the chain switches to the block move in the last quarter of burn-in: Gaussian moves with adaptation,
+/// `block_prob > 0`, 2 to [`MAX_BLOCK_STATES`] relevant coordinates, a burn-in of at least
+/// `2 BLOCK_DRAWS_PER_STATE` steps per relevant coordinate (and 400), and no joint beta inference (there the
+/// rewards' covariance is dominated by the (r, beta) ridge that the scale move follows, and blocks fitted to it
+/// mixed far worse: R-hat 1.65 in `inferred_beta_recovers_the_effective_inverse_temperature`).
 fn block_move_applies(cfg: &BirlConfig, n_relevant: usize) -> bool {
     cfg.proposal.kind == MoveKind::Gaussian
         && cfg.adapt
         && cfg.burn_in >= 400
+        && cfg.burn_in / 2 >= BLOCK_DRAWS_PER_STATE * n_relevant
         && cfg.proposal.block_prob > 0.0
         && (2..=MAX_BLOCK_STATES).contains(&n_relevant)
         && cfg.infer_beta.is_none()
@@ -1246,11 +1253,16 @@ mod tests {
 
     #[test]
     fn block_move_applies_only_where_it_was_measured() {
-        let c = BirlConfig { burn_in: 400, ..Default::default() };
+        // The maze's burn-in (25,000 per chain, 49 informed cells) and the random MDPs' (1,000, 50 states).
+        let c = BirlConfig { burn_in: 25_000, ..Default::default() };
         assert!(block_move_applies(&c, 49));
+        assert!(!block_move_applies(&BirlConfig { burn_in: 1_000, ..c.clone() }, 50), "too few draws per state");
+        assert!(block_move_applies(&BirlConfig { burn_in: 400, ..c.clone() }, 2));
+        assert!(!block_move_applies(&BirlConfig { burn_in: 399, ..c.clone() }, 1));
         assert!(!block_move_applies(&c, 1));
-        assert!(!block_move_applies(&c, MAX_BLOCK_STATES + 1), "a k^2 covariance must not be fitted for 10^4 states");
-        assert!(!block_move_applies(&BirlConfig { burn_in: 399, ..c.clone() }, 49));
+        let huge = BirlConfig { burn_in: 10_000_000, ..c.clone() };
+        assert!(!block_move_applies(&huge, MAX_BLOCK_STATES + 1), "a k^2 covariance must not be fitted for 10^4 states");
+        assert!(!block_move_applies(&BirlConfig { burn_in: 399, ..c.clone() }, 2));
         assert!(!block_move_applies(&BirlConfig { adapt: false, ..c.clone() }, 49));
         let grid = BirlConfig { proposal: Proposal { kind: MoveKind::Grid, ..c.proposal }, ..c.clone() };
         assert!(!block_move_applies(&grid, 49));

@@ -149,8 +149,9 @@ pub struct Proposal {
     /// give the covariance of the coordinates the data inform; coordinates correlated by more than 1/2 form a
     /// block, and each block moves with probability `2 move_prob` at the scale of its conditional law given
     /// the rest (so a correlated pair slides along its ridge in one step), reflected exactly at the box.
-    /// 0 keeps the per-coordinate move throughout, as do joint inference of beta and more than
-    /// [`MAX_BLOCK_STATES`](crate::mcmc::MAX_BLOCK_STATES) informed states.
+    /// 0 keeps the per-coordinate move throughout, as do joint inference of beta, more than
+    /// [`MAX_BLOCK_STATES`](crate::mcmc::MAX_BLOCK_STATES) informed states, and a burn-in shorter than
+    /// `2 x` [`BLOCK_DRAWS_PER_STATE`](crate::mcmc::BLOCK_DRAWS_PER_STATE) steps per informed state.
     #[serde(default = "default_block_prob")]
     pub block_prob: f64,
 }
