@@ -1261,7 +1261,10 @@ mod tests {
         assert!(!block_move_applies(&BirlConfig { burn_in: 399, ..c.clone() }, 1));
         assert!(!block_move_applies(&c, 1));
         let huge = BirlConfig { burn_in: 10_000_000, ..c.clone() };
-        assert!(!block_move_applies(&huge, MAX_BLOCK_STATES + 1), "a k^2 covariance must not be fitted for 10^4 states");
+        assert!(
+            !block_move_applies(&huge, MAX_BLOCK_STATES + 1),
+            "a k^2 covariance must not be fitted for 10^4 states"
+        );
         assert!(!block_move_applies(&BirlConfig { burn_in: 399, ..c.clone() }, 2));
         assert!(!block_move_applies(&BirlConfig { adapt: false, ..c.clone() }, 49));
         let grid = BirlConfig { proposal: Proposal { kind: MoveKind::Grid, ..c.proposal }, ..c.clone() };
