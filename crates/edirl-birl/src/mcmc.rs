@@ -416,7 +416,8 @@ fn run_chain(
             break;
         }
         let burning = t < cfg.burn_in;
-        let (mut block_move, mut block_log_q) = (false, 0.0);
+        // The block move's Hastings correction, when this step made it.
+        let mut block_log_q: Option<f64> = None;
         let beta_move = cfg.infer_beta.is_some_and(|b| rng.random::<f64>() < b.move_prob);
         let accepted = if beta_move {
             let b = cfg.infer_beta.expect("beta inference");
@@ -443,9 +444,8 @@ fn run_chain(
         } else {
             let moved = match blocks.as_mut() {
                 Some(b) if cfg.proposal.block_prob >= 1.0 || rng.random::<f64>() < cfg.proposal.block_prob => {
-                    block_move = true;
                     let (moved, q) = b.propose(&cur.r, 2.0 * cfg.proposal.move_prob, bounds, &mut rng, &mut prop.r);
-                    block_log_q = q;
+                    block_log_q = Some(q);
                     moved
                 }
                 _ => cfg.proposal.propose_scaled(&cur.r, step, Some(&scales), bounds, &mut rng, &mut prop.r),
@@ -456,8 +456,7 @@ fn run_chain(
                 true
             } else {
                 prop.lp = cfg.prior.log_density(&prop.r);
-                let log_q =
-                    if block_move { block_log_q } else { cfg.proposal.log_hastings(&cur.r, &prop.r, step, bounds) };
+                let log_q = block_log_q.unwrap_or_else(|| cfg.proposal.log_hastings(&cur.r, &prop.r, step, bounds));
                 if prop.lp == f64::NEG_INFINITY || log_q == f64::NEG_INFINITY {
                     false
                 } else {
@@ -563,9 +562,9 @@ fn run_chain(
         if adapt_scales && t < cfg.burn_in {
             if t >= cfg.burn_in / 4 {
                 moments.push(&cur.r);
-            }
-            if let Some(c) = block_cov.as_mut().filter(|_| t >= cfg.burn_in / 4) {
-                c.push(rel_idx.iter().map(|&i| cur.r[i]));
+                if let Some(c) = block_cov.as_mut() {
+                    c.push(rel_idx.iter().map(|&i| cur.r[i]));
+                }
             }
             if rescale_at.contains(&(t + 1)) {
                 moments.set_scales(&relevant, &mut scales, &mut step, cfg.prior.scale());
@@ -575,11 +574,10 @@ fn run_chain(
                 blocks = block_cov.take().and_then(|c| BlockMove::from_covariance(&c, &rel_idx));
             }
         }
-        if burning && block_move {
-            if cfg.adapt {
-                let b = blocks.as_mut().expect("a block move ran");
-                block_window.adapt(accepted, &mut b.step, 1e-3, 10.0);
-            }
+        if burning && block_log_q.is_some() {
+            // Blocks exist only with adaptation on (`block_move_applies`).
+            let b = blocks.as_mut().expect("a block move ran");
+            block_window.adapt(accepted, &mut b.step, 1e-3, 10.0);
         } else if burning {
             if !beta_move {
                 window_n += 1;
