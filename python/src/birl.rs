@@ -2,7 +2,7 @@
 
 use crate::convert::{matrix, value_error, vector};
 use crate::mdp::{transitions_of, PyTrajectory};
-use edirl_birl::diagnostics::{bulk_ess, rank_rhat};
+use edirl_birl::diagnostics::rank_rhat_and_bulk_ess;
 use edirl_birl::{run_birl, Belief, BirlConfig, Likelihood, Prior, Proposal, Trajectory};
 use edirl_envset::EnvId;
 use edirl_mdp::Transitions;
@@ -184,8 +184,7 @@ pub fn birl(
     for s in 0..ns {
         let series: Vec<Vec<f64>> = res.chains.iter().map(|c| c.samples.iter().map(|x| x[s]).collect()).collect();
         let refs: Vec<&[f64]> = series.iter().map(|c| c.as_slice()).collect();
-        rhat[s] = rank_rhat(&refs);
-        ess[s] = bulk_ess(&refs);
+        (rhat[s], ess[s]) = rank_rhat_and_bulk_ess(&refs);
     }
     let sm = &res.summary;
     let n = res.belief.len();

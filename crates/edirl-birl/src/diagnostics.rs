@@ -68,15 +68,7 @@ pub fn ess(chains: &[&[f64]]) -> f64 {
 /// 1.01. `NaN` if fewer than 4 draws per chain.
 pub fn rank_rhat(chains: &[&[f64]]) -> f64 {
     let z = rank_normalise(chains);
-    let zr: Vec<&[f64]> = z.iter().map(|c| c.as_slice()).collect();
-    let mut all: Vec<f64> = chains.iter().flat_map(|c| c.iter().copied()).collect();
-    all.sort_by(f64::total_cmp);
-    let median = if all.is_empty() { 0.0 } else { 0.5 * (all[(all.len() - 1) / 2] + all[all.len() / 2]) };
-    let folded: Vec<Vec<f64>> = chains.iter().map(|c| c.iter().map(|x| (x - median).abs()).collect()).collect();
-    let fr: Vec<&[f64]> = folded.iter().map(|c| c.as_slice()).collect();
-    let zf = rank_normalise(&fr);
-    let zfr: Vec<&[f64]> = zf.iter().map(|c| c.as_slice()).collect();
-    split_rhat(&zr).max(split_rhat(&zfr))
+    rank_rhat_of(chains, &z)
 }
 
 /// Bulk effective sample size (Vehtari et al. 2021): [`ess`] of the rank-normalised draws, which also exists
@@ -88,12 +80,34 @@ pub fn bulk_ess(chains: &[&[f64]]) -> f64 {
     ess(&zr)
 }
 
+/// [`rank_rhat`] and [`bulk_ess`] together, bitwise the same, ranking the draws once for both (the sampler
+/// reports both for every coordinate after every run).
+pub fn rank_rhat_and_bulk_ess(chains: &[&[f64]]) -> (f64, f64) {
+    let z = rank_normalise(chains);
+    let zr: Vec<&[f64]> = z.iter().map(|c| c.as_slice()).collect();
+    (rank_rhat_of(chains, &z), ess(&zr))
+}
+
+/// [`rank_rhat`] given the rank-normalised draws `z` of `chains`.
+fn rank_rhat_of(chains: &[&[f64]], z: &[Vec<f64>]) -> f64 {
+    let zr: Vec<&[f64]> = z.iter().map(|c| c.as_slice()).collect();
+    let mut all: Vec<f64> = chains.iter().flat_map(|c| c.iter().copied()).collect();
+    all.sort_unstable_by(f64::total_cmp);
+    let median = if all.is_empty() { 0.0 } else { 0.5 * (all[(all.len() - 1) / 2] + all[all.len() / 2]) };
+    let folded: Vec<Vec<f64>> = chains.iter().map(|c| c.iter().map(|x| (x - median).abs()).collect()).collect();
+    let fr: Vec<&[f64]> = folded.iter().map(|c| c.as_slice()).collect();
+    let zf = rank_normalise(&fr);
+    let zfr: Vec<&[f64]> = zf.iter().map(|c| c.as_slice()).collect();
+    split_rhat(&zr).max(split_rhat(&zfr))
+}
+
 /// Replace every draw by `Phi^-1((rank - 3/8) / (N + 1/4))`, its normal score among all chains' `N` draws
 /// (ties get their average rank).
 fn rank_normalise(chains: &[&[f64]]) -> Vec<Vec<f64>> {
     let mut idx: Vec<(f64, usize, usize)> =
         chains.iter().enumerate().flat_map(|(c, x)| x.iter().enumerate().map(move |(i, &v)| (v, c, i))).collect();
-    idx.sort_by(|a, b| a.0.total_cmp(&b.0));
+    // Unstable is enough: tied draws share one score, so their order among themselves does not matter.
+    idx.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
     let n = idx.len() as f64;
     let mut out: Vec<Vec<f64>> = chains.iter().map(|c| vec![0.0; c.len()]).collect();
     let mut i = 0;
@@ -277,6 +291,28 @@ mod tests {
         for t in 0..x.len() {
             let direct: f64 = (0..x.len() - t).map(|i| (x[i] - mu) * (x[i + t] - mu)).sum::<f64>() / x.len() as f64;
             assert!((fast[t] - direct).abs() < 1e-12, "lag {t}: {} vs {direct}", fast[t]);
+        }
+    }
+
+    #[test]
+    fn joint_rank_diagnostics_equal_the_separate_ones_with_ties() {
+        // Draws on a coarse grid, so many ties (shared average ranks), and chains that disagree.
+        let mut rng = crate::seed::rng(12, 0);
+        let chains: Vec<Vec<f64>> = (0..3)
+            .map(|c| (0..300).map(|_| (rng.random::<f64>() * 8.0).floor() + if c == 2 { 1.0 } else { 0.0 }).collect())
+            .collect();
+        let refs: Vec<&[f64]> = chains.iter().map(|c| c.as_slice()).collect();
+        let (r, e) = rank_rhat_and_bulk_ess(&refs);
+        assert_eq!(r.to_bits(), rank_rhat(&refs).to_bits());
+        assert_eq!(e.to_bits(), bulk_ess(&refs).to_bits());
+        assert!(r > 1.01 && e.is_finite(), "r {r}, e {e}");
+        // Ties share one score, whatever their order.
+        let z = rank_normalise(&refs);
+        for (c, x) in refs.iter().enumerate() {
+            for (i, &v) in x.iter().enumerate() {
+                let same = refs[0].iter().position(|&w| w == v).map(|k| z[0][k]);
+                assert!(same.is_none_or(|s| s == z[c][i]), "tied draws must share a score");
+            }
         }
     }
 

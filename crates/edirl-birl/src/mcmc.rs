@@ -29,7 +29,7 @@
 //! chain. Chains start dispersed (independent prior draws; with a warm start only the first chain starts there)
 //! and run in parallel with rayon; each chain's random stream depends only on the seed and its index.
 
-use crate::diagnostics::{bulk_ess, rank_rhat};
+use crate::diagnostics::rank_rhat_and_bulk_ess;
 use crate::likelihood::Likelihood;
 use crate::posterior::{Belief, PosteriorSummary};
 use crate::prior::{reflect, MoveKind, Prior, Proposal};
@@ -1084,9 +1084,7 @@ pub fn run_birl(
     let mut coord = vec![Vec::new(); chains.len()];
     let scalar = |series: &[Vec<f64>]| {
         let refs: Vec<&[f64]> = series.iter().map(|c| c.as_slice()).collect();
-        let r = rank_rhat(&refs);
-        let e = bulk_ess(&refs);
-        (r, e)
+        rank_rhat_and_bulk_ess(&refs)
     };
     for s in 0..ns {
         for (c, ch) in chains.iter().enumerate() {

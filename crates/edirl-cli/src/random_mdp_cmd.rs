@@ -12,6 +12,7 @@ use edirl_experiments::random_mdp::{
 };
 use edirl_mdp::io::{read_json, write_json_atomic};
 use edirl_plot::{line_plot_png, Series};
+use rayon::prelude::*;
 use std::path::PathBuf;
 
 #[derive(Args)]
@@ -132,26 +133,30 @@ pub fn random_mdp(a: RandomMdpArgs, g: Global) -> Result<()> {
     write_json_atomic(&stamp_path, &stamp)?;
     let bar = Bar::new(cfg.progress_total(), "MCMC steps", g.quiet || g.json);
     let t0 = std::time::Instant::now();
-    let mut instances: Vec<InstanceResult> = Vec::new();
-    for i in 0..cfg.instances {
-        let path = inst_dir.join(format!("instance-{i}.json"));
-        if a.resume && path.exists() {
-            instances.push(read_json(&path)?);
-            bar.0.inc(cfg.progress_per_instance());
-            continue;
-        }
-        let res = run_instance(&cfg, i, g.seed, &bar).map_err(|e| anyhow!("{e}"))?;
-        write_json_atomic(&path, &res)?;
-        if !g.quiet && !g.json {
-            let line: Vec<String> = res
-                .methods
-                .iter()
-                .map(|m| format!("{} {:.4}", m.method.name(), m.loss_by_round.last().copied().unwrap_or(f64::NAN)))
-                .collect();
-            bar.0.suspend(|| eprintln!("instance {i}: final loss {}", line.join(", ")));
-        }
-        instances.push(res);
-    }
+    // Instances run side by side (see `run_experiment_with`); each is saved as soon as it finishes, so an
+    // interrupted run loses only the instances in flight.
+    let instances: Vec<InstanceResult> = (0..cfg.instances)
+        .into_par_iter()
+        .map(|i| -> Result<InstanceResult> {
+            let path = inst_dir.join(format!("instance-{i}.json"));
+            if a.resume && path.exists() {
+                let res = read_json(&path)?;
+                bar.0.inc(cfg.progress_per_instance());
+                return Ok(res);
+            }
+            let res = run_instance(&cfg, i, g.seed, &bar).map_err(|e| anyhow!("{e}"))?;
+            write_json_atomic(&path, &res)?;
+            if !g.quiet && !g.json {
+                let line: Vec<String> = res
+                    .methods
+                    .iter()
+                    .map(|m| format!("{} {:.4}", m.method.name(), m.loss_by_round.last().copied().unwrap_or(f64::NAN)))
+                    .collect();
+                bar.0.suspend(|| eprintln!("instance {i}: final loss {}", line.join(", ")));
+            }
+            Ok(res)
+        })
+        .collect::<Result<_>>()?;
     bar.finish();
     let summary = aggregate(&cfg, &instances);
     let result =

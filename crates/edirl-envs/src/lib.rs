@@ -18,4 +18,4 @@ pub use maze::{
     load_maze, to_candidate_set, Cell, MazeError, MazeFile, MazeLayout, Move, ACTIONS, EAST, NORTH, N_ACTIONS, SOUTH,
     STAY, WEST,
 };
-pub use random_mdp::{dirichlet, l1_distance, perturb_row, perturb_row_in, RandomMdp, RhoBand};
+pub use random_mdp::{dirichlet, l1_distance, perturb_row, perturb_row_in, RandomMdp, RhoBand, RowPerturbation};

@@ -162,6 +162,7 @@ pub fn dirichlet<R: Rng + ?Sized>(alpha: &[f64], rng: &mut R) -> Vec<f64> {
 /// [`dirichlet`] for repeated draws with the same parameters: the Gamma distributions are set up once and the
 /// buffers reused, so [`perturb_row_in`]'s rejection loop (up to [`PERTURB_ATTEMPTS`] draws per row) does no
 /// set-up or allocation per draw. Draws are bitwise those of [`dirichlet`] from the same generator state.
+#[derive(Debug, Clone)]
 struct DirichletSampler {
     alpha: Vec<f64>,
     gammas: Vec<Gamma<f64>>,
@@ -248,23 +249,64 @@ pub fn perturb_row<R: Rng + ?Sized>(p: &[f64], rho: f64, rng: &mut R) -> Vec<f64
 /// the experiment have ~12 non-zero entries out of 50, so an attempt costs ~13 draws instead of 50 (and no
 /// logarithms: every shape is at least 0.1, where plain Gamma draws cannot underflow).
 pub fn perturb_row_in<R: Rng + ?Sized>(p: &[f64], rho: f64, band: RhoBand, rng: &mut R) -> Vec<f64> {
-    assert!(rho >= 0.0 && rho.is_finite(), "perturbation size rho = {rho} must be finite and non-negative");
-    if rho == 0.0 {
-        return p.to_vec();
+    RowPerturbation::new(p, rho, band).draw(rng)
+}
+
+/// [`perturb_row_in`] prepared once for one base row `p`, size `rho` and band: the Gamma samplers and the
+/// band are set up in [`RowPerturbation::new`], so that the many independent perturbations of the same row (one
+/// per environment of a test set) do not rebuild them. Each [`RowPerturbation::draw`] consumes the random
+/// stream exactly as [`perturb_row_in`] does and returns bitwise the same row.
+#[derive(Debug, Clone)]
+pub struct RowPerturbation {
+    p: Vec<f64>,
+    rho: f64,
+    band: RhoBand,
+    lo: f64,
+    hi: f64,
+    sampler: RowSampler,
+}
+
+#[derive(Debug, Clone)]
+enum RowSampler {
+    /// `rho = 0`: the row itself.
+    Unchanged,
+    Aggregated(AggregatedDirichlet),
+    Plain(DirichletSampler),
+}
+
+impl RowPerturbation {
+    /// Panics if `rho` is negative or not finite (as [`perturb_row_in`]).
+    pub fn new(p: &[f64], rho: f64, band: RhoBand) -> Self {
+        assert!(rho >= 0.0 && rho.is_finite(), "perturbation size rho = {rho} must be finite and non-negative");
+        let (lo, hi) = band.bounds(rho);
+        let sampler = if rho == 0.0 {
+            RowSampler::Unchanged
+        } else {
+            let alpha: Vec<f64> = p.iter().map(|&x| (5.0 / rho) * x.max(0.0) + 0.1).collect();
+            match AggregatedDirichlet::new(p, &alpha) {
+                Some(agg) => RowSampler::Aggregated(agg),
+                None => RowSampler::Plain(DirichletSampler::new(&alpha)),
+            }
+        };
+        RowPerturbation { p: p.to_vec(), rho, band, lo, hi, sampler }
     }
-    let (lo, hi) = band.bounds(rho);
-    let alpha: Vec<f64> = p.iter().map(|&x| (5.0 / rho) * x.max(0.0) + 0.1).collect();
-    let q = match AggregatedDirichlet::new(p, &alpha) {
-        Some(mut agg) => agg.draw_in_band(p, lo, hi, rng),
-        None => plain_draw_in_band(p, &alpha, lo, hi, rng),
-    };
-    let d = l1_distance(&q, p);
-    if band == RhoBand::Strict && d > rho {
-        // p + (rho / d) (q - p): a convex combination of two distributions at L1 distance rho from p.
-        let w = rho / d;
-        return p.iter().zip(&q).map(|(&a, &b)| ((1.0 - w) * a + w * b).max(0.0)).collect();
+
+    /// One perturbed row (see [`perturb_row_in`]).
+    pub fn draw<R: Rng + ?Sized>(&mut self, rng: &mut R) -> Vec<f64> {
+        let (p, lo, hi) = (&self.p, self.lo, self.hi);
+        let q = match &mut self.sampler {
+            RowSampler::Unchanged => return p.clone(),
+            RowSampler::Aggregated(agg) => agg.draw_in_band(p, lo, hi, rng),
+            RowSampler::Plain(sampler) => plain_draw_in_band(p, sampler, lo, hi, rng),
+        };
+        let d = l1_distance(&q, p);
+        if self.band == RhoBand::Strict && d > self.rho {
+            // p + (rho / d) (q - p): a convex combination of two distributions at L1 distance rho from p.
+            let w = self.rho / d;
+            return p.iter().zip(&q).map(|(&a, &b)| ((1.0 - w) * a + w * b).max(0.0)).collect();
+        }
+        q
     }
-    q
 }
 
 /// Distance of `d` to the band `[lo, hi]`, 0 inside it.
@@ -274,8 +316,13 @@ fn band_gap(d: f64, lo: f64, hi: f64) -> f64 {
 
 /// The rejection loop on whole Dirichlet draws (the reference's algorithm), for parameters below
 /// [`AggregatedDirichlet::MIN_SHAPE`]: the first draw in the band, else the closest of [`PERTURB_ATTEMPTS`].
-fn plain_draw_in_band<R: Rng + ?Sized>(p: &[f64], alpha: &[f64], lo: f64, hi: f64, rng: &mut R) -> Vec<f64> {
-    let mut sampler = DirichletSampler::new(alpha);
+fn plain_draw_in_band<R: Rng + ?Sized>(
+    p: &[f64],
+    sampler: &mut DirichletSampler,
+    lo: f64,
+    hi: f64,
+    rng: &mut R,
+) -> Vec<f64> {
     let mut q = Vec::with_capacity(p.len());
     let mut best: Option<(f64, Vec<f64>)> = None;
     for _ in 0..PERTURB_ATTEMPTS {
@@ -293,6 +340,7 @@ fn plain_draw_in_band<R: Rng + ?Sized>(p: &[f64], alpha: &[f64], lo: f64, hi: f6
 
 /// `Dirichlet(alpha)` for a row `p` whose zero entries (parameter 0.1 each) are drawn as one aggregate during
 /// rejection (see [`perturb_row_in`]).
+#[derive(Debug, Clone)]
 struct AggregatedDirichlet {
     /// Indices of the non-zero entries of `p`.
     nonzero: Vec<usize>,
@@ -582,9 +630,10 @@ mod tests {
                 (acc, var)
             };
             let (fast, fast_var) = moments(&mut || perturb_row_in(&p, rho, band, &mut r1));
+            let mut sampler = DirichletSampler::new(&alpha);
             let (plain, plain_var) = moments(&mut || {
                 // The strict band's pull-back only acts on fallbacks, which these rho do not reach.
-                plain_draw_in_band(&p, &alpha, lo, hi, &mut r2)
+                plain_draw_in_band(&p, &mut sampler, lo, hi, &mut r2)
             });
             for k in 0..fast.len() {
                 let se = (fast_var[k] + plain_var[k]).sqrt();
@@ -594,6 +643,30 @@ mod tests {
                     fast[k],
                     plain[k]
                 );
+            }
+        }
+    }
+
+    #[test]
+    fn prepared_row_perturbations_draw_bitwise_what_perturb_row_in_draws() {
+        // One prepared sampler reused over many draws (as the test sets do) against a fresh perturb_row_in per
+        // draw from the same stream, for both bands, rho 0, and a row with a zero entry whose parameter falls
+        // below the aggregated sampler's minimum shape at rho 80 (the plain loop).
+        let base = dirichlet(&[0.3; 12], &mut rng(31));
+        let mut sparse = base.clone();
+        sparse[2] = 0.0;
+        sparse[7] = 0.0;
+        let total: f64 = sparse.iter().sum();
+        sparse.iter_mut().for_each(|x| *x /= total);
+        for p in [base, sparse] {
+            for band in [RhoBand::Code, RhoBand::Strict] {
+                for rho in [0.0, 0.1, 0.5, 1.5, 80.0] {
+                    let mut prepared = RowPerturbation::new(&p, rho, band);
+                    let (mut r1, mut r2) = (rng(32), rng(32));
+                    for _ in 0..50 {
+                        assert_eq!(prepared.draw(&mut r1), perturb_row_in(&p, rho, band, &mut r2), "rho {rho}");
+                    }
+                }
             }
         }
     }

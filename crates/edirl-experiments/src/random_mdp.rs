@@ -32,7 +32,7 @@
 
 use edirl_birl::{seed, BirlConfig, BoltzmannExpert, Progress};
 use edirl_design::{run_loop, Chooser, EviOptions, InfoOptions, LoopConfig, RoundRecord, SimulatedExpert};
-use edirl_envs::random_mdp::{perturb_row_in, RandomMdp, RhoBand};
+use edirl_envs::random_mdp::{RandomMdp, RhoBand, RowPerturbation};
 use edirl_envset::EnvironmentSet;
 use edirl_mdp::io::{write_atomic, write_json_atomic, FileError};
 use edirl_mdp::{
@@ -331,7 +331,8 @@ pub fn instance_mdp(cfg: &RandomMdpConfig, instance: usize, seed: u64) -> Random
 }
 
 /// A test set given by its generator: the base transition function (index 0) and `n_test` perturbed ones
-/// ([`RandomMdp::test_set`]'s distribution: every row perturbed independently at `rho` by [`perturb_row_in`] in
+/// ([`RandomMdp::test_set`]'s distribution: every row perturbed independently at `rho` by
+/// [`edirl_envs::perturb_row_in`] in
 /// the band `band`).
 /// Environment `j >= 1` is drawn from its own stream `seed::rng(stream, j)`, so environments can be generated,
 /// evaluated and dropped one at a time, in parallel, with a result that does not depend on the thread count.
@@ -357,24 +358,36 @@ impl TestSetSpec {
 
     /// Environment `j` (0 is the base). Panics if `j > n_test`.
     pub fn environment(&self, mdp: &RandomMdp, j: usize) -> Transitions {
+        self.environment_with(mdp, j, &mut self.row_perturbations(mdp))
+    }
+
+    /// The row perturbations of `mdp` at this set's `rho` and band, state-major (`[s * A + a]`): what
+    /// [`Self::environment_with`] draws from. Set up once per set, not once per environment.
+    pub fn row_perturbations(&self, mdp: &RandomMdp) -> Vec<RowPerturbation> {
+        let (ns, na) = (mdp.n_states(), mdp.n_actions());
+        (0..ns * na).map(|i| RowPerturbation::new(&mdp.row(i / na, i % na), self.rho, self.band)).collect()
+    }
+
+    /// [`Self::environment`] from prepared [`Self::row_perturbations`] (bitwise the same environment).
+    pub fn environment_with(&self, mdp: &RandomMdp, j: usize, rows: &mut [RowPerturbation]) -> Transitions {
         assert!(j <= self.n_test, "test environment {j} of {}", self.len());
         if j == 0 {
             return mdp.transitions.clone();
         }
         let (ns, na) = (mdp.n_states(), mdp.n_actions());
+        assert_eq!(rows.len(), ns * na, "one row perturbation per state and action");
         let mut rng = seed::rng(self.stream, j as u64);
         let mut probs = Vec::with_capacity(ns * na * ns);
-        for s in 0..ns {
-            for a in 0..na {
-                probs.extend(perturb_row_in(&mdp.row(s, a), self.rho, self.band, &mut rng));
-            }
+        for row in rows.iter_mut() {
+            probs.extend(row.draw(&mut rng));
         }
         Transitions::dense(ns, na, probs).expect("perturbed rows are distributions")
     }
 
     /// All environments, in order (generated in parallel).
     pub fn generate(&self, mdp: &RandomMdp) -> Vec<Transitions> {
-        (0..self.len()).into_par_iter().map(|j| self.environment(mdp, j)).collect()
+        let rows = self.row_perturbations(mdp);
+        (0..self.len()).into_par_iter().map_with(rows, |rows, j| self.environment_with(mdp, j, rows)).collect()
     }
 
     /// The test-set loss of each estimate (as [`test_set_losses`]), generating each environment on the fly.
@@ -385,9 +398,12 @@ impl TestSetSpec {
             let once = env_losses(&mdp.transitions, &mdp.reward, estimates, mdp.gamma);
             return average_rows(&vec![once; self.len()], estimates.len());
         }
+        let rows = self.row_perturbations(mdp);
         let per_env: Vec<Vec<f64>> = (0..self.len())
             .into_par_iter()
-            .map(|j| env_losses(&self.environment(mdp, j), &mdp.reward, estimates, mdp.gamma))
+            .map_with(rows, |rows, j| {
+                env_losses(&self.environment_with(mdp, j, rows), &mdp.reward, estimates, mdp.gamma)
+            })
             .collect();
         average_rows(&per_env, estimates.len())
     }
@@ -646,30 +662,37 @@ pub fn aggregate(cfg: &RandomMdpConfig, instances: &[InstanceResult]) -> Vec<Met
         .collect()
 }
 
-/// Run instances `0..cfg.instances` one after the other and aggregate them.
+/// Run instances `0..cfg.instances` and aggregate them. Instances run side by side (each is a pure function of
+/// its index and the seed), so the result does not depend on the thread count.
 pub fn run_experiment(
     cfg: &RandomMdpConfig,
     seed: u64,
     progress: &dyn Progress,
 ) -> Result<ExperimentResult, RandomMdpError> {
-    run_experiment_with(cfg, seed, progress, &mut |_| Ok(()))
+    run_experiment_with(cfg, seed, progress, &|_| Ok(()))
 }
 
-/// [`run_experiment`], calling `on_instance` after every instance (e.g. to save partial results).
+/// [`run_experiment`], calling `on_instance` as each instance finishes (e.g. to save it; instances finish in
+/// any order).
+///
+/// Why side by side: within an instance the methods' loops run in parallel, but ED's is the longest by far, so
+/// one core would idle until it ends and the evaluation starts; a second instance fills that core.
 pub fn run_experiment_with(
     cfg: &RandomMdpConfig,
     seed: u64,
     progress: &dyn Progress,
-    on_instance: &mut dyn FnMut(&InstanceResult) -> Result<(), RandomMdpError>,
+    on_instance: &(dyn Fn(&InstanceResult) -> Result<(), RandomMdpError> + Sync),
 ) -> Result<ExperimentResult, RandomMdpError> {
     cfg.validate()?;
     let t0 = Instant::now();
-    let mut instances = Vec::with_capacity(cfg.instances);
-    for i in 0..cfg.instances {
-        let res = run_instance(cfg, i, seed, progress)?;
-        on_instance(&res)?;
-        instances.push(res);
-    }
+    let instances: Vec<InstanceResult> = (0..cfg.instances)
+        .into_par_iter()
+        .map(|i| {
+            let res = run_instance(cfg, i, seed, progress)?;
+            on_instance(&res)?;
+            Ok(res)
+        })
+        .collect::<Result<_, RandomMdpError>>()?;
     let summary = aggregate(cfg, &instances);
     Ok(ExperimentResult { config: cfg.clone(), seed, instances, summary, seconds: t0.elapsed().as_secs_f64() })
 }

@@ -33,7 +33,35 @@ pub struct PolicySolver {
     base: Option<std::sync::Arc<PolicyInverse>>,
     /// `P . V` at every state and action for the last returned values (`[s * A + a]`).
     products: Vec<f64>,
+    /// The factorised Woodbury system of the last policy evaluated against `base` (see [`WoodburyFactor`]).
+    factor: Option<std::sync::Arc<WoodburyFactor>>,
     scratch: Scratch,
+}
+
+/// The Woodbury system of one policy `pi` against one base inverse `A`, factorised: the rows
+/// `X = gamma (P_pi - P_{pi_0})` of the `k` states `C` where `pi` differs from the base policy, and `P K = L U`
+/// (partial pivoting) for `K = I - X A U`. Building it costs `O(k^2 S + k^3)` (the `k^2` dot products of `K`);
+/// using it, `O(k S + k^2)`. A chain's proposals are screened with the current state's policies, and a warm-started
+/// solve evaluates that same policy first, so one factor serves many evaluations. The arithmetic is that of
+/// eliminating `K` and the right-hand side together, so values are bitwise those of building `K` every time.
+#[derive(Debug, Default)]
+struct WoodburyFactor {
+    /// The base inverse it was built against (compared by pointer) and the policy.
+    base: Option<std::sync::Arc<PolicyInverse>>,
+    policy: Vec<usize>,
+    changed: Vec<usize>,
+    /// `k x S`, row-major.
+    x: Vec<f64>,
+    /// `L` (unit diagonal, multipliers below) and `U` of `P K`, row-major `k x k`.
+    lu: Vec<f64>,
+    /// At elimination step `c`, rows `c` and `perm[c]` were swapped.
+    perm: Vec<usize>,
+}
+
+impl WoodburyFactor {
+    fn matches(&self, base: &std::sync::Arc<PolicyInverse>, policy: &[usize]) -> bool {
+        self.base.as_ref().is_some_and(|b| std::sync::Arc::ptr_eq(b, base)) && self.policy == policy
+    }
 }
 
 /// The inverse of `I - gamma P_pi` for one policy, column-major (`inv[c * S + j] = A[j][c]`).
@@ -101,9 +129,9 @@ impl InversePool {
 struct Scratch {
     v0: Vec<f64>,
     changed: Vec<usize>,
-    x: Vec<f64>,
-    k: Vec<f64>,
     y: Vec<f64>,
+    /// The factor of a variant solve (built against another transition function's inverse: never cached).
+    variant_factor: WoodburyFactor,
 }
 
 impl Clone for PolicySolver {
@@ -112,6 +140,7 @@ impl Clone for PolicySolver {
             policy: self.policy.clone(),
             base: self.base.clone(),
             products: self.products.clone(),
+            factor: self.factor.clone(),
             scratch: Scratch::default(),
         }
     }
@@ -120,6 +149,7 @@ impl Clone for PolicySolver {
         self.policy.clone_from(&source.policy);
         self.base.clone_from(&source.base);
         self.products.clone_from(&source.products);
+        self.factor.clone_from(&source.factor);
     }
 }
 
@@ -210,7 +240,8 @@ impl PolicySolver {
         col_major_mat_vec(&base.inv, ns, reward, &mut sc.v0);
         v.copy_from_slice(&sc.v0);
         if !sc.changed.is_empty() {
-            woodbury_correction(t, t, gamma, base, &self.policy, &mut sc, v);
+            let f = cached_factor(&mut self.factor, t, gamma, base, &self.policy, &sc.changed);
+            woodbury_correction(f, base, &sc.v0, &mut sc.y, v);
         }
         self.scratch = sc;
         // The products belong to the last `solve`'s values, not to these.
@@ -396,8 +427,14 @@ impl PolicySolver {
             }
             v.copy_from_slice(&sc.v0);
             if !sc.changed.is_empty() {
-                let base_t = variant.map_or(t, |(b, _)| b);
-                woodbury_correction(t, base_t, gamma, base, &self.policy, &mut sc, v);
+                let f = match variant {
+                    Some((base_t, _)) => {
+                        let f = &mut sc.variant_factor;
+                        f.build(t, base_t, gamma, base, &self.policy, &sc.changed).then_some(&*f)
+                    }
+                    None => cached_factor(&mut self.factor, t, gamma, base, &self.policy, &sc.changed),
+                };
+                woodbury_correction(f, base, &sc.v0, &mut sc.y, v);
             }
             if !v.iter().all(|x| x.is_finite()) {
                 fallback(v, &mut self.products);
@@ -429,6 +466,7 @@ impl PolicySolver {
         if variant.is_some() {
             // The inverse belongs to `base_t`, not to `t`.
             self.base = None;
+            self.factor = None;
         }
         result
     }
@@ -463,78 +501,158 @@ fn col_major_mat_vec_impl(a: &[f64], n: usize, x: &[f64], out: &mut [f64]) {
     }
 }
 
-/// Add the Woodbury correction for the states `sc.changed`, where `policy` differs from the base policy, to
-/// `v = A r` (see [`PolicySolver`]). Same AVX2 dispatch as [`sweep_dense`](super::sweeps::sweep_dense).
-fn woodbury_correction(
+/// The factor for `policy` against `base` in `t`: `slot`'s if it was built for them, else a new one kept in
+/// `slot`. `None` (and `slot` emptied) if `K` is singular. A solver belongs to one transition function, so the
+/// base's identity and the policy determine the factor.
+fn cached_factor<'a>(
+    slot: &'a mut Option<std::sync::Arc<WoodburyFactor>>,
     t: &Transitions,
-    t_base: &Transitions,
     gamma: f64,
-    base: &PolicyInverse,
+    base: &std::sync::Arc<PolicyInverse>,
     policy: &[usize],
-    sc: &mut Scratch,
+    changed: &[usize],
+) -> Option<&'a WoodburyFactor> {
+    if slot.as_ref().is_some_and(|f| f.matches(base, policy)) {
+        return slot.as_deref();
+    }
+    // Rebuild in place unless a clone of this solver still uses the old factor.
+    if slot.as_mut().and_then(std::sync::Arc::get_mut).is_none() {
+        *slot = Some(std::sync::Arc::new(WoodburyFactor::default()));
+    }
+    let f = std::sync::Arc::get_mut(slot.as_mut().expect("just set")).expect("unique");
+    if f.build(t, t, gamma, base, policy, changed) {
+        slot.as_deref()
+    } else {
+        *slot = None;
+        None
+    }
+}
+
+impl WoodburyFactor {
+    /// Build the factor for `policy`, differing from `base`'s policy in the states `changed`, in `t` (`t_base`:
+    /// the transition function `base` was built for). `false` if `K` is singular (a zero or NaN pivot).
+    fn build(
+        &mut self,
+        t: &Transitions,
+        t_base: &Transitions,
+        gamma: f64,
+        base: &std::sync::Arc<PolicyInverse>,
+        policy: &[usize],
+        changed: &[usize],
+    ) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU supports AVX2 (checked just above).
+                return unsafe { self.build_avx2(t, t_base, gamma, base, policy, changed) };
+            }
+        }
+        self.build_impl(t, t_base, gamma, base, policy, changed)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn build_avx2(
+        &mut self,
+        t: &Transitions,
+        t_base: &Transitions,
+        gamma: f64,
+        base: &std::sync::Arc<PolicyInverse>,
+        policy: &[usize],
+        changed: &[usize],
+    ) -> bool {
+        self.build_impl(t, t_base, gamma, base, policy, changed)
+    }
+
+    #[inline(always)]
+    fn build_impl(
+        &mut self,
+        t: &Transitions,
+        t_base: &Transitions,
+        gamma: f64,
+        base: &std::sync::Arc<PolicyInverse>,
+        policy: &[usize],
+        changed: &[usize],
+    ) -> bool {
+        let ns = t.n_states();
+        let k = changed.len();
+        self.base = None;
+        self.policy.clear();
+        self.policy.extend_from_slice(policy);
+        self.changed.clear();
+        self.changed.extend_from_slice(changed);
+        // Rows x_i = gamma (P(.|c_i, pi(c_i)) - P_0(.|c_i, pi_0(c_i))), dense, where P_0 is the transition
+        // function the base inverse was built for (`t` itself except in a variant solve).
+        self.x.resize(k * ns, 0.0);
+        for (i, &c) in changed.iter().enumerate() {
+            update_row(t, t_base, gamma, c, policy[c], base.policy[c], &mut self.x[i * ns..(i + 1) * ns]);
+        }
+        // K = I - X A U (k x k, row-major).
+        self.lu.clear();
+        self.lu.resize(k * k, 0.0);
+        for i in 0..k {
+            let xi = &self.x[i * ns..(i + 1) * ns];
+            for (j, &c) in changed.iter().enumerate() {
+                let col = &base.inv[c * ns..(c + 1) * ns];
+                self.lu[i * k + j] = f64::from(u8::from(i == j)) - crate::transitions::dense_dot(xi, col);
+            }
+        }
+        self.perm.clear();
+        if !lu_factor(&mut self.lu, &mut self.perm, k) {
+            return false;
+        }
+        self.base = Some(base.clone());
+        true
+    }
+}
+
+/// Add the Woodbury correction of `factor` (`None`: `K` singular) to `v = A r` (`v0 = A r`, see
+/// [`PolicySolver`]): `y = K^{-1} X A r`, then `v += A U y`. `v` becomes NaN if `K` is singular or `y` not
+/// finite, so the caller falls back. Same AVX2 dispatch as [`sweep_dense`](super::sweeps::sweep_dense).
+fn woodbury_correction(
+    factor: Option<&WoodburyFactor>,
+    base: &PolicyInverse,
+    v0: &[f64],
+    y: &mut Vec<f64>,
     v: &mut [f64],
 ) {
+    let Some(f) = factor else {
+        v.iter_mut().for_each(|x| *x = f64::NAN);
+        return;
+    };
     #[cfg(target_arch = "x86_64")]
     {
         if std::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU supports AVX2 (checked just above).
-            return unsafe { woodbury_correction_avx2(t, t_base, gamma, base, policy, sc, v) };
+            return unsafe { woodbury_correction_avx2(f, base, v0, y, v) };
         }
     }
-    woodbury_correction_impl(t, t_base, gamma, base, policy, sc, v)
+    woodbury_correction_impl(f, base, v0, y, v)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn woodbury_correction_avx2(
-    t: &Transitions,
-    t_base: &Transitions,
-    gamma: f64,
+    f: &WoodburyFactor,
     base: &PolicyInverse,
-    policy: &[usize],
-    sc: &mut Scratch,
+    v0: &[f64],
+    y: &mut Vec<f64>,
     v: &mut [f64],
 ) {
-    woodbury_correction_impl(t, t_base, gamma, base, policy, sc, v)
+    woodbury_correction_impl(f, base, v0, y, v)
 }
 
 #[inline(always)]
-fn woodbury_correction_impl(
-    t: &Transitions,
-    t_base: &Transitions,
-    gamma: f64,
-    base: &PolicyInverse,
-    policy: &[usize],
-    sc: &mut Scratch,
-    v: &mut [f64],
-) {
-    let ns = t.n_states();
-    let k = sc.changed.len();
-    // Rows x_i = gamma (P(.|c_i, pi(c_i)) - P_0(.|c_i, pi_0(c_i))), dense, where P_0 is the transition function
-    // the base inverse was built for (`t` itself except in a variant solve).
-    if sc.x.len() < k * ns {
-        sc.x.resize(k * ns, 0.0);
-    }
-    for (i, &c) in sc.changed.iter().enumerate() {
-        update_row(t, t_base, gamma, c, policy[c], base.policy[c], &mut sc.x[i * ns..(i + 1) * ns]);
-    }
-    // K = I - X A U (k x k, row-major) and the right-hand side X A r, then K y = X A r.
-    sc.k.clear();
-    sc.k.resize(k * k, 0.0);
-    sc.y.clear();
-    for i in 0..k {
-        let xi = &sc.x[i * ns..(i + 1) * ns];
-        sc.y.push(crate::transitions::dense_dot(xi, &sc.v0));
-        for (j, &c) in sc.changed.iter().enumerate() {
-            let col = &base.inv[c * ns..(c + 1) * ns];
-            sc.k[i * k + j] = f64::from(u8::from(i == j)) - crate::transitions::dense_dot(xi, col);
-        }
-    }
-    if !solve_small(&mut sc.k, &mut sc.y, k) {
+fn woodbury_correction_impl(f: &WoodburyFactor, base: &PolicyInverse, v0: &[f64], y: &mut Vec<f64>, v: &mut [f64]) {
+    let ns = v.len();
+    let k = f.changed.len();
+    y.clear();
+    y.extend(f.x.chunks_exact(ns).take(k).map(|xi| crate::transitions::dense_dot(xi, v0)));
+    if !lu_solve(&f.lu, &f.perm, y, k) {
         v.iter_mut().for_each(|x| *x = f64::NAN);
         return;
     }
-    for (&c, &yc) in sc.changed.iter().zip(&sc.y) {
+    for (&c, &yc) in f.changed.iter().zip(y.iter()) {
         let col = &base.inv[c * ns..(c + 1) * ns];
         for (o, &p) in v.iter_mut().zip(col) {
             *o += p * yc;
@@ -603,6 +721,62 @@ fn solve_small(m: &mut [f64], b: &mut [f64], k: usize) -> bool {
             x -= m[c * k + j] * b[j];
         }
         b[c] = x / m[c * k + c];
+    }
+    b.iter().all(|x| x.is_finite())
+}
+
+/// Factorise the `k x k` matrix `m` in place as `P m = L U` (partial pivoting, the pivots of [`solve_small`]):
+/// `U` on and above the diagonal, `L`'s multipliers below it, and at step `c` rows `c` and `perm[c]` swapped.
+/// `false` if a pivot is zero or NaN.
+fn lu_factor(m: &mut [f64], perm: &mut Vec<usize>, k: usize) -> bool {
+    perm.clear();
+    for c in 0..k {
+        let piv = (c..k).max_by(|&i, &j| m[i * k + c].abs().total_cmp(&m[j * k + c].abs())).expect("rows");
+        let pv = m[piv * k + c];
+        if pv == 0.0 || pv.is_nan() {
+            return false;
+        }
+        perm.push(piv);
+        if piv != c {
+            for j in 0..k {
+                m.swap(c * k + j, piv * k + j);
+            }
+        }
+        let d = m[c * k + c];
+        for i in c + 1..k {
+            let f = m[i * k + c] / d;
+            m[i * k + c] = f;
+            if f != 0.0 {
+                for j in c + 1..k {
+                    m[i * k + j] -= f * m[c * k + j];
+                }
+            }
+        }
+    }
+    true
+}
+
+/// Solve `m y = b` in place from [`lu_factor`]'s `lu` and `perm`: the same operations on `b`, in the same order,
+/// as [`solve_small`] performs (each row's updates travel with it through the swaps), so the result is bitwise
+/// the same. `false` if the solution is not finite.
+fn lu_solve(lu: &[f64], perm: &[usize], b: &mut [f64], k: usize) -> bool {
+    for (c, &p) in perm.iter().enumerate() {
+        b.swap(c, p);
+    }
+    for c in 0..k {
+        for i in c + 1..k {
+            let f = lu[i * k + c];
+            if f != 0.0 {
+                b[i] -= f * b[c];
+            }
+        }
+    }
+    for c in (0..k).rev() {
+        let mut x = b[c];
+        for j in c + 1..k {
+            x -= lu[c * k + j] * b[j];
+        }
+        b[c] = x / lu[c * k + c];
     }
     b.iter().all(|x| x.is_finite())
 }
@@ -770,6 +944,80 @@ mod tests {
             assert!(err < 1e-11, "reward {i}: error {err}");
         }
         assert!(!pool.is_empty() && pool.len() <= 4, "{} inverses built for 60 rewards in 2 clusters", pool.len());
+    }
+
+    #[test]
+    fn lu_factor_and_solve_are_bitwise_solve_small() {
+        // The cached Woodbury factor must give bitwise the values of eliminating K and the right-hand side
+        // together: random systems (pivoting needed: small diagonals), zero entries (skipped multipliers), and a
+        // singular one.
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(21);
+        for k in 1..=12 {
+            for _ in 0..20 {
+                let m: Vec<f64> = (0..k * k)
+                    .map(|i| {
+                        if rng.random::<f64>() < 0.2 {
+                            0.0
+                        } else {
+                            rng.random::<f64>() - 0.5 + if i % (k + 1) == 0 { 0.01 } else { 0.0 }
+                        }
+                    })
+                    .collect();
+                let b: Vec<f64> = (0..k).map(|_| rng.random::<f64>() - 0.5).collect();
+                let (mut m1, mut b1) = (m.clone(), b.clone());
+                let ok1 = solve_small(&mut m1, &mut b1, k);
+                let (mut lu, mut perm, mut b2) = (m.clone(), Vec::new(), b.clone());
+                let ok2 = lu_factor(&mut lu, &mut perm, k) && lu_solve(&lu, &perm, &mut b2, k);
+                assert_eq!(ok1, ok2, "k = {k}");
+                if ok1 {
+                    let bits = |x: &[f64]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(bits(&b1), bits(&b2), "k = {k}");
+                }
+            }
+        }
+        let mut lu = vec![1.0, 2.0, 2.0, 4.0];
+        assert!(!lu_factor(&mut lu, &mut Vec::new(), 2));
+    }
+
+    #[test]
+    fn cached_factors_serve_repeated_evaluations_and_survive_clones() {
+        // Repeated evaluations of one policy reuse the factor (bitwise the same values); a clone shares it, and
+        // the clone moving to another policy must not change what the original computes.
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(23);
+        let (ns, na, gamma) = (20, 3, 0.9);
+        let t = Transitions::from_rows(ns, na, random_rows(&mut rng, ns, na, 5)).unwrap();
+        let r: Vec<f64> = (0..ns).map(|_| rng.random::<f64>()).collect();
+        let mut ps = PolicySolver::default();
+        let mut v = vec![0.0; ns];
+        ps.solve(&t, &r, gamma, &mut v, 100);
+        // Changes counted from the base inverse's policy (the solve's last policy may already differ from it).
+        let mut pi = ps.base.as_ref().expect("an inverse").policy.clone();
+        for a in pi.iter_mut().take(3) {
+            *a = (*a + 1) % na;
+        }
+        let r2: Vec<f64> = r.iter().map(|x| x * 0.5 + 0.1).collect();
+        let (mut v1, mut v2, mut v3) = (vec![0.0; ns], vec![0.0; ns], vec![0.0; ns]);
+        assert!(ps.evaluate(&t, &r2, gamma, &pi, &mut v1));
+        let f = ps.factor.clone().expect("a factor for three changed states");
+        assert!(ps.evaluate(&t, &r2, gamma, &pi, &mut v2));
+        assert!(std::sync::Arc::ptr_eq(&f, ps.factor.as_ref().unwrap()), "the factor is reused");
+        assert_eq!(v1, v2);
+        let mut other = ps.clone();
+        let mut pi2 = pi.clone();
+        pi2[5] = (pi2[5] + 1) % na;
+        assert!(other.evaluate(&t, &r2, gamma, &pi2, &mut v3));
+        assert!(!std::sync::Arc::ptr_eq(&f, other.factor.as_ref().unwrap()), "the clone builds its own");
+        assert!(ps.evaluate(&t, &r2, gamma, &pi, &mut v2));
+        assert_eq!(v1, v2);
+        let want = policy_evaluation(&t, &r2, gamma, &Policy::Deterministic(pi2), EvalMethod::Exact).unwrap();
+        let err = v3.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        assert!(err < 1e-11, "error {err}");
+        // A fresh solver (no factor) computes bitwise what the cached one does.
+        let mut fresh = PolicySolver { base: ps.base.clone(), ..Default::default() };
+        assert!(fresh.evaluate(&t, &r2, gamma, &pi, &mut v3));
+        assert_eq!(v1, v3);
     }
 
     #[test]
