@@ -821,33 +821,106 @@ unsafe fn gauss_jordan_avx2(b: &mut [f64], n: usize) -> bool {
 }
 
 /// In-place Gauss-Jordan inversion of a row-major `n x n` matrix without pivoting.
+///
+/// Elimination steps go in pairs: each row takes its updates from pivots `k` and `k + 1` in one pass, `x = (x -
+/// f1 p1) - f2 p2`, which halves the loads and stores of the row updates (the matrix sits in L1; these, not the
+/// arithmetic, bound the loop). Every entry sees the same operations in the same order as in single steps
+/// ([`gauss_jordan_step`], test `paired_gauss_jordan_is_bitwise_single_steps`), so the inverse is bitwise the same.
 #[inline(always)]
 fn gauss_jordan_impl(b: &mut [f64], n: usize) -> bool {
-    let mut pivot_row = vec![0.0; n];
-    for k in 0..n {
-        let p = b[k * n + k];
-        // Also catches a NaN pivot.
-        if p.abs().partial_cmp(&f64::MIN_POSITIVE) != Some(std::cmp::Ordering::Greater) {
+    let mut p1 = vec![0.0; n];
+    let mut p2 = vec![0.0; n];
+    let mut k = 0;
+    while k + 1 < n {
+        // Step k on its pivot row and on row k + 1, then step k + 1 on its pivot row and on row k.
+        if !scale_pivot_row(b, n, k, &mut p1) {
             return false;
         }
-        let inv = 1.0 / p;
-        b[k * n + k] = 1.0;
-        for (o, x) in pivot_row.iter_mut().zip(&mut b[k * n..(k + 1) * n]) {
-            *x *= inv;
-            *o = *x;
+        eliminate(&mut b[(k + 1) * n..(k + 2) * n], k, &p1);
+        if !scale_pivot_row(b, n, k + 1, &mut p2) {
+            return false;
         }
+        eliminate(&mut b[k * n..(k + 1) * n], k + 1, &p2);
+        // Both steps on every other row in one pass.
         for (i, row) in b.chunks_exact_mut(n).enumerate() {
-            if i == k {
+            if i == k || i == k + 1 {
                 continue;
             }
-            let f = row[k];
-            if f == 0.0 {
-                continue;
+            let f1 = row[k];
+            // Entry k + 1 after step k: what step k + 1 multiplies its pivot row by.
+            let f2 = if f1 != 0.0 { row[k + 1] - f1 * p1[k + 1] } else { row[k + 1] };
+            match (f1 != 0.0, f2 != 0.0) {
+                (true, true) => {
+                    row[k] = 0.0;
+                    for ((x, &a), &c) in row.iter_mut().zip(&p1).zip(&p2) {
+                        *x = (*x - f1 * a) - f2 * c;
+                    }
+                    // Step k + 1 zeroes entry k + 1 before subtracting.
+                    row[k + 1] = 0.0 - f2 * p2[k + 1];
+                }
+                (true, false) => {
+                    row[k] = 0.0;
+                    for (x, &a) in row.iter_mut().zip(&p1) {
+                        *x -= f1 * a;
+                    }
+                }
+                (false, true) => {
+                    row[k + 1] = 0.0;
+                    for (x, &c) in row.iter_mut().zip(&p2) {
+                        *x -= f2 * c;
+                    }
+                }
+                (false, false) => {}
             }
-            row[k] = 0.0;
-            for (x, &pk) in row.iter_mut().zip(&pivot_row) {
-                *x -= f * pk;
-            }
+        }
+        k += 2;
+    }
+    if k < n && !gauss_jordan_step(b, n, k, &mut p1) {
+        return false;
+    }
+    true
+}
+
+/// Scale row `k` by its pivot (the pivot entry becoming `1 / p`) and copy it into `pivot_row`; `false` if the
+/// pivot is zero, subnormal or NaN.
+#[inline(always)]
+fn scale_pivot_row(b: &mut [f64], n: usize, k: usize, pivot_row: &mut [f64]) -> bool {
+    let p = b[k * n + k];
+    // Also catches a NaN pivot.
+    if p.abs().partial_cmp(&f64::MIN_POSITIVE) != Some(std::cmp::Ordering::Greater) {
+        return false;
+    }
+    let inv = 1.0 / p;
+    b[k * n + k] = 1.0;
+    for (o, x) in pivot_row.iter_mut().zip(&mut b[k * n..(k + 1) * n]) {
+        *x *= inv;
+        *o = *x;
+    }
+    true
+}
+
+/// One elimination step on a non-pivot `row`: subtract `row[k]` times the scaled pivot row.
+#[inline(always)]
+fn eliminate(row: &mut [f64], k: usize, pivot_row: &[f64]) {
+    let f = row[k];
+    if f == 0.0 {
+        return;
+    }
+    row[k] = 0.0;
+    for (x, &pk) in row.iter_mut().zip(pivot_row) {
+        *x -= f * pk;
+    }
+}
+
+/// Gauss-Jordan step `k` alone: the pivot row scaled, every other row eliminated.
+#[inline(always)]
+fn gauss_jordan_step(b: &mut [f64], n: usize, k: usize, pivot_row: &mut [f64]) -> bool {
+    if !scale_pivot_row(b, n, k, pivot_row) {
+        return false;
+    }
+    for (i, row) in b.chunks_exact_mut(n).enumerate() {
+        if i != k {
+            eliminate(row, k, pivot_row);
         }
     }
     true
@@ -944,6 +1017,60 @@ mod tests {
             assert!(err < 1e-11, "reward {i}: error {err}");
         }
         assert!(!pool.is_empty() && pool.len() <= 4, "{} inverses built for 60 rewards in 2 clusters", pool.len());
+    }
+
+    #[test]
+    fn paired_gauss_jordan_is_bitwise_single_steps() {
+        // Policy matrices of random MDPs (dense, and sparse with zero entries that skip updates), odd and even
+        // sizes, against single Gauss-Jordan steps; and the inverse is one.
+        use rand::SeedableRng;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(19);
+        for (ns, support) in [(1, 1), (2, 2), (7, 3), (12, 12), (31, 4), (50, 12)] {
+            // Each row keeps its `support` largest entries, renormalised: exact zeros in the matrix.
+            let rows: Vec<Vec<(usize, f64)>> = random_rows(&mut rng, ns, 2, 2)
+                .into_iter()
+                .map(|mut row| {
+                    row.sort_by(|a, b| b.1.total_cmp(&a.1));
+                    row.truncate(support);
+                    let z: f64 = row.iter().map(|e| e.1).sum();
+                    row.into_iter().map(|(j, x)| (j, x / z)).collect()
+                })
+                .collect();
+            let t = Transitions::from_rows(ns, 2, rows).unwrap();
+            let policy: Vec<usize> = (0..ns).map(|s| s % 2).collect();
+            let paired = invert_policy_matrix(&t, &policy, 0.9).expect("invertible");
+            let mut single = vec![0.0; ns * ns];
+            for s in 0..ns {
+                single[s * ns + s] = 1.0;
+            }
+            for (s, &a) in policy.iter().enumerate() {
+                for (j, p) in row_entries(&t, s, a) {
+                    single[j * ns + s] -= 0.9 * p;
+                }
+            }
+            let mut pivot = vec![0.0; ns];
+            for k in 0..ns {
+                assert!(gauss_jordan_step(&mut single, ns, k, &mut pivot));
+            }
+            let bits = |x: &[f64]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&paired), bits(&single), "{ns} states");
+            // (I - gamma P) A = I, A column-major.
+            for i in 0..ns {
+                for c in 0..ns {
+                    let mut x = paired[c * ns + i];
+                    for (j, p) in row_entries(&t, i, policy[i]) {
+                        x -= 0.9 * p * paired[c * ns + j];
+                    }
+                    assert!((x - f64::from(u8::from(i == c))).abs() < 1e-12, "entry ({i}, {c}): {x}");
+                }
+            }
+        }
+        // A zero pivot is refused at an even and at an odd step.
+        for z in [0, 1] {
+            let mut m = vec![1.0, 0.0, 0.0, 1.0];
+            m[z * 2 + z] = 0.0;
+            assert!(!gauss_jordan(&mut m, 2));
+        }
     }
 
     #[test]
