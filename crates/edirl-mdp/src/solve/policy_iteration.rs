@@ -46,8 +46,10 @@ pub struct PolicySolver {
 /// eliminating `K` and the right-hand side together, so values are bitwise those of building `K` every time.
 #[derive(Debug, Default)]
 struct WoodburyFactor {
-    /// The base inverse it was built against (compared by pointer) and the policy.
-    base: Option<std::sync::Arc<PolicyInverse>>,
+    /// The base inverse it was built against, compared by address, and the policy. Weak, so a factor left behind
+    /// by a rebuilt base does not keep that base's `S^2` inverse alive (the allocation it points to stays
+    /// reserved while the `Weak` lives, so its address cannot be reused by a new base and match falsely).
+    base: std::sync::Weak<PolicyInverse>,
     policy: Vec<usize>,
     changed: Vec<usize>,
     /// `k x S`, row-major.
@@ -60,7 +62,7 @@ struct WoodburyFactor {
 
 impl WoodburyFactor {
     fn matches(&self, base: &std::sync::Arc<PolicyInverse>, policy: &[usize]) -> bool {
-        self.base.as_ref().is_some_and(|b| std::sync::Arc::ptr_eq(b, base)) && self.policy == policy
+        std::ptr::eq(self.base.as_ptr(), std::sync::Arc::as_ptr(base)) && self.policy == policy
     }
 }
 
@@ -576,7 +578,7 @@ impl WoodburyFactor {
     ) -> bool {
         let ns = t.n_states();
         let k = changed.len();
-        self.base = None;
+        self.base = std::sync::Weak::new();
         self.policy.clear();
         self.policy.extend_from_slice(policy);
         self.changed.clear();
@@ -601,7 +603,7 @@ impl WoodburyFactor {
         if !lu_factor(&mut self.lu, &mut self.perm, k) {
             return false;
         }
-        self.base = Some(base.clone());
+        self.base = std::sync::Arc::downgrade(base);
         true
     }
 }
@@ -1145,6 +1147,13 @@ mod tests {
         let mut fresh = PolicySolver { base: ps.base.clone(), ..Default::default() };
         assert!(fresh.evaluate(&t, &r2, gamma, &pi, &mut v3));
         assert_eq!(v1, v3);
+        // A factor left behind by a rebuilt base does not keep that base's inverse alive.
+        let old_base = ps.base.clone().expect("an inverse");
+        drop((other, fresh));
+        let far: Vec<usize> = old_base.policy.iter().map(|a| (a + 1) % na).collect();
+        assert!(ps.evaluate(&t, &r2, gamma, &far, &mut v3));
+        assert!(!std::sync::Arc::ptr_eq(&old_base, ps.base.as_ref().unwrap()), "rebuilt past max_rank");
+        assert_eq!(std::sync::Arc::strong_count(&old_base), 1);
     }
 
     #[test]
