@@ -287,7 +287,8 @@ impl PolicySolver {
                 }
             }
             let mut z: Vec<f64> = changed.iter().map(|&c| d[c]).collect();
-            if !solve_small(&mut kt, &mut z, k) {
+            let mut perm = Vec::with_capacity(k);
+            if !(lu_factor(&mut kt, &mut perm, k) && lu_solve(&kt, &perm, &mut z, k)) {
                 return None;
             }
             // w = X^T z, then d += w^T A.
@@ -692,42 +693,7 @@ fn row_entries(t: &Transitions, s: usize, a: usize) -> impl Iterator<Item = (usi
     dense.into_iter().flatten().chain(sparse.into_iter().flatten())
 }
 
-/// Solve the `k x k` system `m y = b` in place (Gaussian elimination with partial pivoting); `false` if singular.
-fn solve_small(m: &mut [f64], b: &mut [f64], k: usize) -> bool {
-    for c in 0..k {
-        let piv = (c..k).max_by(|&i, &j| m[i * k + c].abs().total_cmp(&m[j * k + c].abs())).expect("rows");
-        let pv = m[piv * k + c];
-        if pv == 0.0 || pv.is_nan() {
-            return false;
-        }
-        if piv != c {
-            for j in 0..k {
-                m.swap(c * k + j, piv * k + j);
-            }
-            b.swap(c, piv);
-        }
-        let d = m[c * k + c];
-        for i in c + 1..k {
-            let f = m[i * k + c] / d;
-            if f != 0.0 {
-                for j in c..k {
-                    m[i * k + j] -= f * m[c * k + j];
-                }
-                b[i] -= f * b[c];
-            }
-        }
-    }
-    for c in (0..k).rev() {
-        let mut x = b[c];
-        for j in c + 1..k {
-            x -= m[c * k + j] * b[j];
-        }
-        b[c] = x / m[c * k + c];
-    }
-    b.iter().all(|x| x.is_finite())
-}
-
-/// Factorise the `k x k` matrix `m` in place as `P m = L U` (partial pivoting, the pivots of [`solve_small`]):
+/// Factorise the `k x k` matrix `m` in place as `P m = L U` (Gaussian elimination with partial pivoting):
 /// `U` on and above the diagonal, `L`'s multipliers below it, and at step `c` rows `c` and `perm[c]` swapped.
 /// `false` if a pivot is zero or NaN.
 fn lu_factor(m: &mut [f64], perm: &mut Vec<usize>, k: usize) -> bool {
@@ -759,8 +725,8 @@ fn lu_factor(m: &mut [f64], perm: &mut Vec<usize>, k: usize) -> bool {
 }
 
 /// Solve `m y = b` in place from [`lu_factor`]'s `lu` and `perm`: the same operations on `b`, in the same order,
-/// as [`solve_small`] performs (each row's updates travel with it through the swaps), so the result is bitwise
-/// the same. `false` if the solution is not finite.
+/// as eliminating `m` and `b` together would perform (each row's updates travel with it through the swaps), so
+/// the result is bitwise that of one elimination. `false` if the solution is not finite.
 fn lu_solve(lu: &[f64], perm: &[usize], b: &mut [f64], k: usize) -> bool {
     for (c, &p) in perm.iter().enumerate() {
         b.swap(c, p);
@@ -1073,6 +1039,42 @@ mod tests {
             m[z * 2 + z] = 0.0;
             assert!(!gauss_jordan(&mut m, 2));
         }
+    }
+
+    /// The reference: `m y = b` solved in place by eliminating `m` and `b` together (Gaussian elimination with
+    /// partial pivoting, the code the Woodbury update used before its factor was cached); `false` if singular.
+    fn solve_small(m: &mut [f64], b: &mut [f64], k: usize) -> bool {
+        for c in 0..k {
+            let piv = (c..k).max_by(|&i, &j| m[i * k + c].abs().total_cmp(&m[j * k + c].abs())).expect("rows");
+            let pv = m[piv * k + c];
+            if pv == 0.0 || pv.is_nan() {
+                return false;
+            }
+            if piv != c {
+                for j in 0..k {
+                    m.swap(c * k + j, piv * k + j);
+                }
+                b.swap(c, piv);
+            }
+            let d = m[c * k + c];
+            for i in c + 1..k {
+                let f = m[i * k + c] / d;
+                if f != 0.0 {
+                    for j in c..k {
+                        m[i * k + j] -= f * m[c * k + j];
+                    }
+                    b[i] -= f * b[c];
+                }
+            }
+        }
+        for c in (0..k).rev() {
+            let mut x = b[c];
+            for j in c + 1..k {
+                x -= m[c * k + j] * b[j];
+            }
+            b[c] = x / m[c * k + c];
+        }
+        b.iter().all(|x| x.is_finite())
     }
 
     #[test]
