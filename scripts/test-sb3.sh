@@ -10,10 +10,20 @@ export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$root/target}"
 venv="$root/target/sb3-venv"
 python="${PYTHON:-python3}"
 
+# torch and its CUDA wheels take ~5.8 GB installed (no CPU-only wheels on PyPI): say so before pip fails halfway.
+if ! "$venv/bin/python" -c 'import torch' >/dev/null 2>&1; then
+    mkdir -p "$root/target"
+    free_kb=$(df -Pk "$root/target" | awk 'NR==2 {print $4}')
+    if [ "$free_kb" -lt 7000000 ]; then
+        echo "test-sb3.sh: installing stable-baselines3 and torch into target/sb3-venv needs about 7 GB free; $root/target has $((free_kb / 1024)) MB" >&2
+        exit 1
+    fi
+fi
 if [ ! -x "$venv/bin/python" ]; then
     "$python" -m venv "$venv"
 fi
 "$venv/bin/python" -m pip install --quiet --upgrade pip
-"$venv/bin/python" -m pip install --quiet "stable-baselines3>=2.4" pytest "gymnasium>=1.0,<2"
+# No wheel cache: it would hold a second copy of torch.
+PIP_NO_CACHE_DIR=1 "$venv/bin/python" -m pip install --quiet "stable-baselines3>=2.4" pytest "gymnasium>=1.0,<2"
 "$venv/bin/python" -m pip install --quiet ./python
 EDIRL_SB3_REQUIRED=1 exec "$venv/bin/python" -m pytest -q python/tests/test_sb3.py "$@"
