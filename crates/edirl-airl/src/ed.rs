@@ -222,6 +222,22 @@ pub enum PolicyMin {
     AllPolicies,
 }
 
+/// Warm starts for the regret estimate's policies (beyond the paper and the authors' code, whose inner policies
+/// start afresh): a policy for a reward starts from that reward's own AIRL generator (`policy-0.json` of the AIRL
+/// or AIRL-ME unit that learned it: the policy trained against the discriminator whose `g` the reward is, in the
+/// run's first design) and trains `total_timesteps` instead of `inner_ppo`'s. The generator already acts well
+/// for its reward in its own design; PPO adapts it to the candidate. Only the learner's own outputs are used.
+///
+/// Common random numbers hold as before for the environment and action noise (one training and one rollout seed
+/// per design), but not for the starting network: the best guess's and each estimate's policies start from
+/// their own generators. A design where actions change nothing still has a value gap of exactly zero.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WarmStart {
+    /// PPO steps of each warm-started policy.
+    pub total_timesteps: u64,
+}
+
 /// One candidate's regret estimate in a round.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Candidate {
@@ -253,6 +269,8 @@ pub struct AirlDesigner<'a, W: World> {
     pub rollouts: usize,
     /// The policies of the inner minimum.
     pub policy_min: PolicyMin,
+    /// Start each policy from its reward's AIRL generator (`None`: afresh, the paper's way).
+    pub warm_start: Option<WarmStart>,
     pub seed: u64,
     /// Per round (1-based index into this), the candidates scored (ED only).
     pub scored: HashMap<usize, Vec<Candidate>>,
@@ -263,13 +281,31 @@ pub struct AirlDesigner<'a, W: World> {
 /// candidate shares one training seed and one rollout seed, both derived from the design alone (common random
 /// numbers): the best guess's policy and each estimate's start from the same network and see the same
 /// environment noise, so their value gap reflects the rewards more than the luck of two PPO runs, and a design
-/// where actions change nothing (a disabled one) has a value gap of exactly zero.
-pub fn policy_spec(task: &str, design: &str, reward: &UnitId, ppo: &PpoConfig, rollouts: usize, seed: u64) -> UnitSpec {
+/// where actions change nothing (a disabled one) has a value gap of exactly zero. With `warm`, the policy starts
+/// from the reward unit's generator (input `init`) and trains `warm.total_timesteps` ([`WarmStart`]); without,
+/// the spec (and its id) is what it always was.
+pub fn policy_spec(
+    task: &str,
+    design: &str,
+    reward: &UnitId,
+    ppo: &PpoConfig,
+    rollouts: usize,
+    seed: u64,
+    warm: Option<&WarmStart>,
+) -> UnitSpec {
     let rollout_seed = edirl_core::seed::derive(seed, fnv(design));
     let seed = edirl_core::seed::derive(seed, fnv(design) ^ 0x7070_6f6c);
+    let ppo = match warm {
+        Some(w) => PpoConfig { total_timesteps: w.total_timesteps, ..ppo.clone() },
+        None => ppo.clone(),
+    };
     let params =
         json!({"task": task, "design": design, "ppo": ppo, "rollouts": rollouts, "rollout_seed": rollout_seed});
-    UnitSpec::new("policy", seed, params).with_input("reward", InputRef::unit(reward, "reward.json"))
+    let spec = UnitSpec::new("policy", seed, params).with_input("reward", InputRef::unit(reward, "reward.json"));
+    match warm {
+        Some(_) => spec.with_input("init", InputRef::unit(reward, "policy-0.json")),
+        None => spec,
+    }
 }
 
 /// Per trajectory, `Σ_t R(s_t)` over the states actions were taken in (raw `g`, undiscounted, as the authors).
@@ -395,7 +431,7 @@ impl<W: World> AirlDesigner<'_, W> {
             let b = self
                 .exec
                 .store
-                .add(&policy_spec(&task, c, &best, &self.inner_ppo, self.rollouts, self.seed))
+                .add(&policy_spec(&task, c, &best, &self.inner_ppo, self.rollouts, self.seed, self.warm_start.as_ref()))
                 .map_err(|e| e.to_string())?;
             units.push(b.clone());
             bar_ids.push(b);
@@ -404,7 +440,15 @@ impl<W: World> AirlDesigner<'_, W> {
                 let s = self
                     .exec
                     .store
-                    .add(&policy_spec(&task, c, est, &self.inner_ppo, self.rollouts, self.seed))
+                    .add(&policy_spec(
+                        &task,
+                        c,
+                        est,
+                        &self.inner_ppo,
+                        self.rollouts,
+                        self.seed,
+                        self.warm_start.as_ref(),
+                    ))
                     .map_err(|e| e.to_string())?;
                 units.push(s.clone());
                 row.push(s);

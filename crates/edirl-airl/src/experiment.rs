@@ -8,6 +8,7 @@ use crate::bc::BcConfig;
 use crate::ed::fnv;
 use crate::ed::{
     airl_spec, demo_input, AirlBelief, AirlDesigner, AirlLearner, Candidate, Executor, PolicyMin, RecordedExpert, Rule,
+    WarmStart,
 };
 use crate::evaluate::{normalised_score, quantile};
 use crate::rime::RimeConfig;
@@ -99,6 +100,10 @@ pub struct Profile {
     /// the best guess's alone, the authors' rule).
     #[serde(default)]
     pub policy_min: PolicyMin,
+    /// Start the regret estimate's policies from their rewards' AIRL generators ([`WarmStart`]; absent: afresh,
+    /// the paper's way, and the serialised profile is what it was before the option existed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inner_warm_start: Option<WarmStart>,
     /// The evaluation's fresh PPO on a learned reward.
     pub eval_ppo: PpoConfig,
     /// Mean-action episodes of the evaluation (and of GAIL's and BC's deployment).
@@ -151,6 +156,20 @@ impl Profile {
         self.rime.validate().map_err(|e| format!("rime.{e}"))?;
         for (f, c) in [("inner_ppo", &self.inner_ppo), ("eval_ppo", &self.eval_ppo), ("expert_ppo", &self.expert_ppo)] {
             c.validate().map_err(|e| format!("{f}.{e}"))?;
+        }
+        if let Some(w) = &self.inner_warm_start {
+            let warm = PpoConfig { total_timesteps: w.total_timesteps, ..self.inner_ppo.clone() };
+            warm.validate().map_err(|e| format!("inner_warm_start: {e}"))?;
+            // A warm start takes the generator's network as it is: it must have the inner policies' shape.
+            for (f, c) in [("airl", &self.airl), ("airl_me", &self.airl_me), ("airl_baseline", &self.airl_baseline)] {
+                if c.ppo.hidden != self.inner_ppo.hidden || c.ppo.normalize_obs != self.inner_ppo.normalize_obs {
+                    return Err(format!(
+                        "inner_warm_start: {f}.ppo's policy (hidden {:?}, normalize_obs {}) differs from inner_ppo's \
+                         (hidden {:?}, normalize_obs {}), so its generators cannot start the inner policies",
+                        c.ppo.hidden, c.ppo.normalize_obs, self.inner_ppo.hidden, self.inner_ppo.normalize_obs
+                    ));
+                }
+            }
         }
         Ok(())
     }
@@ -324,6 +343,7 @@ pub fn run_experiment<W: World>(
                         inner_ppo: p.inner_ppo.clone(),
                         rollouts: p.rollouts,
                         policy_min: p.policy_min,
+                        warm_start: p.inner_warm_start.clone(),
                         seed,
                         scored: HashMap::new(),
                     };

@@ -8,7 +8,7 @@
 //! | `airl` | AIRL (one design), AIRL-ME (several) or GAIL (`config.kind`) | `demos-K` (JSON Lines) | `reward.json` (not GAIL), `policy-K.json`, `disc.csv` |
 //! | `rime` | RIME+WSD: one shared policy imitating every design's expert (`config`: [`RimeConfig`]) | `demos-K` | `policy.json` (deployed by its mean action), `rime.csv` |
 //! | `bc` | behavioural cloning on every demonstration | `demos-K` | `policy.json` |
-//! | `policy` | a fresh PPO on a learned reward in one design, then stochastic rollouts | `reward` | `policy.json`, `trajectories.jsonl` |
+//! | `policy` | PPO on a learned reward in one design (fresh, or from `init`), then stochastic rollouts | `reward`, optional `init` (a policy) | `policy.json`, `trajectories.jsonl` |
 //! | `evaluate` | the paper's evaluation: a fresh PPO on a learned reward, its true return | `reward` | `evaluation.json` |
 //! | `deploy` | a given policy's mean-action true return in one design | `policy` | `evaluation.json` |
 //!
@@ -213,8 +213,13 @@ impl<W: World> Runner<W> {
         let n: usize = param(spec, "rollouts")?;
         let reward = LearnedReward::load_json(inputs.path("reward")?)?;
         let make = self.factory(&design)?;
+        // A warm start (`init`, ED's `WarmStart`): the reward's own AIRL generator.
+        let init = match inputs.get("init") {
+            Some(p) => Some(GaussianPolicy::load_json(p).map_err(|e| format!("input init ({}): {e}", p.display()))?),
+            None => None,
+        };
         let mut f = LearnedRewardFn::new(reward, RewardScale::Online);
-        let mut t = Trainer::new(&make, &ppo, spec.seed, None).map_err(|e| e.to_string())?;
+        let mut t = Trainer::new(&make, &ppo, spec.seed, init.as_ref()).map_err(|e| e.to_string())?;
         while !t.is_done() {
             edirl_core::interrupt::check_str()?;
             t.update_with(&(), &mut f);

@@ -198,3 +198,79 @@ fn child_runs_the_experiment() {
     let p = plan(vec![Method::Ed, Method::Airl], &["base", "d1", "d2"]);
     run(&p, Path::new(&out), &AtomicUsize::new(0));
 }
+
+/// Every number in a JSON value, in order (a policy file's parameters).
+fn numbers(v: &serde_json::Value, out: &mut Vec<f64>) {
+    match v {
+        serde_json::Value::Number(n) => out.push(n.as_f64().unwrap()),
+        serde_json::Value::Array(a) => a.iter().for_each(|x| numbers(x, out)),
+        serde_json::Value::Object(m) => m.values().for_each(|x| numbers(x, out)),
+        _ => {}
+    }
+}
+
+fn policy_numbers(path: &Path) -> Vec<f64> {
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap();
+    let mut out = Vec::new();
+    numbers(&v["mean"], &mut out);
+    out
+}
+
+fn distance(a: &[f64], b: &[f64]) -> f64 {
+    assert_eq!(a.len(), b.len());
+    a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f64>().sqrt()
+}
+
+/// `inner_warm_start`: every inner policy starts from its reward's own AIRL generator (input `init`: the reward
+/// unit's `policy-0.json`) and trains the warm budget, so after one PPO update it is still near that generator
+/// while the cold policy of the same design is far from it; a design where actions change nothing keeps a value
+/// gap of exactly zero, and ED still picks the informative one. A generator of another shape is refused up front.
+#[test]
+fn warm_started_inner_policies_start_from_their_rewards_generators() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut p = plan(vec![Method::Ed], &["base", "off", "d1"]);
+    p.profile.rounds = 2;
+    p.profile.demos_per_design = 2;
+    let n = AtomicUsize::new(0);
+    let cold = run(&p, dir.path(), &n);
+    // One update of 2 x 240 steps.
+    p.profile.inner_warm_start = Some(edirl_airl::WarmStart { total_timesteps: 480 });
+    let warm = run(&p, dir.path(), &n);
+    let scored = &warm.candidates["ed/seed-0"][&2];
+    let off = scored.iter().find(|c| c.design == "off").unwrap();
+    let d1 = scored.iter().find(|c| c.design == "d1").unwrap();
+    assert_eq!(off.regret, 0.0, "{scored:?}");
+    assert!(d1.regret > 0.0, "{scored:?}");
+    assert_eq!(warm.selections["ed/seed-0"], ["base", "d1"]);
+    assert_eq!(cold.selections["ed/seed-0"], ["base", "d1"]);
+
+    let store = edirl_units::Store::open(dir.path().join("units")).unwrap();
+    let policies: Vec<_> = store.plan().unwrap().into_iter().filter(|(_, s)| s.kind == "policy").collect();
+    let (warm_units, cold_units): (Vec<_>, Vec<_>) = policies.iter().partition(|(_, s)| s.inputs.contains_key("init"));
+    // Round 2: 2 candidates x (best guess + 1 estimate), cold and warm.
+    assert_eq!((warm_units.len(), cold_units.len()), (4, 4));
+    for (id, spec) in &warm_units {
+        assert_eq!(spec.params["ppo"]["total_timesteps"], 480);
+        let reward = spec.inputs["reward"].unit_id().unwrap();
+        assert_eq!(spec.inputs["init"], edirl_units::InputRef::unit(reward, "policy-0.json"));
+        let generator = policy_numbers(&store.output(reward, "policy-0.json").unwrap());
+        let trained = policy_numbers(&store.output(id, "policy.json").unwrap());
+        // The cold policy for the same design and reward (same seeds, fresh network).
+        let (cold_id, _) = cold_units
+            .iter()
+            .find(|(_, c)| c.params["design"] == spec.params["design"] && c.inputs["reward"] == spec.inputs["reward"])
+            .unwrap();
+        let fresh = policy_numbers(&store.output(cold_id, "policy.json").unwrap());
+        let (near, far) = (distance(&trained, &generator), distance(&fresh, &generator));
+        assert!(near < 0.1 * far, "warm {near} against cold {far} from the generator");
+    }
+
+    let mut bad = p.profile.clone();
+    bad.airl_me.ppo.hidden = vec![8];
+    let e = bad.validate(&[Method::Ed]).unwrap_err();
+    assert!(e.starts_with("inner_warm_start: airl_me.ppo's policy (hidden [8]"), "{e}");
+    bad = p.profile.clone();
+    bad.inner_warm_start = Some(edirl_airl::WarmStart { total_timesteps: 0 });
+    let e = bad.validate(&[Method::Ed]).unwrap_err();
+    assert!(e.starts_with("inner_warm_start: "), "{e}");
+}

@@ -83,6 +83,7 @@ pub fn profile() -> Profile {
         inner_ppo: ppo(960),
         rollouts: 3,
         policy_min: PolicyMin::BestGuess,
+        inner_warm_start: None,
         eval_ppo: ppo(960),
         eval_episodes: 2,
         expert_ppo: ppo(4_800),
