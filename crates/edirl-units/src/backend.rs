@@ -238,11 +238,14 @@ pub fn run_external(
             observer(&Event::Started { id: jobs[j].id.clone(), kind: jobs[j].kind.clone() });
         }
     };
-    launcher.launch(store, &jobs, &mut on_report).map_err(Error::Launcher)?;
+    let launched = launcher.launch(store, &jobs, &mut on_report);
     if edirl_core::interrupt::requested() {
-        // The launcher cancelled what had not finished: those units ran nowhere and left no record.
+        // The launcher cancelled what had not finished: those units ran nowhere and left no record. The interrupt
+        // wins over the launcher's own error: a launcher may die while it cancels (a Ray driver was seen to exit
+        // with status 1 in the middle of its shutdown), and what the user asked for is what happened.
         return Err(Error::Interrupted);
     }
+    launched.map_err(Error::Launcher)?;
     for &i in &to_run {
         if reports[i].is_none() {
             let (id, spec) = &plan.units[i];

@@ -1,6 +1,7 @@
 //! Interrupting a run on an outside launcher ([`edirl_units::ProcessLauncher`], the Ray driver's protocol): the
 //! launcher's process is asked to cancel the batch (`{"cancel": true}`) and the run ends with
-//! [`Error::Interrupted`]; a run interrupted before it starts launches nothing. Its own test binary, because the
+//! [`Error::Interrupted`], even when the launcher dies while it cancels; a run interrupted before it starts launches
+//! nothing. Its own test binary, because the
 //! interrupt flag is process-wide.
 
 use std::path::Path;
@@ -25,6 +26,21 @@ fn stubborn(log: &Path) -> Command {
            while read -r line; do
              echo "$line" >> "$0"
              case "$line" in *cancel*) echo '{"event":"batch_done"}';; esac
+           done"#,
+    ])
+    .arg(log);
+    cmd
+}
+
+/// A launcher process that dies while it cancels (as a Ray driver was seen to, with status 1 mid-shutdown).
+fn crashing(log: &Path) -> Command {
+    let mut cmd = Command::new("sh");
+    cmd.args([
+        "-c",
+        r#"echo '{"event":"ready","cpus":1}'
+           while read -r line; do
+             echo "$line" >> "$0"
+             case "$line" in *cancel*) echo 'a crash in shutdown' >&2; exit 1;; esac
            done"#,
     ])
     .arg(log);
@@ -63,5 +79,19 @@ fn an_interrupt_cancels_the_launchers_batch_and_one_before_the_run_launches_noth
     let err = run_external(&store, &registry, &idle, None, &mut |_| {}).unwrap_err();
     assert!(matches!(err, Error::Interrupted), "{err:?}");
     assert!(!never.exists());
+    edirl_core::interrupt::clear();
+
+    // A launcher that dies while it cancels: still an interrupted run (what was asked for), not its error.
+    let crash_log = dir.path().join("crash.log");
+    let launcher = ProcessLauncher::new("the crashing launcher", crashing(&crash_log));
+    let asker = std::thread::spawn(|| {
+        std::thread::sleep(Duration::from_millis(300));
+        edirl_core::interrupt::request();
+    });
+    let err = run_external(&store, &registry, &launcher, None, &mut |_| {}).unwrap_err();
+    asker.join().unwrap();
+    assert!(matches!(err, Error::Interrupted), "{err:?}");
+    assert!(std::fs::read_to_string(&crash_log).unwrap().contains("cancel"));
+    assert!(store.done_record(&a).is_none());
     edirl_core::interrupt::clear();
 }
