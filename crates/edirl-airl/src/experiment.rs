@@ -100,9 +100,9 @@ pub struct Profile {
     /// the best guess's alone, the authors' rule).
     #[serde(default)]
     pub policy_min: PolicyMin,
-    /// Start the regret estimate's policies from their rewards' AIRL generators ([`WarmStart`]; absent: afresh,
-    /// the paper's way, and the serialised profile is what it was before the option existed).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    /// Start the regret estimate's policies from their rewards' AIRL generators ([`WarmStart`]; `null` or
+    /// absent, as in older profiles: afresh, the paper's way).
+    #[serde(default)]
     pub inner_warm_start: Option<WarmStart>,
     /// The evaluation's fresh PPO on a learned reward.
     pub eval_ppo: PpoConfig,
