@@ -4,7 +4,7 @@
 # adversarial-IRL and continuous-experiment commands (the main binary built with its `mujoco` feature), then the
 # Python package (a venv under target/py-venv; maturin, numpy, gymnasium, mujoco and pytest from PyPI), then the
 # Ray executor on a local Ray instance (ray from PyPI into target/ray-venv), then Stable-Baselines3 on the gymnasium
-# environments (stable-baselines3 and torch from PyPI into target/sb3-venv, ~5 GB).
+# environments (stable-baselines3 and torch from PyPI into target/sb3-venv, ~5.8 GB).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo test --workspace

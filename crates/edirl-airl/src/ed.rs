@@ -228,6 +228,9 @@ pub enum PolicyMin {
 /// run's first design) and trains `total_timesteps` instead of `inner_ppo`'s. The generator already acts well
 /// for its reward in its own design; PPO adapts it to the candidate. Only the learner's own outputs are used.
 ///
+/// A reward whose generator ran in a disabled design (actions change nothing there, so it learned nothing about
+/// acting) starts its policies afresh with `inner_ppo`'s budget.
+///
 /// Common random numbers hold as before for the environment and action noise (one training and one rollout seed
 /// per design), but not for the starting network: the best guess's and each estimate's policies start from
 /// their own generators. A design where actions change nothing still has a value gap of exactly zero.
@@ -424,6 +427,9 @@ impl<W: World> AirlDesigner<'_, W> {
             return Err("ED needs point estimates (the learner keeps none)".into());
         }
         let task = self.world.task().to_string();
+        // A generator of a disabled design is no start (see `WarmStart`); the best guess's first design is the base.
+        let warm = |generator_design: &str| self.warm_start.as_ref().filter(|_| !self.world.disabled(generator_design));
+        let best_warm = warm(belief.designs.first().ok_or("ED needs a design with demonstrations")?);
         let mut units = Vec::new();
         let mut bar_ids = Vec::new();
         let mut star_ids = Vec::new();
@@ -431,24 +437,16 @@ impl<W: World> AirlDesigner<'_, W> {
             let b = self
                 .exec
                 .store
-                .add(&policy_spec(&task, c, &best, &self.inner_ppo, self.rollouts, self.seed, self.warm_start.as_ref()))
+                .add(&policy_spec(&task, c, &best, &self.inner_ppo, self.rollouts, self.seed, best_warm))
                 .map_err(|e| e.to_string())?;
             units.push(b.clone());
             bar_ids.push(b);
             let mut row = Vec::new();
-            for est in &belief.estimates {
+            for (est, design) in belief.estimates.iter().zip(&belief.designs) {
                 let s = self
                     .exec
                     .store
-                    .add(&policy_spec(
-                        &task,
-                        c,
-                        est,
-                        &self.inner_ppo,
-                        self.rollouts,
-                        self.seed,
-                        self.warm_start.as_ref(),
-                    ))
+                    .add(&policy_spec(&task, c, est, &self.inner_ppo, self.rollouts, self.seed, warm(design)))
                     .map_err(|e| e.to_string())?;
                 units.push(s.clone());
                 row.push(s);

@@ -157,16 +157,27 @@ impl Profile {
         for (f, c) in [("inner_ppo", &self.inner_ppo), ("eval_ppo", &self.eval_ppo), ("expert_ppo", &self.expert_ppo)] {
             c.validate().map_err(|e| format!("{f}.{e}"))?;
         }
-        if let Some(w) = &self.inner_warm_start {
+        if let (Some(w), true) = (&self.inner_warm_start, methods.contains(&Method::Ed)) {
             let warm = PpoConfig { total_timesteps: w.total_timesteps, ..self.inner_ppo.clone() };
             warm.validate().map_err(|e| format!("inner_warm_start: {e}"))?;
-            // A warm start takes the generator's network as it is: it must have the inner policies' shape.
-            for (f, c) in [("airl", &self.airl), ("airl_me", &self.airl_me), ("airl_baseline", &self.airl_baseline)] {
-                if c.ppo.hidden != self.inner_ppo.hidden || c.ppo.normalize_obs != self.inner_ppo.normalize_obs {
+            // A warm start takes the generator's network as it is: it must have the inner policies' shape. ED's
+            // rewards come from point estimates (`airl`) and best guesses (`airl_me`, also with one design).
+            let inner = &self.inner_ppo;
+            for (f, c) in [("airl", &self.airl), ("airl_me", &self.airl_me)] {
+                if c.ppo.hidden != inner.hidden
+                    || c.ppo.activation != inner.activation
+                    || c.ppo.normalize_obs != inner.normalize_obs
+                {
                     return Err(format!(
-                        "inner_warm_start: {f}.ppo's policy (hidden {:?}, normalize_obs {}) differs from inner_ppo's \
-                         (hidden {:?}, normalize_obs {}), so its generators cannot start the inner policies",
-                        c.ppo.hidden, c.ppo.normalize_obs, self.inner_ppo.hidden, self.inner_ppo.normalize_obs
+                        "inner_warm_start: {f}.ppo's policy (hidden {:?}, activation {:?}, normalize_obs {}) differs \
+                         from inner_ppo's (hidden {:?}, activation {:?}, normalize_obs {}), so its generators cannot \
+                         start the inner policies",
+                        c.ppo.hidden,
+                        c.ppo.activation,
+                        c.ppo.normalize_obs,
+                        inner.hidden,
+                        inner.activation,
+                        inner.normalize_obs
                     ));
                 }
             }

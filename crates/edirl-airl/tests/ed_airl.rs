@@ -274,3 +274,37 @@ fn warm_started_inner_policies_start_from_their_rewards_generators() {
     let e = bad.validate(&[Method::Ed]).unwrap_err();
     assert!(e.starts_with("inner_warm_start: "), "{e}");
 }
+
+/// A point estimate learned in a disabled design has a generator that learned nothing about acting: its inner
+/// policies start afresh with `inner_ppo`'s budget, while the other rewards' start warm. (`SEED_OFF_FIRST` makes round 2's
+/// single candidate the disabled design, so ED must choose it; the selection is checked, so a change of the random
+/// streams that stops exercising the case fails here instead of passing vacuously.)
+#[test]
+fn a_generator_of_a_disabled_design_starts_no_inner_policy() {
+    const SEED_OFF_FIRST: u64 = 0;
+    let dir = tempfile::tempdir().unwrap();
+    let mut p = plan(vec![Method::Ed], &["base", "off", "d1"]);
+    p.seeds = vec![SEED_OFF_FIRST];
+    p.profile.subset = 1;
+    p.profile.inner_warm_start = Some(edirl_airl::WarmStart { total_timesteps: 480 });
+    let n = AtomicUsize::new(0);
+    let a = run(&p, dir.path(), &n);
+    let tag = format!("ed/seed-{SEED_OFF_FIRST}");
+    assert_eq!(a.selections[&tag], ["base", "off", "d1"]);
+    let store = edirl_units::Store::open(dir.path().join("units")).unwrap();
+    let plan = store.plan().unwrap();
+    // The point estimate on `off`: the AIRL unit whose only design is `off`.
+    let off_estimate = plan
+        .iter()
+        .find(|(_, s)| s.kind == "airl" && s.params["designs"] == serde_json::json!(["off"]))
+        .map(|(id, _)| id.clone())
+        .expect("a point estimate on the disabled design");
+    let policies: Vec<&edirl_units::UnitSpec> =
+        plan.iter().filter(|(_, s)| s.kind == "policy").map(|(_, s)| s).collect();
+    let (from_off, others): (Vec<&edirl_units::UnitSpec>, Vec<&edirl_units::UnitSpec>) =
+        policies.into_iter().partition(|s| s.inputs["reward"].unit_id() == Some(&off_estimate));
+    assert_eq!(from_off.len(), 1, "round 3's candidate d1 under the estimate on off");
+    assert!(!from_off[0].inputs.contains_key("init"));
+    assert_eq!(from_off[0].params["ppo"]["total_timesteps"], p.profile.inner_ppo.total_timesteps);
+    assert!(!others.is_empty() && others.iter().all(|s| s.inputs.contains_key("init")), "{others:?}");
+}

@@ -122,7 +122,10 @@ mod with_mujoco {
         std::fs::write(&cfg, r#"{"inner_warm_start": {"total_timesteps": 0}}"#).unwrap();
         fails(&["continuous", "--profile", "tiny", "--config", cfg.to_str().unwrap(), "--out", o], "inner_warm_start");
         std::fs::write(&cfg, r#"{"inner_warm_start": {"steps": 1000}}"#).unwrap();
-        fails(&["continuous", "--profile", "tiny", "--config", cfg.to_str().unwrap(), "--out", o], "steps");
+        fails(
+            &["continuous", "--profile", "tiny", "--config", cfg.to_str().unwrap(), "--out", o],
+            "unknown field `steps`",
+        );
         std::fs::write(&cfg, r#"{"rounds": 30}"#).unwrap();
         fails(&["continuous", "--profile", "tiny", "--config", cfg.to_str().unwrap(), "--out", o], "demos_per_design");
         fails(&["continuous", "--profile", "tiny", "--demo-set", "/nonexistent.json", "--out", o], "--demo-set");

@@ -240,9 +240,10 @@ pub fn run_external(
     };
     let launched = launcher.launch(store, &jobs, &mut on_report);
     if edirl_core::interrupt::requested() {
-        // The launcher cancelled what had not finished: those units ran nowhere and left no record. The interrupt
-        // wins over the launcher's own error: a launcher may die while it cancels (a Ray driver was seen to exit
-        // with status 1 in the middle of its shutdown), and what the user asked for is what happened.
+        // The launcher cancelled what had not finished: those units left no record. The interrupt wins over the
+        // launcher's own error: a launcher may die while it cancels (a Ray driver was seen to exit with status 1 in
+        // the middle of its shutdown), and what the user asked for is what happened. A worker that still finishes
+        // a unit after that writes it atomically and by content, so a rerun finds it done or runs it again.
         return Err(Error::Interrupted);
     }
     launched.map_err(Error::Launcher)?;

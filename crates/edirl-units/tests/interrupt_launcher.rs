@@ -92,6 +92,5 @@ fn an_interrupt_cancels_the_launchers_batch_and_one_before_the_run_launches_noth
     asker.join().unwrap();
     assert!(matches!(err, Error::Interrupted), "{err:?}");
     assert!(std::fs::read_to_string(&crash_log).unwrap().contains("cancel"));
-    assert!(store.done_record(&a).is_none());
     edirl_core::interrupt::clear();
 }
