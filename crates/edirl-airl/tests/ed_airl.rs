@@ -90,6 +90,11 @@ fn ed_picks_an_informative_design_over_a_disabled_one() {
     p.profile.demos_per_design = 2;
     let n = AtomicUsize::new(0);
     let a = run(&p, dir.path(), &n);
+    assert_round_2_prefers_d1_over_off(&a);
+}
+
+/// Round 2 of seed 0: the disabled design `off` has regret exactly 0, `d1` more, and ED chose `d1`.
+fn assert_round_2_prefers_d1_over_off(a: &Report) {
     let scored = &a.candidates["ed/seed-0"][&2];
     let off = scored.iter().find(|c| c.design == "off").unwrap();
     let d1 = scored.iter().find(|c| c.design == "d1").unwrap();
@@ -236,12 +241,7 @@ fn warm_started_inner_policies_start_from_their_rewards_generators() {
     // One update of 2 x 240 steps.
     p.profile.inner_warm_start = Some(edirl_airl::WarmStart { total_timesteps: 480 });
     let warm = run(&p, dir.path(), &n);
-    let scored = &warm.candidates["ed/seed-0"][&2];
-    let off = scored.iter().find(|c| c.design == "off").unwrap();
-    let d1 = scored.iter().find(|c| c.design == "d1").unwrap();
-    assert_eq!(off.regret, 0.0, "{scored:?}");
-    assert!(d1.regret > 0.0, "{scored:?}");
-    assert_eq!(warm.selections["ed/seed-0"], ["base", "d1"]);
+    assert_round_2_prefers_d1_over_off(&warm);
     assert_eq!(cold.selections["ed/seed-0"], ["base", "d1"]);
 
     let store = edirl_units::Store::open(dir.path().join("units")).unwrap();

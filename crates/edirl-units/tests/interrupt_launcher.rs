@@ -16,35 +16,29 @@ fn toy(_spec: &UnitSpec, _inputs: &ResolvedInputs, out: &Path) -> Result<Option<
     Ok(None)
 }
 
-/// A launcher process that never runs anything: it logs every line it reads to `log`, and ends a batch only
-/// when it is asked to cancel it.
-fn stubborn(log: &Path) -> Command {
+/// A launcher process that never runs anything: it logs every line it reads to `log`, and when it is asked to
+/// cancel runs the shell commands `on_cancel`.
+fn launcher(log: &Path, on_cancel: &str) -> Command {
     let mut cmd = Command::new("sh");
-    cmd.args([
-        "-c",
-        r#"echo '{"event":"ready","cpus":1}'
+    let script = format!(
+        r#"echo '{{"event":"ready","cpus":1}}'
            while read -r line; do
              echo "$line" >> "$0"
-             case "$line" in *cancel*) echo '{"event":"batch_done"}';; esac
-           done"#,
-    ])
-    .arg(log);
+             case "$line" in *cancel*) {on_cancel};; esac
+           done"#
+    );
+    cmd.args(["-c", &script]).arg(log);
     cmd
 }
 
-/// A launcher process that dies while it cancels (as a Ray driver was seen to, with status 1 mid-shutdown).
+/// Ends a batch only when it is asked to cancel it.
+fn stubborn(log: &Path) -> Command {
+    launcher(log, r#"echo '{"event":"batch_done"}'"#)
+}
+
+/// Dies while it cancels (as a Ray driver was seen to, with status 1 mid-shutdown).
 fn crashing(log: &Path) -> Command {
-    let mut cmd = Command::new("sh");
-    cmd.args([
-        "-c",
-        r#"echo '{"event":"ready","cpus":1}'
-           while read -r line; do
-             echo "$line" >> "$0"
-             case "$line" in *cancel*) echo 'a crash in shutdown' >&2; exit 1;; esac
-           done"#,
-    ])
-    .arg(log);
-    cmd
+    launcher(log, "echo 'a crash in shutdown' >&2; exit 1")
 }
 
 #[test]
