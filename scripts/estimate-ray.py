@@ -11,6 +11,7 @@ batches of a list-scheduled makespan (longest unit first, dependencies respected
 """
 
 import heapq
+import sys
 
 # Seconds per environment step, per unit kind: the small-profile maze run's unit-seconds (docs/benchmarks.md,
 # ED-AIRL section: expert 1,552 s for 30 x 1M steps; airl 1,229 s for 24.0M steps over 33 units; policy 1,776 s for
@@ -79,7 +80,26 @@ def batches(separate_seeds=False):
     return out
 
 
+def ed_one_seed(policy_scale, workers=2):
+    """One ED-AIRL seed alone (`--methods ed --seeds 1`) on `workers` cores, inner policies' cost scaled by
+    `policy_scale` (a warm start's share of the 2.8M steps); returns (hours, hours without the experts)."""
+    bs = [("experts", [(COST["expert"], [])] * (DEMO + TEST))]
+    for r in range(2, ROUNDS + 1):
+        bs.append(("ed airl", [(COST["estimate"], []), ((r - 1) * COST["me_per_design"], [])]))
+        bs.append(("ed policies", [(COST["policy"] * policy_scale, [])] * (SUBSET * r)))
+    evals = [(ROUNDS * COST["me_per_design"], [])] + [(COST["evaluate"], [0])] * (DEMO - DISABLED + TEST)
+    bs.append(("evaluations", evals))
+    t = [makespan(us, workers) for _, us in bs]
+    return sum(t) / 3600, sum(t[1:]) / 3600
+
+
 def main():
+    if "--ed-one-seed" in sys.argv:
+        print("| inner policies | one ED seed on 2 cores | without the experts |\n|---|---|---|")
+        for label, scale in [("cold, 2.8M steps", 1.0), ("warm, 40% of the steps", 0.4), ("warm, 1M steps", 1 / 2.8)]:
+            t, tx = ed_one_seed(scale)
+            print(f"| {label} | {t:.1f} h | {tx:.1f} h |")
+        return
     print("| unit | seconds |\n|---|---|")
     for k, v in COST.items():
         print(f"| {k} | {v:.0f} |")
