@@ -15,10 +15,12 @@
 //! (as imitation does) instead of sampling 8,400 extra steps per iteration; replayed rows get a fresh `log π`
 //! (imitation's choice) instead of their sampling-time one.
 
+use std::borrow::Cow;
 use std::collections::VecDeque;
 
 use edirl_learn::{
-    Activation, Adam, Checkpoint, Env, GaussianPolicy, PpoConfig, Rollout, RunningMeanStd, Trainer, Trajectory,
+    ActionSpace, Activation, Adam, Checkpoint, Env, GaussianPolicy, PpoConfig, Rollout, RunningMeanStd, Trainer,
+    Trajectory,
 };
 use rand::seq::index::sample;
 use rand_chacha::ChaCha8Rng;
@@ -187,19 +189,24 @@ impl ExpertData {
 pub struct GenBatch {
     pub obs: Vec<f32>,
     pub next_obs: Vec<f32>,
+    /// Sampled (unclipped) for AIRL, whose logit needs their density; clipped to the action box for GAIL, whose
+    /// `d(s, a)` compares them with the expert's executed actions ([`disc_actions`]).
     pub actions: Vec<f32>,
     pub terminal: Vec<bool>,
-    /// `log π(a|s)` when sampled: current for the newest rollout (the policy has not been updated since), stale
-    /// for older ones (which are recomputed).
+    /// `log π(a|s)` when sampled. For the newest rollout this stands for the current policy: its networks have not
+    /// been updated since, although with `normalize_obs` the observation statistics moved during the rollout
+    /// (row `t` saw the statistics of step `t`, the expert rows see those at the rollout's end). Older rollouts'
+    /// rows are recomputed.
     pub log_probs: Vec<f32>,
 }
 
 impl GenBatch {
-    fn from_rollout(r: &Rollout) -> Self {
+    /// For GAIL the actions are those the environment executed, clipped to `space` (see [`disc_actions`]).
+    fn from_rollout(r: &Rollout, kind: Kind, space: &ActionSpace) -> Self {
         GenBatch {
             obs: r.obs.clone(),
             next_obs: r.next_obs.clone(),
-            actions: r.actions.clone(),
+            actions: disc_actions(kind, space, &r.actions).into_owned(),
             terminal: r.terminated.clone(),
             log_probs: r.log_probs.clone(),
         }
@@ -470,8 +477,8 @@ impl<E: Env> AirlMe<E> {
         let rollout_seconds = t0.elapsed().as_secs_f64();
 
         // 2. Replay queues.
-        for (q, r) in self.queues.iter_mut().zip(&rollouts) {
-            q.push_back(GenBatch::from_rollout(r));
+        for ((q, r), g) in self.queues.iter_mut().zip(&rollouts).zip(&self.generators) {
+            q.push_back(GenBatch::from_rollout(r, self.disc.kind, g.action_space()));
             while q.len() > self.cfg.replay_batches {
                 q.pop_front();
             }
@@ -509,7 +516,7 @@ impl<E: Env> AirlMe<E> {
             .zip(self.reward_norms.par_iter_mut())
             .enumerate()
             .map(|(k, ((g, r), norm))| {
-                let rewards = generator_reward(disc, mode, k, r, norm);
+                let rewards = generator_reward(disc, mode, k, r, g.action_space(), norm);
                 let mean = rewards.iter().map(|&x| x as f64).sum::<f64>() / rewards.len().max(1) as f64;
                 g.optimise(r, Some(&rewards));
                 (mean, r.finished_returns().to_vec())
@@ -540,8 +547,9 @@ impl<E: Env> AirlMe<E> {
 
     /// Design `k`'s rows for one discriminator step: `B/2` of the newest rollout, `B/2` of the whole queue, `B`
     /// expert rows, each without replacement, `log π` under the current policy: the newest rollout's own (the
-    /// policy has not changed since it was sampled), `expert_log_pi` where it was computed once for the iteration,
-    /// recomputed for the rest (replayed rows of older rollouts, expert rows of large demonstration sets).
+    /// policy's networks have not changed since it was sampled; see [`GenBatch::log_probs`]), `expert_log_pi`
+    /// where it was computed once for the iteration, recomputed for the rest (replayed rows of older rollouts,
+    /// expert rows of large demonstration sets).
     fn disc_batch(&mut self, k: usize, expert_log_pi: Option<&[f32]>) -> DiscBatch {
         let half = self.cfg.disc_batch / 2;
         let q = &self.queues[k];
@@ -606,13 +614,32 @@ fn push_row(b: &mut DiscBatch, obs: &[f32], next: &[f32], acts: &[f32], terminal
 }
 
 /// The generator reward of every transition of design `k`'s rollout.
+/// The actions the discriminator sees for a generator's `actions` (sampled, unclipped). GAIL's `d(s, a)` gets them
+/// clipped to the action box, as the environment executed them and as the demonstrations record the expert's:
+/// unclipped, a Gaussian policy's actions leave the box often (with unit standard deviation, at least one of
+/// Hopper's three coordinates in 68% of the rows), and `d` could tell the generator from the expert by `|a| > 1`
+/// alone. AIRL's logit sees actions only through `log π(a|s)`, the density of the sampled (unclipped) action.
+pub fn disc_actions<'a>(kind: Kind, space: &ActionSpace, actions: &'a [f32]) -> Cow<'a, [f32]> {
+    match (kind, space) {
+        (Kind::Gail, ActionSpace::Box { low, .. }) if !low.is_empty() => {
+            let mut a = actions.to_vec();
+            a.chunks_exact_mut(low.len()).for_each(|row| space.clip(row));
+            Cow::Owned(a)
+        }
+        _ => Cow::Borrowed(actions),
+    }
+}
+
 fn generator_reward(
     disc: &Discriminator,
     mode: RewardMode,
     k: usize,
     r: &Rollout,
+    space: &ActionSpace,
     norm: &mut RunningMeanStd,
 ) -> Vec<f32> {
+    let actions = disc_actions(disc.kind, space, &r.actions);
+    let actions = &actions[..];
     match (disc.kind, mode) {
         (Kind::Airl, RewardMode::Authors) => {
             let g = disc.reward_g(&r.obs);
@@ -620,17 +647,71 @@ fn generator_reward(
             let (m, inv) = (norm.mean[0] as f32, 1.0 / ((norm.var[0] + 1e-4).sqrt() as f32));
             g.iter().map(|&v| (v - m) * inv).collect()
         }
-        (Kind::Airl, RewardMode::Shaped) => disc.f(k, &r.obs, &r.next_obs, &r.actions, &r.terminated),
+        (Kind::Airl, RewardMode::Shaped) => disc.f(k, &r.obs, &r.next_obs, actions, &r.terminated),
         (Kind::Airl, RewardMode::Paper) => {
-            let f = disc.f(k, &r.obs, &r.next_obs, &r.actions, &r.terminated);
+            let f = disc.f(k, &r.obs, &r.next_obs, actions, &r.terminated);
             f.iter().zip(&r.log_probs).map(|(f, lp)| f - lp).collect()
         }
         // GAIL: -log(1 - D) = softplus(z); "shaped" is the logit itself.
-        (Kind::Gail, RewardMode::Shaped) => disc.f(k, &r.obs, &r.next_obs, &r.actions, &r.terminated),
+        (Kind::Gail, RewardMode::Shaped) => disc.f(k, &r.obs, &r.next_obs, actions, &r.terminated),
         (Kind::Gail, _) => disc
-            .f(k, &r.obs, &r.next_obs, &r.actions, &r.terminated)
+            .f(k, &r.obs, &r.next_obs, actions, &r.terminated)
             .iter()
             .map(|&z| crate::discriminator::softplus(z))
             .collect(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use edirl_learn::{PointReach, PointReachDesign};
+
+    #[test]
+    fn gail_sees_clipped_actions_and_airl_the_sampled_ones() {
+        let space = ActionSpace::Box { low: vec![-1.0, -2.0], high: vec![1.0, 2.0] };
+        let a = [3.0, -3.0, 0.5, 1.5, -0.2, 9.0];
+        assert_eq!(&disc_actions(Kind::Gail, &space, &a)[..], &[1.0, -2.0, 0.5, 1.5, -0.2, 2.0]);
+        assert_eq!(&disc_actions(Kind::Airl, &space, &a)[..], &a);
+        assert_eq!(&disc_actions(Kind::Gail, &ActionSpace::Discrete(3), &[2.0])[..], &[2.0]);
+    }
+
+    /// A policy with a wide initial Gaussian samples many actions outside the box; GAIL's replay queue (what its
+    /// discriminator trains on) must hold them as executed, AIRL's as sampled.
+    #[test]
+    fn gail_replays_the_executed_actions() {
+        let make = |_: usize, _: usize| PointReach::new(PointReachDesign::default());
+        let ppo = PpoConfig { n_envs: 2, n_steps: 64, log_std_init: 1.0, ..PpoConfig::default() };
+        let expert = ExpertData::from_trajectories(&edirl_learn::trajectory::rollouts(
+            &mut make(0, 0),
+            &GaussianPolicy {
+                mean: edirl_learn::Mlp::new(&[6, 8, 2], Activation::Tanh, 3),
+                log_std: vec![-1.0; 2],
+                obs_norm: None,
+                clip_obs: 10.0,
+                action_space: make(0, 0).action_space(),
+            },
+            4,
+            5,
+            "point_reach",
+            "base",
+            None,
+        ))
+        .unwrap();
+        let outside = |kind: Kind| {
+            let cfg = AirlConfig {
+                kind,
+                iterations: 1,
+                ppo: ppo.clone(),
+                disc_batch: 32,
+                disc_steps: 1,
+                ..AirlConfig::default()
+            };
+            let mut run = AirlMe::new(&cfg, vec![expert.clone()], make, 7).unwrap();
+            run.iterate(&());
+            run.queues[0][0].actions.iter().filter(|a| a.abs() > 1.0).count()
+        };
+        assert_eq!(outside(Kind::Gail), 0);
+        assert!(outside(Kind::Airl) > 20, "the wide policy should sample outside the box");
     }
 }

@@ -799,6 +799,10 @@ impl<E: Env> Trainer<E> {
     pub fn policy(&self) -> &GaussianPolicy {
         &self.policy
     }
+    /// The environments' action space (actions are clipped to it before they reach an environment).
+    pub fn action_space(&self) -> &ActionSpace {
+        &self.action_space
+    }
     pub fn value(&self) -> &Mlp {
         &self.value
     }
