@@ -15,7 +15,7 @@ use edirl_airl::experiment::{
     run_experiment, selection_counts, table_csv, table_markdown, Method, Plan, Profile, Report, Sets,
 };
 use edirl_airl::units::World;
-use edirl_airl::{AirlConfig, BcConfig, Kind, PolicyMin, RimeConfig};
+use edirl_airl::{AirlConfig, BcConfig, Kind, PolicyMin, RimeConfig, VStar};
 use edirl_learn::PpoConfig;
 use edirl_units::{Event, Store, UnitId};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -206,6 +206,7 @@ pub fn profile(task: ExpertTask, name: &str) -> Result<Profile, String> {
                 inner_ppo: PpoConfig { total_timesteps: rl * batch, ..expert.clone() },
                 rollouts: 100,
                 policy_min: PolicyMin::BestGuess,
+                v_star: VStar::Own,
                 inner_warm_start: None,
                 eval_ppo: evaluation_ppo(task),
                 eval_episodes: 10,
@@ -250,6 +251,7 @@ pub fn profile(task: ExpertTask, name: &str) -> Result<Profile, String> {
                 inner_ppo: inner,
                 rollouts: 100,
                 policy_min: PolicyMin::BestGuess,
+                v_star: VStar::Own,
                 inner_warm_start: None,
                 eval_ppo: eval,
                 eval_episodes: 10,
@@ -300,6 +302,7 @@ pub fn profile(task: ExpertTask, name: &str) -> Result<Profile, String> {
                 inner_ppo: small(per),
                 rollouts: 2,
                 policy_min: PolicyMin::BestGuess,
+                v_star: VStar::Own,
                 inner_warm_start: None,
                 eval_ppo: small(per),
                 eval_episodes: 1,

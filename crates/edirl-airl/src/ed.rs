@@ -222,6 +222,23 @@ pub enum PolicyMin {
     AllPolicies,
 }
 
+/// What stands for `V*_j`, the value under estimate `R_j` of a policy optimal for it, in a candidate's value gaps
+/// `Δ_j = V*_j − V̄_j` (with two or more estimates; with one the gap is absolute, paper App. B).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum VStar {
+    /// The policy trained for `R_j` (paper Alg. 3, the authors' code). PPO noise can leave it below the best
+    /// guess's policy under `R_j`, and then `Δ_j < 0`: a candidate can score below a disabled design, whose gaps
+    /// are exactly 0 (common random numbers), and the maximin picks the design where nothing can be learned.
+    #[default]
+    Own,
+    /// The best mean value under `R_j` among every policy trained at the candidate (the best guess's and each
+    /// estimate's): a stand-in for `max_π V_j` at least as close as [`VStar::Own`]'s, so that every gap is at
+    /// least 0, as a regret is by definition. It uses only policies the estimate trains anyway (their rollouts
+    /// scored under every estimate).
+    BestKnown,
+}
+
 /// Warm starts for the regret estimate's policies (beyond the paper and the authors' code, whose inner policies
 /// start afresh): a policy for a reward starts from that reward's own AIRL generator (`policy-0.json` of the AIRL
 /// or AIRL-ME unit that learned it: the policy trained against the discriminator whose `g` the reward is, in the
@@ -272,6 +289,8 @@ pub struct AirlDesigner<'a, W: World> {
     pub rollouts: usize,
     /// The policies of the inner minimum.
     pub policy_min: PolicyMin,
+    /// What stands for `V*_j` in the value gaps.
+    pub v_star: VStar,
     /// Start each policy from its reward's AIRL generator (`None`: afresh, the paper's way).
     pub warm_start: Option<WarmStart>,
     pub seed: u64,
@@ -380,9 +399,23 @@ fn value_ranges<'a>(n_est: usize, cells: impl Fn(usize) -> Vec<&'a [f64]>) -> Ve
 /// gaps (as [`regret_estimates`]), the least regret and the policy attaining it (the first of ties). With one
 /// estimate this is [`regret_estimates`] (see [`PolicyMin::AllPolicies`]).
 pub fn min_policy_regrets(vals: &[Vec<Vec<Vec<f64>>>]) -> Vec<(Vec<f64>, f64, usize)> {
+    policy_regrets(vals, PolicyMin::AllPolicies, VStar::Own)
+}
+
+/// The regret estimate from every policy's values, `vals[c][p][j]` as in [`min_policy_regrets`]: with `v_star`
+/// standing for `V*_j` ([`VStar`]) and `policy_min` choosing the policy whose regret counts (the best guess's, or
+/// the least over all). `(PolicyMin::BestGuess, VStar::Own)` is [`regret_estimates`] (the paper's rule: its ranges
+/// span the best guess's and each estimate's own policy's values), `(PolicyMin::AllPolicies, VStar::Own)` is
+/// [`min_policy_regrets`]; otherwise the ranges, as the maxima, run over every policy's values. With one estimate
+/// every combination is [`regret_estimates`] (the absolute gap of the best guess's policy).
+pub fn policy_regrets(
+    vals: &[Vec<Vec<Vec<f64>>>],
+    policy_min: PolicyMin,
+    v_star: VStar,
+) -> Vec<(Vec<f64>, f64, usize)> {
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
     let n_est = vals.first().map_or(0, |c| c.len().saturating_sub(1));
-    if n_est <= 1 {
+    if n_est <= 1 || (policy_min, v_star) == (PolicyMin::BestGuess, VStar::Own) {
         let star: Vec<Vec<Vec<f64>>> = vals.iter().map(|c| (0..n_est).map(|j| c[1 + j][j].clone()).collect()).collect();
         let bar: Vec<Vec<Vec<f64>>> = vals.iter().map(|c| c[0].clone()).collect();
         return regret_estimates(&star, &bar).into_iter().map(|(g, r)| (g, r, 0)).collect();
@@ -390,11 +423,17 @@ pub fn min_policy_regrets(vals: &[Vec<Vec<Vec<f64>>>]) -> Vec<(Vec<f64>, f64, us
     let ranges = value_ranges(n_est, |j| vals.iter().flat_map(|c| c.iter().map(move |p| p[j].as_slice())).collect());
     vals.iter()
         .map(|c| {
-            let star: Vec<f64> = (0..n_est).map(|j| mean(&c[1 + j][j])).collect();
+            let star: Vec<f64> = (0..n_est)
+                .map(|j| match v_star {
+                    VStar::Own => mean(&c[1 + j][j]),
+                    VStar::BestKnown => c.iter().map(|p| mean(&p[j])).fold(f64::NEG_INFINITY, f64::max),
+                })
+                .collect();
             let gaps = |p: usize| -> Vec<f64> { (0..n_est).map(|j| star[j] - mean(&c[p][j])).collect() };
             let regret = |p: usize| gaps(p).iter().zip(&ranges).map(|(g, r)| g / r).sum::<f64>();
+            let others = if policy_min == PolicyMin::AllPolicies { c.len() } else { 1 };
             let (best_p, best_r) =
-                (1..c.len()).fold((0, regret(0)), |(bp, br), p| if regret(p) < br { (p, regret(p)) } else { (bp, br) });
+                (1..others).fold((0, regret(0)), |(bp, br), p| if regret(p) < br { (p, regret(p)) } else { (bp, br) });
             (gaps(0), best_r, best_p)
         })
         .collect()
@@ -456,8 +495,8 @@ impl<W: World> AirlDesigner<'_, W> {
         self.exec.run(units)?;
         let rewards: Vec<LearnedReward> =
             belief.estimates.iter().map(|e| self.load_reward(e)).collect::<Result<_, _>>()?;
-        let est = match self.policy_min {
-            PolicyMin::BestGuess => {
+        let est = match (self.policy_min, self.v_star) {
+            (PolicyMin::BestGuess, VStar::Own) => {
                 let mut star = Vec::new();
                 let mut bar = Vec::new();
                 for (c, b) in bar_ids.iter().enumerate() {
@@ -471,7 +510,7 @@ impl<W: World> AirlDesigner<'_, W> {
                 }
                 regret_estimates(&star, &bar).into_iter().map(|(g, r)| (g, r, 0)).collect::<Vec<_>>()
             }
-            PolicyMin::AllPolicies => {
+            (policy_min, v_star) => {
                 // vals[c][p][j]: policy p's rollouts (0: the best guess's, 1 + i: estimate i's) under R_j.
                 let mut vals = Vec::new();
                 for (c, b) in bar_ids.iter().enumerate() {
@@ -482,7 +521,7 @@ impl<W: World> AirlDesigner<'_, W> {
                     }
                     vals.push(per_policy);
                 }
-                min_policy_regrets(&vals)
+                policy_regrets(&vals, policy_min, v_star)
             }
         };
         let scored: Vec<Candidate> = cands
@@ -620,5 +659,38 @@ mod tests {
         let e = regret_estimates(&[vec![vec![5.0]], vec![vec![2.0]]], &[vec![vec![1.0]], vec![vec![3.0]]]);
         assert_eq!(r.iter().map(|x| (x.0.clone(), x.1)).collect::<Vec<_>>(), e);
         assert!(r.iter().all(|x| x.2 == 0));
+    }
+
+    /// `VStar::BestKnown` by hand: `V*_j` is the best policy's mean under `R_j`, so no gap is negative, and a
+    /// candidate whose estimate policies did worse than the best guess's no longer scores below a disabled one.
+    #[test]
+    fn best_known_v_star_gaps_are_never_negative() {
+        // vals[c][p][j]: p = 0 the best guess's policy, 1 + j estimate j's. Candidate 0: both estimate policies
+        // worse than the best guess's under their own rewards (PPO noise), estimate 1's policy the best under
+        // R_0. Candidate 1: a disabled design, every policy alike.
+        let c0 = vec![vec![vec![2.0], vec![3.0]], vec![vec![1.0], vec![0.0]], vec![vec![6.0], vec![2.0]]];
+        let c1 = vec![vec![vec![1.0], vec![1.0]]; 3];
+        let vals = [c0, c1];
+        // The paper's rule: ranges over the best guess's and the own policies' values, R_0 1..2, R_1 1..3.
+        let own = policy_regrets(&vals, PolicyMin::BestGuess, VStar::Own);
+        assert_eq!(own[0].0, vec![1.0 - 2.0, 2.0 - 3.0]);
+        assert!((own[0].1 - (-1.0 / 1.0 - 1.0 / 2.0)).abs() < 1e-12, "{own:?}");
+        assert_eq!(own[1].1, 0.0);
+        assert!(own[1].1 > own[0].1, "the signed gaps prefer the disabled design");
+        let best = policy_regrets(&vals, PolicyMin::BestGuess, VStar::BestKnown);
+        // Ranges over every value: R_0 spans 1..6 (5), R_1 0..3 (3). V*_0 = max(2, 1, 6) = 6, V*_1 = max(3, 0,
+        // 2) = 3: gaps 4 and 0.
+        assert_eq!(best[0].0, vec![4.0, 0.0]);
+        assert!((best[0].1 - 4.0 / 5.0).abs() < 1e-12, "{best:?}");
+        assert_eq!((best[0].2, best[1].1), (0, 0.0));
+        assert!(best.iter().all(|c| c.0.iter().all(|&g| g >= 0.0)));
+        // With the inner minimum over policies: estimate 1's policy has gaps 0 and 1 (regret 1/3) < 4/5.
+        let min = policy_regrets(&vals, PolicyMin::AllPolicies, VStar::BestKnown);
+        assert_eq!(min[0].2, 2);
+        assert!((min[0].1 - 1.0 / 3.0).abs() < 1e-12, "{min:?}");
+        // (AllPolicies, Own) is min_policy_regrets; with one estimate every rule is regret_estimates.
+        assert_eq!(policy_regrets(&vals, PolicyMin::AllPolicies, VStar::Own), min_policy_regrets(&vals));
+        let one = vec![vec![vec![vec![1.0]], vec![vec![5.0]]], vec![vec![vec![3.0]], vec![vec![2.0]]]];
+        assert_eq!(policy_regrets(&one, PolicyMin::BestGuess, VStar::BestKnown), min_policy_regrets(&one));
     }
 }

@@ -8,7 +8,7 @@ use crate::bc::BcConfig;
 use crate::ed::fnv;
 use crate::ed::{
     airl_spec, demo_input, AirlBelief, AirlDesigner, AirlLearner, Candidate, Executor, PolicyMin, RecordedExpert, Rule,
-    WarmStart,
+    VStar, WarmStart,
 };
 use crate::evaluate::{normalised_score, quantile};
 use crate::rime::RimeConfig;
@@ -100,6 +100,10 @@ pub struct Profile {
     /// the best guess's alone, the authors' rule).
     #[serde(default)]
     pub policy_min: PolicyMin,
+    /// What stands for `V*_j` in ED's value gaps ([`VStar`]; absent in older profiles: the estimate's own policy,
+    /// the authors' rule).
+    #[serde(default)]
+    pub v_star: VStar,
     /// Start the regret estimate's policies from their rewards' AIRL generators ([`WarmStart`]; `null` or
     /// absent, as in older profiles: afresh, the paper's way).
     #[serde(default)]
@@ -354,6 +358,7 @@ pub fn run_experiment<W: World>(
                         inner_ppo: p.inner_ppo.clone(),
                         rollouts: p.rollouts,
                         policy_min: p.policy_min,
+                        v_star: p.v_star,
                         warm_start: p.inner_warm_start.clone(),
                         seed,
                         scored: HashMap::new(),

@@ -24,6 +24,6 @@ pub mod units;
 pub use airl::{stats_csv, AirlCheckpoint, AirlConfig, AirlMe, ExpertData, InputMode, IterStats, RewardMode};
 pub use bc::{behavioural_cloning, BcConfig, BcOutput};
 pub use discriminator::{DiscBatch, DiscStats, Discriminator, InputNorm, Kind};
-pub use ed::{PolicyMin, WarmStart};
+pub use ed::{PolicyMin, VStar, WarmStart};
 pub use reward::{LearnedReward, LearnedRewardFn, RewardScale};
 pub use rime::{rime_csv, Rime, RimeCheckpoint, RimeConfig, RimeStats, SharedBox, WsdDiscriminator};

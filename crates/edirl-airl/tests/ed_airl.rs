@@ -148,6 +148,30 @@ fn all_policies_minimum_reuses_the_same_policies() {
     assert_eq!(policies, 3 * 2 + 2 * 3 - 2, "{} units started in the second run", n.load(Ordering::Relaxed) - before);
 }
 
+/// `v_star: best_known` takes each `V*_j` from the best of the policies already trained at a candidate: no new
+/// policy, round 2 (one estimate, absolute gaps) is the same, and in round 3 no gap is negative and each is at
+/// least the own-policy rule's.
+#[test]
+fn best_known_v_star_reuses_the_same_policies_and_has_no_negative_gap() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut p = plan(vec![Method::Ed], &["base", "d1", "d2", "d3"]);
+    let n = AtomicUsize::new(0);
+    let own = run(&p, dir.path(), &n);
+    p.profile.v_star = edirl_airl::VStar::BestKnown;
+    let best = run(&p, dir.path(), &n);
+    let (o, b) = (&own.candidates["ed/seed-0"], &best.candidates["ed/seed-0"]);
+    assert_eq!(o[&2], b[&2], "round 2 has one estimate: absolute gaps either way");
+    for (co, cb) in o[&3].iter().zip(&b[&3]) {
+        assert_eq!(co.design, cb.design);
+        for (go, gb) in co.gaps.iter().zip(&cb.gaps) {
+            assert!(*gb >= 0.0 && gb >= go, "{co:?} {cb:?}");
+        }
+    }
+    let store = edirl_units::Store::open(dir.path().join("units")).unwrap();
+    let policies = store.plan().unwrap().iter().filter(|(_, s)| s.kind == "policy").count();
+    assert_eq!(policies, 3 * 2 + 2 * 3 - 2);
+}
+
 /// Interrupted by `kill -9` in the middle of the units, rerun: the same tables as an uninterrupted run.
 #[test]
 fn kill_9_during_a_unit_then_rerun_gives_the_same_tables() {

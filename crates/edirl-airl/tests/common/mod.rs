@@ -5,7 +5,7 @@
 #![allow(dead_code)]
 use edirl_airl::experiment::{Method, Plan, Profile, Sets};
 use edirl_airl::units::World;
-use edirl_airl::{AirlConfig, BcConfig, PolicyMin, RimeConfig};
+use edirl_airl::{AirlConfig, BcConfig, PolicyMin, RimeConfig, VStar};
 use edirl_learn::{PointReach, PointReachDesign, PpoConfig};
 use std::collections::BTreeMap;
 
@@ -83,6 +83,7 @@ pub fn profile() -> Profile {
         inner_ppo: ppo(960),
         rollouts: 3,
         policy_min: PolicyMin::BestGuess,
+        v_star: VStar::Own,
         inner_warm_start: None,
         eval_ppo: ppo(960),
         eval_episodes: 2,
