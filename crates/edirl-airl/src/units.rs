@@ -246,6 +246,15 @@ impl<W: World> Runner<W> {
         let make = self.factory(&design)?;
         let mut f = LearnedRewardFn::new(reward, RewardScale::Online);
         let (ev, _) = evaluate_reward(&make, &ppo, &mut f, spec.seed, episodes)?;
+        // The score is the training return (the authors' rule); without one (no episode finished) the unit fails
+        // rather than be scored by the rollout return unannounced.
+        if !ev.train_return.is_finite() {
+            return Err(format!(
+                "design {design}: no training episode finished within the evaluation's {} environment steps; \
+                 raise eval_ppo.total_timesteps",
+                ev.env_steps
+            ));
+        }
         let e = UnitEvaluation { design, train_return: Some(ev.train_return), rollout_return: ev.rollout_return };
         write_json(out, "evaluation.json", &e)?;
         Ok(Some(serde_json::to_value(&e).map_err(|e| e.to_string())?))

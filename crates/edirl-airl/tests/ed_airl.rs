@@ -172,6 +172,20 @@ fn best_known_v_star_reuses_the_same_policies_and_has_no_negative_gap() {
     assert_eq!(policies, 3 * 2 + 2 * 3 - 2);
 }
 
+/// An evaluation whose PPO finishes no training episode has no training return to score: its unit fails and
+/// says so, instead of being scored by the mean-action return unannounced.
+#[test]
+fn an_evaluation_without_a_finished_episode_fails_and_says_why() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut p = plan(vec![Method::Airl], &["base", "d1"]);
+    // 2 copies x 10 steps: shorter than one 30-step episode.
+    p.profile.eval_ppo = edirl_learn::PpoConfig { total_timesteps: 20, n_steps: 10, batch_size: 20, ..common::ppo(0) };
+    let err = run_experiment(Arc::new(Reach::new()), &p, dir.path(), Backend::Local { jobs: 2 }, &|_| {}, &|_| {})
+        .map(|r| format!("{:?}", r.stopped))
+        .unwrap_or_else(|e| e);
+    assert!(err.contains("no training episode finished within the evaluation's 20 environment steps"), "{err}");
+}
+
 /// Interrupted by `kill -9` in the middle of the units, rerun: the same tables as an uninterrupted run.
 #[test]
 fn kill_9_during_a_unit_then_rerun_gives_the_same_tables() {

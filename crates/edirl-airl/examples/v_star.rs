@@ -1,0 +1,131 @@
+//! What would `v_star: best_known` have chosen? For every ED round of a finished `edirl continuous` run, the
+//! regret estimate is recomputed from the policies the run trained (their rollouts in the store, scored under
+//! every point estimate) under both rules for `V*_j` ([`VStar`]), with no new policy optimisation. The own-policy
+//! rule must reproduce the run's recorded regrets and choices (a check of this recomputation); the best-known
+//! rule's choice is what that round would have picked given the same history. Only the first round where the two
+//! differ is a clean comparison: after it, the histories diverge.
+//!
+//!     cargo run --release -p edirl-airl --example v_star -- RUN_DIR
+//!
+//! Prints one CSV row per (seed, round), then a summary on stderr.
+
+use edirl_airl::ed::{policy_regrets, values, AirlBelief};
+use edirl_airl::{LearnedReward, PolicyMin, VStar};
+use edirl_learn::trajectory;
+use edirl_units::{Status, Store, UnitId};
+use serde_json::Value;
+use std::collections::HashMap;
+use std::path::Path;
+
+fn main() {
+    if let Err(e) = run() {
+        eprintln!("v_star: {e}");
+        std::process::exit(2);
+    }
+}
+
+fn read_json(path: &Path) -> Result<Value, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+fn run() -> Result<(), String> {
+    let dir = std::env::args().nth(1).ok_or("usage: v_star RUN_DIR (an `edirl continuous` output folder)")?;
+    let dir = Path::new(&dir);
+    let store = Store::open(dir.join("units")).map_err(|e| e.to_string())?;
+    let plan = read_json(&dir.join("plan.json"))?;
+    let report = read_json(&dir.join("report.json"))?;
+    let warm = !plan["profile"]["inner_warm_start"].is_null();
+
+    // Finished policy units by (design, reward unit, warm-started).
+    let mut policies: HashMap<(String, String, bool), UnitId> = HashMap::new();
+    for (id, spec) in store.plan().map_err(|e| e.to_string())? {
+        if spec.kind != "policy" || store.done_record(&id).is_none_or(|r| r.status != Status::Ok) {
+            continue;
+        }
+        let reward = spec.inputs["reward"].unit_id().ok_or("a policy's reward is not a unit")?.as_str().to_string();
+        let design = spec.params["design"].as_str().ok_or("a policy without a design")?.to_string();
+        policies.insert((design, reward, spec.inputs.contains_key("init")), id);
+    }
+    // The designer warm-starts a policy unless its reward's generator ran in a disabled design; take the warm
+    // unit where the run's profile asks for warm starts and one exists.
+    let policy = |design: &str, reward: &UnitId| -> Result<UnitId, String> {
+        let key = |w: bool| (design.to_string(), reward.as_str().to_string(), w);
+        (warm.then(|| policies.get(&key(true))).flatten().or_else(|| policies.get(&key(false))))
+            .cloned()
+            .ok_or_else(|| format!("no finished policy for design {design} and reward {reward}"))
+    };
+    let mut rewards: HashMap<UnitId, LearnedReward> = HashMap::new();
+
+    let candidates = report["candidates"].as_object().ok_or("report.json has no candidates (no ED run?)")?;
+    println!("seed,round,candidates,recorded,own,best_known,negative_own,own_matches_record,max_regret_diff");
+    let (mut rounds, mut differ, mut negative_rounds, mut first_diff) = (0, 0, 0, Vec::new());
+    for (tag, by_round) in candidates {
+        let seed_dir = dir.join(tag);
+        let beliefs: Vec<(String, AirlBelief)> = std::fs::read_to_string(seed_dir.join("rounds.jsonl"))
+            .map_err(|e| format!("{}: {e}", seed_dir.display()))?
+            .lines()
+            .map(|l| {
+                let v: Value = serde_json::from_str(l).map_err(|e| e.to_string())?;
+                let b: AirlBelief = serde_json::from_value(v["belief"].clone()).map_err(|e| e.to_string())?;
+                Ok((v["design"].as_str().unwrap_or("?").to_string(), b))
+            })
+            .collect::<Result<_, String>>()?;
+        let mut diverged = false;
+        let mut rounds_sorted: Vec<(usize, &Value)> =
+            by_round.as_object().ok_or("candidates")?.iter().map(|(r, c)| (r.parse().unwrap_or(0), c)).collect();
+        rounds_sorted.sort_by_key(|(r, _)| *r);
+        for (round, cands) in rounds_sorted {
+            let (recorded, _) = &beliefs.get(round - 1).ok_or(format!("{tag}: no round {round} in rounds.jsonl"))?;
+            let (_, belief) = &beliefs[round - 2]; // the belief the round's designer saw
+            let best = belief.best.clone().ok_or("a belief without a best guess")?;
+            let cands = cands.as_array().ok_or("candidates")?;
+            let mut vals = Vec::new();
+            for c in cands {
+                let design = c["design"].as_str().ok_or("a candidate without a design")?;
+                let mut per_policy = Vec::new();
+                for reward in std::iter::once(&best).chain(&belief.estimates) {
+                    let id = policy(design, reward)?;
+                    let trajs =
+                        trajectory::read_jsonl(&store.output(&id, "trajectories.jsonl").map_err(|e| e.to_string())?)?;
+                    let mut under = Vec::new();
+                    for est in &belief.estimates {
+                        if !rewards.contains_key(est) {
+                            let p = store.output(est, "reward.json").map_err(|e| e.to_string())?;
+                            rewards.insert(est.clone(), LearnedReward::load_json(&p)?);
+                        }
+                        under.push(values(&rewards[est], &trajs));
+                    }
+                    per_policy.push(under);
+                }
+                vals.push(per_policy);
+            }
+            let argmax = |r: &[(Vec<f64>, f64, usize)]| {
+                r.iter().enumerate().fold(0, |bi, (i, c)| if c.1 > r[bi].1 { i } else { bi })
+            };
+            let own = policy_regrets(&vals, PolicyMin::BestGuess, VStar::Own);
+            let best_known = policy_regrets(&vals, PolicyMin::BestGuess, VStar::BestKnown);
+            let diff = own
+                .iter()
+                .zip(cands)
+                .map(|(o, c)| (o.1 - c["regret"].as_f64().unwrap_or(f64::NAN)).abs())
+                .fold(0.0, f64::max);
+            let name = |i: usize| cands[i]["design"].as_str().unwrap_or("?").to_string();
+            let (o, b) = (name(argmax(&own)), name(argmax(&best_known)));
+            let negative = own.iter().filter(|c| c.1 < 0.0).count();
+            println!("{tag},{round},{},{recorded},{o},{b},{negative},{},{diff:.2e}", cands.len(), o == *recorded);
+            rounds += 1;
+            differ += usize::from(o != b);
+            negative_rounds += usize::from(negative > 0);
+            if o != b && !diverged {
+                diverged = true;
+                first_diff.push(format!("{tag} round {round}: own {o}, best_known {b}"));
+            }
+        }
+    }
+    eprintln!("{rounds} ED rounds: best_known picks another design in {differ}; own regrets < 0 in {negative_rounds}");
+    for d in &first_diff {
+        eprintln!("  first difference: {d}");
+    }
+    Ok(())
+}
