@@ -104,7 +104,13 @@ pub fn airl_spec(
     seed: u64,
 ) -> Result<UnitSpec, String> {
     let designs: Vec<&String> = groups.iter().map(|(d, _)| d).collect();
-    let mut spec = UnitSpec::new("airl", seed, json!({"task": task, "designs": designs, "config": cfg}));
+    let mut params = json!({"task": task, "designs": designs, "config": cfg});
+    if cfg.kind == crate::Kind::Gail {
+        // GAIL's discriminator sees the generator's actions clipped since revision 2 (2026-12-21): the field gives
+        // GAIL runs new unit ids, so a folder from before reruns them instead of reusing their outputs.
+        params["revision"] = json!(2);
+    }
+    let mut spec = UnitSpec::new("airl", seed, params);
     for (k, (_, demos)) in groups.iter().enumerate() {
         spec = spec.with_input(format!("demos-{k}"), demo_input(store, demos)?);
     }
