@@ -1,17 +1,17 @@
 //! What would `v_star: best_known` have chosen? For every ED round of a finished `edirl continuous` run, the
 //! regret estimate is recomputed from the policies the run trained (their rollouts in the store, scored under
-//! every point estimate) under both rules for `V*_j` ([`VStar`]), with no new policy optimisation. The own-policy
-//! rule must reproduce the run's recorded regrets and choices (a check of this recomputation); the best-known
-//! rule's choice is what that round would have picked given the same history. Only the first round where the two
+//! every point estimate) under both rules for `V*_j` ([`VStar`]), with no new policy optimisation. The rule the
+//! run used must reproduce its recorded regrets and choices (a check of this recomputation); the other rule's
+//! choice is what that round would have picked given the same history. Only the first round where the two
 //! differ is a clean comparison: after it, the histories diverge.
 //!
 //!     cargo run --release -p edirl-airl --example v_star -- RUN_DIR
 //!
-//! Prints one CSV row per (seed, round), then a summary on stderr.
+//! Prints one CSV row per (seed, round), then a summary on stderr. The inner minimum is the run's `policy_min`.
 
-use edirl_airl::ed::{policy_regrets, values, AirlBelief};
-use edirl_airl::{LearnedReward, PolicyMin, VStar};
-use edirl_learn::trajectory;
+use edirl_airl::ed::{policy_regrets, policy_spec, values, AirlBelief};
+use edirl_airl::{LearnedReward, PolicyMin, VStar, WarmStart};
+use edirl_learn::{trajectory, PpoConfig};
 use edirl_units::{Status, Store, UnitId};
 use serde_json::Value;
 use std::collections::HashMap;
@@ -35,33 +35,52 @@ fn run() -> Result<(), String> {
     let store = Store::open(dir.join("units")).map_err(|e| e.to_string())?;
     let plan = read_json(&dir.join("plan.json"))?;
     let report = read_json(&dir.join("report.json"))?;
-    let warm = !plan["profile"]["inner_warm_start"].is_null();
-
-    // Finished policy units by (design, reward unit, warm-started).
-    let mut policies: HashMap<(String, String, bool), UnitId> = HashMap::new();
-    for (id, spec) in store.plan().map_err(|e| e.to_string())? {
-        if spec.kind != "policy" || store.done_record(&id).is_none_or(|r| r.status != Status::Ok) {
-            continue;
-        }
-        let reward = spec.inputs["reward"].unit_id().ok_or("a policy's reward is not a unit")?.as_str().to_string();
-        let design = spec.params["design"].as_str().ok_or("a policy without a design")?.to_string();
-        policies.insert((design, reward, spec.inputs.contains_key("init")), id);
-    }
-    // The designer warm-starts a policy unless its reward's generator ran in a disabled design; take the warm
-    // unit where the run's profile asks for warm starts and one exists.
-    let policy = |design: &str, reward: &UnitId| -> Result<UnitId, String> {
-        let key = |w: bool| (design.to_string(), reward.as_str().to_string(), w);
-        (warm.then(|| policies.get(&key(true))).flatten().or_else(|| policies.get(&key(false))))
-            .cloned()
+    let profile = &plan["profile"];
+    let field = |name: &str| -> Result<Value, String> {
+        profile.get(name).cloned().ok_or_else(|| format!("plan.json: profile.{name} missing"))
+    };
+    let inner_ppo: PpoConfig = serde_json::from_value(field("inner_ppo")?).map_err(|e| e.to_string())?;
+    let rollouts: usize = serde_json::from_value(field("rollouts")?).map_err(|e| e.to_string())?;
+    let warm: Option<WarmStart> = serde_json::from_value(field("inner_warm_start")?).map_err(|e| e.to_string())?;
+    // Absent in older profiles: the defaults (the best guess's policy, the own-policy rule).
+    let or_default = |name: &str| profile.get(name).cloned().unwrap_or(Value::Null);
+    let policy_min: PolicyMin = match or_default("policy_min") {
+        Value::Null => PolicyMin::default(),
+        v => serde_json::from_value(v).map_err(|e| format!("plan.json: profile.policy_min: {e}"))?,
+    };
+    let run_rule: VStar = match or_default("v_star") {
+        Value::Null => VStar::default(),
+        v => serde_json::from_value(v).map_err(|e| format!("plan.json: profile.v_star: {e}"))?,
+    };
+    // The task as the units name it.
+    let task = store
+        .plan()
+        .map_err(|e| e.to_string())?
+        .iter()
+        .find_map(|(_, s)| s.params.get("task").and_then(|t| t.as_str()).map(str::to_string))
+        .ok_or("no unit names its task")?;
+    // The designer's policy units, rebuilt as it builds them (`policy_spec`): warm-started where the profile asks
+    // for it, unless the reward's generator ran in a disabled design (then the cold spec is the one in the store).
+    let policy = |design: &str, reward: &UnitId, seed: u64| -> Result<UnitId, String> {
+        let spec = |w: Option<&WarmStart>| policy_spec(&task, design, reward, &inner_ppo, rollouts, seed, w).id();
+        [warm.as_ref().map(|w| spec(Some(w))), Some(spec(None))]
+            .into_iter()
+            .flatten()
+            .find(|id| store.done_record(id).is_some_and(|r| r.status == Status::Ok))
             .ok_or_else(|| format!("no finished policy for design {design} and reward {reward}"))
     };
     let mut rewards: HashMap<UnitId, LearnedReward> = HashMap::new();
 
     let candidates = report["candidates"].as_object().ok_or("report.json has no candidates (no ED run?)")?;
-    println!("seed,round,candidates,recorded,own,best_known,negative_own,own_matches_record,max_regret_diff");
+    println!("seed,round,candidates,recorded,own,best_known,negative_own,run_rule_matches_record,max_regret_diff");
     let (mut rounds, mut differ, mut negative_rounds, mut first_diff) = (0, 0, 0, Vec::new());
     for (tag, by_round) in candidates {
         let seed_dir = dir.join(tag);
+        let seed: u64 = tag
+            .rsplit("seed-")
+            .next()
+            .and_then(|s| s.parse().ok())
+            .ok_or_else(|| format!("report.json: candidates key {tag:?} is not METHOD/seed-N"))?;
         let beliefs: Vec<(String, AirlBelief)> = std::fs::read_to_string(seed_dir.join("rounds.jsonl"))
             .map_err(|e| format!("{}: {e}", seed_dir.display()))?
             .lines()
@@ -72,8 +91,15 @@ fn run() -> Result<(), String> {
             })
             .collect::<Result<_, String>>()?;
         let mut diverged = false;
-        let mut rounds_sorted: Vec<(usize, &Value)> =
-            by_round.as_object().ok_or("candidates")?.iter().map(|(r, c)| (r.parse().unwrap_or(0), c)).collect();
+        let mut rounds_sorted: Vec<(usize, &Value)> = by_round
+            .as_object()
+            .ok_or("candidates")?
+            .iter()
+            .map(|(r, c)| match r.parse::<usize>() {
+                Ok(n) if n >= 2 => Ok((n, c)),
+                _ => Err(format!("report.json: {tag}: round {r:?} is not a design round (2, 3, ...)")),
+            })
+            .collect::<Result<_, _>>()?;
         rounds_sorted.sort_by_key(|(r, _)| *r);
         for (round, cands) in rounds_sorted {
             let (recorded, _) = &beliefs.get(round - 1).ok_or(format!("{tag}: no round {round} in rounds.jsonl"))?;
@@ -85,7 +111,7 @@ fn run() -> Result<(), String> {
                 let design = c["design"].as_str().ok_or("a candidate without a design")?;
                 let mut per_policy = Vec::new();
                 for reward in std::iter::once(&best).chain(&belief.estimates) {
-                    let id = policy(design, reward)?;
+                    let id = policy(design, reward, seed)?;
                     let trajs =
                         trajectory::read_jsonl(&store.output(&id, "trajectories.jsonl").map_err(|e| e.to_string())?)?;
                     let mut under = Vec::new();
@@ -103,9 +129,11 @@ fn run() -> Result<(), String> {
             let argmax = |r: &[(Vec<f64>, f64, usize)]| {
                 r.iter().enumerate().fold(0, |bi, (i, c)| if c.1 > r[bi].1 { i } else { bi })
             };
-            let own = policy_regrets(&vals, PolicyMin::BestGuess, VStar::Own);
-            let best_known = policy_regrets(&vals, PolicyMin::BestGuess, VStar::BestKnown);
-            let diff = own
+            // The run's own inner minimum (`policy_min`), under either V* rule.
+            let own = policy_regrets(&vals, policy_min, VStar::Own);
+            let best_known = policy_regrets(&vals, policy_min, VStar::BestKnown);
+            let ran = if run_rule == VStar::Own { &own } else { &best_known };
+            let diff = ran
                 .iter()
                 .zip(cands)
                 .map(|(o, c)| (o.1 - c["regret"].as_f64().unwrap_or(f64::NAN)).abs())
@@ -113,7 +141,8 @@ fn run() -> Result<(), String> {
             let name = |i: usize| cands[i]["design"].as_str().unwrap_or("?").to_string();
             let (o, b) = (name(argmax(&own)), name(argmax(&best_known)));
             let negative = own.iter().filter(|c| c.1 < 0.0).count();
-            println!("{tag},{round},{},{recorded},{o},{b},{negative},{},{diff:.2e}", cands.len(), o == *recorded);
+            let matches = if run_rule == VStar::Own { o == *recorded } else { b == *recorded };
+            println!("{tag},{round},{},{recorded},{o},{b},{negative},{matches},{diff:.2e}", cands.len());
             rounds += 1;
             differ += usize::from(o != b);
             negative_rounds += usize::from(negative > 0);

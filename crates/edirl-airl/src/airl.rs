@@ -272,11 +272,19 @@ const TAG_GENERATOR: u64 = 0x6E4E;
 /// Version of [`AirlCheckpoint`].
 pub const AIRL_CHECKPOINT_VERSION: u32 = 1;
 
+/// GAIL's revision: 2 since its discriminator sees the generator's actions clipped ([`disc_actions`]). GAIL unit
+/// specs and checkpoints carry it, so work from before the fix is neither reused nor resumed.
+pub const GAIL_REVISION: u32 = 2;
+
 /// Everything an AIRL-ME run needs to continue exactly: every generator's [`Checkpoint`], the discriminator and its
 /// optimiser, the replay queues, the reward normalisers, the snapshots, the sampling stream and the statistics.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct AirlCheckpoint {
     pub version: u32,
+    /// GAIL only: 2 since its discriminator sees clipped actions (absent, 0, in older checkpoints, which a GAIL
+    /// run refuses to resume: their replay queues hold unclipped actions).
+    #[serde(default)]
+    pub gail_revision: u32,
     pub config: AirlConfig,
     pub seed: u64,
     pub iteration: usize,
@@ -380,6 +388,13 @@ impl<E: Env> AirlMe<E> {
             return Err(format!("checkpoint version {} (this build reads {AIRL_CHECKPOINT_VERSION})", ckpt.version));
         }
         ckpt.config.validate()?;
+        if ckpt.config.kind == Kind::Gail && ckpt.gail_revision != GAIL_REVISION {
+            return Err(format!(
+                "a GAIL checkpoint of revision {} (this build: {GAIL_REVISION}, whose discriminator sees clipped \
+                 actions); start the run afresh",
+                ckpt.gail_revision
+            ));
+        }
         let n = experts.len();
         if ckpt.generators.len() != n || ckpt.queues.len() != n || ckpt.reward_norms.len() != n {
             return Err(format!("the checkpoint has {} designs, the run {n}", ckpt.generators.len()));
@@ -417,6 +432,7 @@ impl<E: Env> AirlMe<E> {
     pub fn checkpoint(&self) -> AirlCheckpoint {
         AirlCheckpoint {
             version: AIRL_CHECKPOINT_VERSION,
+            gail_revision: GAIL_REVISION,
             config: self.cfg.clone(),
             seed: self.seed,
             iteration: self.iteration,
@@ -613,7 +629,6 @@ fn push_row(b: &mut DiscBatch, obs: &[f32], next: &[f32], acts: &[f32], terminal
     b.expert.push(expert);
 }
 
-/// The generator reward of every transition of design `k`'s rollout.
 /// The actions the discriminator sees for a generator's `actions` (sampled, unclipped). GAIL's `d(s, a)` gets them
 /// clipped to the action box, as the environment executed them and as the demonstrations record the expert's:
 /// unclipped, a Gaussian policy's actions leave the box often (with unit standard deviation, at least one of
@@ -630,6 +645,7 @@ pub fn disc_actions<'a>(kind: Kind, space: &ActionSpace, actions: &'a [f32]) -> 
     }
 }
 
+/// The generator reward of every transition of design `k`'s rollout.
 fn generator_reward(
     disc: &Discriminator,
     mode: RewardMode,
@@ -713,5 +729,15 @@ mod tests {
         };
         assert_eq!(outside(Kind::Gail), 0);
         assert!(outside(Kind::Airl) > 20, "the wide policy should sample outside the box");
+        // A GAIL checkpoint from before the fix is not resumed; one of this build is.
+        let cfg =
+            AirlConfig { kind: Kind::Gail, iterations: 2, ppo, disc_batch: 32, disc_steps: 1, ..AirlConfig::default() };
+        let mut run = AirlMe::new(&cfg, vec![expert.clone()], make, 7).unwrap();
+        run.iterate(&());
+        let ckpt = run.checkpoint();
+        assert!(AirlMe::resume(ckpt.clone(), vec![expert.clone()], make).is_ok());
+        let old = AirlCheckpoint { gail_revision: 0, ..ckpt };
+        let err = AirlMe::resume(old, vec![expert], make).err().unwrap();
+        assert!(err.contains("GAIL checkpoint of revision 0"), "{err}");
     }
 }

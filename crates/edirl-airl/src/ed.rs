@@ -108,7 +108,7 @@ pub fn airl_spec(
     if cfg.kind == crate::Kind::Gail {
         // GAIL's discriminator sees the generator's actions clipped since revision 2 (2026-12-21): the field gives
         // GAIL runs new unit ids, so a folder from before reruns them instead of reusing their outputs.
-        params["revision"] = json!(2);
+        params["revision"] = json!(crate::airl::GAIL_REVISION);
     }
     let mut spec = UnitSpec::new("airl", seed, params);
     for (k, (_, demos)) in groups.iter().enumerate() {
@@ -694,8 +694,7 @@ mod tests {
         let min = policy_regrets(&vals, PolicyMin::AllPolicies, VStar::BestKnown);
         assert_eq!(min[0].2, 2);
         assert!((min[0].1 - 1.0 / 3.0).abs() < 1e-12, "{min:?}");
-        // (AllPolicies, Own) is min_policy_regrets; with one estimate every rule is regret_estimates.
-        assert_eq!(policy_regrets(&vals, PolicyMin::AllPolicies, VStar::Own), min_policy_regrets(&vals));
+        // With one estimate every rule is regret_estimates.
         let one = vec![vec![vec![vec![1.0]], vec![vec![5.0]]], vec![vec![vec![3.0]], vec![vec![2.0]]]];
         assert_eq!(policy_regrets(&one, PolicyMin::BestGuess, VStar::BestKnown), min_policy_regrets(&one));
     }

@@ -167,6 +167,10 @@ fn best_known_v_star_reuses_the_same_policies_and_has_no_negative_gap() {
             assert!(*gb >= 0.0 && gb >= go, "{co:?} {cb:?}");
         }
     }
+    // The rule took effect: on this toy an estimate's own policy is not the best known under its reward at some
+    // candidate of round 3 (d3 under R_1: gap 0.03 against 5.5 when written).
+    let raised = o[&3].iter().zip(&b[&3]).any(|(co, cb)| cb.gaps.iter().zip(&co.gaps).any(|(gb, go)| gb > go));
+    assert!(raised, "{:?} {:?}", o[&3], b[&3]);
     let store = edirl_units::Store::open(dir.path().join("units")).unwrap();
     let policies = store.plan().unwrap().iter().filter(|(_, s)| s.kind == "policy").count();
     assert_eq!(policies, 3 * 2 + 2 * 3 - 2);
