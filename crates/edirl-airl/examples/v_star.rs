@@ -10,8 +10,10 @@
 //! Prints one CSV row per (seed, round), then a summary on stderr. The inner minimum is the run's `policy_min`.
 
 use edirl_airl::ed::{policy_regrets, policy_spec, values, AirlBelief};
-use edirl_airl::{LearnedReward, PolicyMin, VStar, WarmStart};
-use edirl_learn::{trajectory, PpoConfig};
+use edirl_airl::experiment::Plan;
+use edirl_airl::{LearnedReward, VStar, WarmStart};
+use edirl_core::files::{read_json, read_json_lines};
+use edirl_learn::trajectory;
 use edirl_units::{Status, Store, UnitId};
 use serde_json::Value;
 use std::collections::HashMap;
@@ -24,34 +26,16 @@ fn main() {
     }
 }
 
-fn read_json(path: &Path) -> Result<Value, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))
-}
-
 fn run() -> Result<(), String> {
     let dir = std::env::args().nth(1).ok_or("usage: v_star RUN_DIR (an `edirl continuous` output folder)")?;
     let dir = Path::new(&dir);
     let store = Store::open(dir.join("units")).map_err(|e| e.to_string())?;
-    let plan = read_json(&dir.join("plan.json"))?;
-    let report = read_json(&dir.join("report.json"))?;
-    let profile = &plan["profile"];
-    let field = |name: &str| -> Result<Value, String> {
-        profile.get(name).cloned().ok_or_else(|| format!("plan.json: profile.{name} missing"))
-    };
-    let inner_ppo: PpoConfig = serde_json::from_value(field("inner_ppo")?).map_err(|e| e.to_string())?;
-    let rollouts: usize = serde_json::from_value(field("rollouts")?).map_err(|e| e.to_string())?;
-    let warm: Option<WarmStart> = serde_json::from_value(field("inner_warm_start")?).map_err(|e| e.to_string())?;
-    // Absent in older profiles: the defaults (the best guess's policy, the own-policy rule).
-    let or_default = |name: &str| profile.get(name).cloned().unwrap_or(Value::Null);
-    let policy_min: PolicyMin = match or_default("policy_min") {
-        Value::Null => PolicyMin::default(),
-        v => serde_json::from_value(v).map_err(|e| format!("plan.json: profile.policy_min: {e}"))?,
-    };
-    let run_rule: VStar = match or_default("v_star") {
-        Value::Null => VStar::default(),
-        v => serde_json::from_value(v).map_err(|e| format!("plan.json: profile.v_star: {e}"))?,
-    };
+    let plan: Plan = read_json(&dir.join("plan.json")).map_err(|e| e.to_string())?;
+    let report: Value = read_json(&dir.join("report.json")).map_err(|e| e.to_string())?;
+    // Fields absent in older profiles take their defaults (afresh, the best guess's policy, the own-policy rule).
+    let p = &plan.profile;
+    let (inner_ppo, rollouts, warm, policy_min, run_rule) =
+        (&p.inner_ppo, p.rollouts, p.inner_warm_start.clone(), p.policy_min, p.v_star);
     // The task as the units name it.
     let task = store
         .plan()
@@ -62,7 +46,7 @@ fn run() -> Result<(), String> {
     // The designer's policy units, rebuilt as it builds them (`policy_spec`): warm-started where the profile asks
     // for it, unless the reward's generator ran in a disabled design (then the cold spec is the one in the store).
     let policy = |design: &str, reward: &UnitId, seed: u64| -> Result<UnitId, String> {
-        let spec = |w: Option<&WarmStart>| policy_spec(&task, design, reward, &inner_ppo, rollouts, seed, w).id();
+        let spec = |w: Option<&WarmStart>| policy_spec(&task, design, reward, inner_ppo, rollouts, seed, w).id();
         [warm.as_ref().map(|w| spec(Some(w))), Some(spec(None))]
             .into_iter()
             .flatten()
@@ -81,11 +65,10 @@ fn run() -> Result<(), String> {
             .next()
             .and_then(|s| s.parse().ok())
             .ok_or_else(|| format!("report.json: candidates key {tag:?} is not METHOD/seed-N"))?;
-        let beliefs: Vec<(String, AirlBelief)> = std::fs::read_to_string(seed_dir.join("rounds.jsonl"))
-            .map_err(|e| format!("{}: {e}", seed_dir.display()))?
-            .lines()
-            .map(|l| {
-                let v: Value = serde_json::from_str(l).map_err(|e| e.to_string())?;
+        let lines: Vec<Value> = read_json_lines(&seed_dir.join("rounds.jsonl")).map_err(|e| e.to_string())?;
+        let beliefs: Vec<(String, AirlBelief)> = lines
+            .into_iter()
+            .map(|v| {
                 let b: AirlBelief = serde_json::from_value(v["belief"].clone()).map_err(|e| e.to_string())?;
                 Ok((v["design"].as_str().unwrap_or("?").to_string(), b))
             })

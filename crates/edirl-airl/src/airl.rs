@@ -524,7 +524,7 @@ impl<E: Env> AirlMe<E> {
 
         // 4. Generator rewards and PPO updates, in parallel over designs.
         let t2 = std::time::Instant::now();
-        let (disc, mode) = (&self.disc, self.cfg.reward_mode);
+        let (disc, mode, queues) = (&self.disc, self.cfg.reward_mode, &self.queues);
         let results: Vec<(f64, Vec<f64>)> = self
             .generators
             .par_iter_mut()
@@ -532,7 +532,9 @@ impl<E: Env> AirlMe<E> {
             .zip(self.reward_norms.par_iter_mut())
             .enumerate()
             .map(|(k, ((g, r), norm))| {
-                let rewards = generator_reward(disc, mode, k, r, g.action_space(), norm);
+                // The newest queue entry is this rollout with the actions the discriminator saw (`disc_actions`).
+                let newest = queues[k].back().expect("the rollout was just queued");
+                let rewards = generator_reward(disc, mode, k, r, &newest.actions, norm);
                 let mean = rewards.iter().map(|&x| x as f64).sum::<f64>() / rewards.len().max(1) as f64;
                 g.optimise(r, Some(&rewards));
                 (mean, r.finished_returns().to_vec())
@@ -645,17 +647,16 @@ pub fn disc_actions<'a>(kind: Kind, space: &ActionSpace, actions: &'a [f32]) -> 
     }
 }
 
-/// The generator reward of every transition of design `k`'s rollout.
+/// The generator reward of every transition of design `k`'s rollout, whose actions as the discriminator sees them
+/// ([`disc_actions`]) are `actions`.
 fn generator_reward(
     disc: &Discriminator,
     mode: RewardMode,
     k: usize,
     r: &Rollout,
-    space: &ActionSpace,
+    actions: &[f32],
     norm: &mut RunningMeanStd,
 ) -> Vec<f32> {
-    let actions = disc_actions(disc.kind, space, &r.actions);
-    let actions = &actions[..];
     match (disc.kind, mode) {
         (Kind::Airl, RewardMode::Authors) => {
             let g = disc.reward_g(&r.obs);

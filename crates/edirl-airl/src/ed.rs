@@ -502,6 +502,8 @@ impl<W: World> AirlDesigner<'_, W> {
         let rewards: Vec<LearnedReward> =
             belief.estimates.iter().map(|e| self.load_reward(e)).collect::<Result<_, _>>()?;
         let est = match (self.policy_min, self.v_star) {
+            // The paper's rule needs each estimate's values on two policies only, not on all of them as
+            // `policy_regrets` takes them (the same result, at a fraction of the reward evaluations).
             (PolicyMin::BestGuess, VStar::Own) => {
                 let mut star = Vec::new();
                 let mut bar = Vec::new();

@@ -19,6 +19,26 @@ fn run(plan: &Plan, out: &Path, started: &AtomicUsize) -> Report {
     run_experiment(Arc::new(Reach::new()), plan, out, Backend::Local { jobs: 2 }, &obs, &|m| eprintln!("{m}")).unwrap()
 }
 
+/// Runs ED on the toy's four-design demo set, then again in the same folder after `change`: the two reports and
+/// how many units the second run started.
+fn ed_twice(change: impl FnOnce(&mut Plan)) -> (tempfile::TempDir, Report, Report, usize) {
+    let dir = tempfile::tempdir().unwrap();
+    let mut p = plan(vec![Method::Ed], &["base", "d1", "d2", "d3"]);
+    let n = AtomicUsize::new(0);
+    let first = run(&p, dir.path(), &n);
+    change(&mut p);
+    let before = n.load(Ordering::Relaxed);
+    let second = run(&p, dir.path(), &n);
+    let started = n.load(Ordering::Relaxed) - before;
+    (dir, first, second, started)
+}
+
+/// The `policy` units planned in the store of the run in `dir`.
+fn policy_units(dir: &Path) -> usize {
+    let store = edirl_units::Store::open(dir.join("units")).unwrap();
+    store.plan().unwrap().iter().filter(|(_, s)| s.kind == "policy").count()
+}
+
 #[test]
 fn every_method_end_to_end_and_a_rerun_recomputes_nothing() {
     let dir = tempfile::tempdir().unwrap();
@@ -115,8 +135,7 @@ fn inner_policies_are_cached_across_rounds() {
     // Round 2: 3 candidates x (best guess + 1 estimate); round 3: 2 candidates x (best guess + 2 estimates).
     assert_eq!((c[&2].len(), c[&3].len()), (3, 2));
     let requested = 3 * 2 + 2 * 3;
-    let store = edirl_units::Store::open(dir.path().join("units")).unwrap();
-    let policies = store.plan().unwrap().iter().filter(|(_, s)| s.kind == "policy").count();
+    let policies = policy_units(dir.path());
     // The two round-3 candidates' policies for estimate 1 were trained in round 2.
     assert_eq!(policies, requested - 2);
     assert_eq!(a.cost["policy"].0, requested - 2);
@@ -127,13 +146,7 @@ fn inner_policies_are_cached_across_rounds() {
 /// best guess's gaps are the same while the regret may come from an estimate's policy.
 #[test]
 fn all_policies_minimum_reuses_the_same_policies() {
-    let dir = tempfile::tempdir().unwrap();
-    let mut p = plan(vec![Method::Ed], &["base", "d1", "d2", "d3"]);
-    let n = AtomicUsize::new(0);
-    let best = run(&p, dir.path(), &n);
-    p.profile.policy_min = edirl_airl::PolicyMin::AllPolicies;
-    let before = n.load(Ordering::Relaxed);
-    let all = run(&p, dir.path(), &n);
+    let (dir, best, all, started) = ed_twice(|p| p.profile.policy_min = edirl_airl::PolicyMin::AllPolicies);
     let (b, a) = (&best.candidates["ed/seed-0"], &all.candidates["ed/seed-0"]);
     assert_eq!(b[&2], a[&2], "round 2 has one estimate: the best guess's rule");
     assert!(a[&2].iter().all(|c| c.policy == 0));
@@ -143,9 +156,8 @@ fn all_policies_minimum_reuses_the_same_policies() {
         assert!(ca.policy <= 2 && ca.regret.is_finite(), "{ca:?}");
     }
     // Only the evaluation of a different choice may run anew; no inner policy does.
-    let store = edirl_units::Store::open(dir.path().join("units")).unwrap();
-    let policies = store.plan().unwrap().iter().filter(|(_, s)| s.kind == "policy").count();
-    assert_eq!(policies, 3 * 2 + 2 * 3 - 2, "{} units started in the second run", n.load(Ordering::Relaxed) - before);
+    let policies = policy_units(dir.path());
+    assert_eq!(policies, 3 * 2 + 2 * 3 - 2, "{started} units started in the second run");
 }
 
 /// `v_star: best_known` takes each `V*_j` from the best of the policies already trained at a candidate: no new
@@ -153,12 +165,7 @@ fn all_policies_minimum_reuses_the_same_policies() {
 /// least the own-policy rule's.
 #[test]
 fn best_known_v_star_reuses_the_same_policies_and_has_no_negative_gap() {
-    let dir = tempfile::tempdir().unwrap();
-    let mut p = plan(vec![Method::Ed], &["base", "d1", "d2", "d3"]);
-    let n = AtomicUsize::new(0);
-    let own = run(&p, dir.path(), &n);
-    p.profile.v_star = edirl_airl::VStar::BestKnown;
-    let best = run(&p, dir.path(), &n);
+    let (dir, own, best, _) = ed_twice(|p| p.profile.v_star = edirl_airl::VStar::BestKnown);
     let (o, b) = (&own.candidates["ed/seed-0"], &best.candidates["ed/seed-0"]);
     assert_eq!(o[&2], b[&2], "round 2 has one estimate: absolute gaps either way");
     for (co, cb) in o[&3].iter().zip(&b[&3]) {
@@ -171,8 +178,7 @@ fn best_known_v_star_reuses_the_same_policies_and_has_no_negative_gap() {
     // candidate of round 3 (d3 under R_1: gap 0.03 against 5.5 when written).
     let raised = o[&3].iter().zip(&b[&3]).any(|(co, cb)| cb.gaps.iter().zip(&co.gaps).any(|(gb, go)| gb > go));
     assert!(raised, "{:?} {:?}", o[&3], b[&3]);
-    let store = edirl_units::Store::open(dir.path().join("units")).unwrap();
-    let policies = store.plan().unwrap().iter().filter(|(_, s)| s.kind == "policy").count();
+    let policies = policy_units(dir.path());
     assert_eq!(policies, 3 * 2 + 2 * 3 - 2);
 }
 
