@@ -71,9 +71,13 @@ pub struct MazeArgs {
     /// --birl-beta, default 20, is the chains' start and must lie inside).
     #[arg(long, value_name = "LO:HI", value_parser = flags::beta_range)]
     pub infer_beta: Option<edirl_birl::BetaInference>,
-    /// MCMC steps per round over all chains (paper: 100,000), at least 4 per chain, at most 10^9.
+    /// MCMC steps per round over all chains, at least 4 per chain, at most 10^9 (default 300,000; the authors'
+    /// code: 100,000).
     #[arg(long, value_parser = flags::count(limits::MAX_MCMC_STEPS))]
     pub mcmc_steps: Option<usize>,
+    /// The fraction of each chain's steps spent in burn-in, in [0, 1) (default 0.25; the authors' code: 0.5).
+    #[arg(long, value_parser = flags::unit, allow_negative_numbers = true)]
+    pub burn_in_fraction: Option<f64>,
     /// MCMC chains, 1..=1024.
     #[arg(long, value_parser = flags::count(limits::MAX_CHAINS))]
     pub chains: Option<usize>,
@@ -127,7 +131,7 @@ fn settings(a: &MazeArgs) -> Result<MazeConfig> {
         ($($f:ident => $g:ident),*) => { $(if let Some(v) = a.$f { c.$g = v; })* };
     }
     set!(rounds => rounds, trajectories => trajectories_per_round, expert_beta => expert_beta, horizon => horizon,
-         birl_beta => birl_beta, mcmc_steps => mcmc_steps, chains => chains, design_samples => design_samples,
+         birl_beta => birl_beta, mcmc_steps => mcmc_steps, burn_in_fraction => burn_in_fraction, chains => chains, design_samples => design_samples,
          lava => lava_reward, slip => slip, candidates => candidates, test_mazes => test_mazes);
     if let Some(b) = a.infer_beta {
         c.infer_beta = Some(b);

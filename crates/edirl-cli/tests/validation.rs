@@ -130,6 +130,8 @@ fn every_bad_flag_is_refused_with_its_range() {
         (maze(&["--chains", HUGE]), vec!["--chains", "1..=1024"]),
         (maze(&["--rounds", "0"]), vec!["--rounds", "1..=10000"]),
         (maze(&["--mcmc-steps", "7", "--chains", "2"]), vec!["mcmc_steps", "8..="]),
+        (maze(&["--burn-in-fraction", "1"]), vec!["burn_in_fraction", "[0, 1)"]),
+        (maze(&["--burn-in-fraction", "-0.5"]), vec!["--burn-in-fraction", "[0, 1]"]),
         (maze(&["--candidates", HUGE]), vec!["--candidates", "0..=10000"]),
         (maze(&["--design", "candidates", "--candidates", "0"]), vec!["candidates:"]),
         (maze(&["--slip", "1.5"]), vec!["--slip", "[0, 1]"]),

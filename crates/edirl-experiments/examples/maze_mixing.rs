@@ -4,7 +4,7 @@
 //! coordinates and over the coordinates the data can inform, the largest distance of the posterior mean from the
 //! reference run's, and the wall time.
 //!
-//!     cargo run --release -p edirl-experiments --example maze_mixing -- [gaussian|grid] [seeds] [reference]
+//!     cargo run --release -p edirl-experiments --example maze_mixing -- [gaussian|grid] [seeds] [reference] [steps=N] [burn=F] [scenario=K]
 //!
 //! `reference` also runs the ten-times-longer reference (with the Gaussian kernel) and reports mean errors.
 
@@ -31,26 +31,34 @@ fn main() {
         .iter()
         .find_map(|a| a.strip_prefix("blocks="))
         .map_or(Proposal::default().block_prob, |p| p.parse().expect("blocks=P"));
+    // `steps=N`: MCMC steps per round over both chains (default 100,000, the paper's), half of them burn-in, as
+    // `edirl maze --config '{"mcmc_steps": N}'` runs them; the reference keeps ten times as many.
+    let per_chain: usize =
+        args.iter().find_map(|a| a.strip_prefix("steps=")).map_or(50_000, |n| n.parse::<usize>().expect("steps=N") / 2);
     let base = MazeLayout::original();
     let (ns, gamma) = (base.n_states(), 0.9);
     let truth = base.reward(1.0, -1.0);
     let expert = BoltzmannExpert { beta: 30.0, horizon: 18 };
     let init = point_mass(ns, base.start_state());
-    let cfg = |steps_per_chain: usize, kind: MoveKind| {
-        let burn_in = 25_000;
-        BirlConfig {
-            beta: 20.0,
-            burn_in,
-            steps: steps_per_chain,
-            thin: steps_per_chain.div_ceil(2_500),
-            chains: 2,
-            proposal: Proposal { kind, block_prob, ..Default::default() },
-            ..Default::default()
-        }
+    // `burn=F`: the fraction of each chain's steps spent in burn-in (default 1/2, as `edirl maze`).
+    let burn_frac: f64 = args.iter().find_map(|a| a.strip_prefix("burn=")).map_or(0.5, |f| f.parse().expect("burn=F"));
+    let burn_in = (per_chain as f64 * burn_frac).round() as usize;
+    let kept = per_chain - burn_in;
+    let cfg = |steps_per_chain: usize, kind: MoveKind| BirlConfig {
+        beta: 20.0,
+        burn_in,
+        steps: steps_per_chain,
+        thin: steps_per_chain.div_ceil(2_500),
+        chains: 2,
+        proposal: Proposal { kind, block_prob, ..Default::default() },
+        ..Default::default()
     };
-    println!("kernel {kind:?}, block_prob {block_prob}");
+    println!("kernel {kind:?}, block_prob {block_prob}, {burn_in} burn-in + {kept} kept steps per chain");
     println!("scenario seed | all coords: max R-hat, min ESS | informed coords (n): max R-hat, min ESS | max |mean - ref| | seconds");
-    for scenario in 0..2 {
+    // `scenario=K`: run only scenario K (0 or 1).
+    let only: Option<usize> =
+        args.iter().find_map(|a| a.strip_prefix("scenario=")).map(|k| k.parse().expect("scenario=K"));
+    for scenario in (0..2).filter(|&k| only.is_none_or(|o| o == k)) {
         for s in 0..seeds {
             let mut rng = seed::rng(s, 77);
             // Scenario 0: the base maze, 2 trajectories (round 1 of `fixed`). Scenario 1: the base maze and two
@@ -75,7 +83,7 @@ fn main() {
             let lik = Likelihood::new(gamma, ns, N_ACTIONS, &demos, |id| Ok(ts[&id.0].clone())).unwrap();
             let informed = lik.relevant_states();
             let t0 = Instant::now();
-            let res = run_birl(&lik, &cfg(25_000, kind), None, seed::derive(s, 1), &()).unwrap();
+            let res = run_birl(&lik, &cfg(kept, kind), None, seed::derive(s, 1), &()).unwrap();
             let secs = t0.elapsed().as_secs_f64();
             if let Ok(dir) = std::env::var("MIXING_DUMP") {
                 // One CSV per chain: a kept state per line (for offline analysis).
@@ -102,7 +110,7 @@ fn main() {
                 }
             }
             let err = if reference {
-                let long = run_birl(&lik, &cfg(250_000, MoveKind::Gaussian), None, seed::derive(s, 2), &()).unwrap();
+                let long = run_birl(&lik, &cfg(10 * kept, MoveKind::Gaussian), None, seed::derive(s, 2), &()).unwrap();
                 let e = res.summary.mean.iter().zip(&long.summary.mean).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
                 // The largest error in Monte Carlo standard errors (each coordinate's sd / sqrt(bulk ESS)): about
                 // 2.5-3 over 49 coordinates if the errors are noise, more if the chain is biased.

@@ -29,6 +29,9 @@ fn every_bad_field_is_named_with_its_range() {
         (|c| c.chains = usize::MAX, "chains: must lie in 1..=1024"),
         (|c| c.mcmc_steps = 7, "mcmc_steps: must lie in 8..="),
         (|c| c.mcmc_steps = usize::MAX, "mcmc_steps:"),
+        (|c| c.burn_in_fraction = 1.0, "burn_in_fraction: must lie in [0, 1)"),
+        (|c| c.burn_in_fraction = -0.1, "burn_in_fraction:"),
+        (|c| c.burn_in_fraction = f64::NAN, "burn_in_fraction:"),
         (|c| c.design_samples = 10_000_000_000, "design_samples: must lie in 1..=100000"),
         (|c| c.lava_reward = f64::NAN, "lava_reward:"),
         (|c| c.goal_reward = 1e300, "goal_reward:"),
@@ -54,4 +57,23 @@ fn every_bad_field_is_named_with_its_range() {
         let e = c.validate().expect_err(needle);
         assert!(e.starts_with(needle), "got `{e}`, expected `{needle}...`");
     }
+}
+
+#[test]
+fn the_mcmc_budget_splits_into_burn_in_and_kept_steps_per_chain() {
+    let split = |steps: usize, chains: usize, frac: f64| {
+        let c = MazeConfig { mcmc_steps: steps, chains, burn_in_fraction: frac, ..Default::default() };
+        c.validate().unwrap();
+        let b = c.loop_config().birl;
+        (b.burn_in, b.steps, b.thin)
+    };
+    // The default: 300,000 steps over 2 chains, a quarter burn-in, kept states thinned to at most 2,500.
+    assert_eq!(split(300_000, 2, 0.25), (37_500, 112_500, 45));
+    // The authors' budget: 100,000 steps, half burn-in.
+    assert_eq!(split(100_000, 2, 0.5), (25_000, 25_000, 10));
+    assert_eq!(split(8, 2, 0.0), (0, 4, 1));
+    // A fraction just below 1 still keeps a step per chain.
+    assert_eq!(split(8, 2, 0.999), (3, 1, 1));
+    let d = MazeConfig::default();
+    assert_eq!((d.mcmc_steps, d.burn_in_fraction), (300_000, 0.25));
 }

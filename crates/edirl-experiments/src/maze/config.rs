@@ -14,7 +14,8 @@ pub enum DesignMode {
     Both,
 }
 
-/// Settings of the maze experiment; the defaults follow the paper's text.
+/// Settings of the maze experiment; the defaults follow the paper's text, except the MCMC budget (`mcmc_steps`,
+/// `burn_in_fraction`: the authors' code runs 100,000 steps, half burn-in).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MazeConfig {
@@ -29,8 +30,15 @@ pub struct MazeConfig {
     /// rationality is unknown; `None` (the paper) assumes `birl_beta`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub infer_beta: Option<BetaInference>,
-    /// MCMC steps per round over all chains (the paper: 100,000); half burn-in, half kept.
+    /// MCMC steps per round over all chains. The authors' code runs 100,000, half of them burn-in; edirl's
+    /// default is 300,000 with a quarter burn-in ([`MazeConfig::burn_in_fraction`]), which costs less CPU than
+    /// the 100,000 steps of the sampler that the tabular issue measured and mixes where that budget does not
+    /// (docs/benchmarks.md, "Sampler mixing on maze posteriors").
     pub mcmc_steps: usize,
+    /// The fraction of each chain's steps spent in burn-in (adaptation; not kept), in `[0, 1)`. The authors'
+    /// code: 1/2; edirl's default 1/4 (the adaptation has settled by then, and the kept steps are what the
+    /// posterior's effective sample size grows with).
+    pub burn_in_fraction: f64,
     pub chains: usize,
     /// Posterior samples used for design (the paper: 750).
     pub design_samples: usize,
@@ -68,7 +76,8 @@ impl Default for MazeConfig {
             horizon: 18,
             birl_beta: 20.0,
             infer_beta: None,
-            mcmc_steps: 100_000,
+            mcmc_steps: 300_000,
+            burn_in_fraction: 0.25,
             chains: 2,
             design_samples: 750,
             goal_reward: 1.0,
@@ -129,6 +138,9 @@ impl MazeConfig {
                 self.mcmc_steps
             ));
         }
+        if !(0.0..1.0).contains(&self.burn_in_fraction) {
+            return Err(format!("burn_in_fraction: must lie in [0, 1), got {}", self.burn_in_fraction));
+        }
         check_count("design_samples", self.design_samples, MAX_DESIGN_SAMPLES)?;
         check_reward("goal_reward", self.goal_reward)?;
         check_reward("lava_reward", self.lava_reward)?;
@@ -167,7 +179,8 @@ impl MazeConfig {
     /// The loop settings these experiment settings imply.
     pub fn loop_config(&self) -> LoopConfig {
         let per_chain = self.mcmc_steps / self.chains;
-        let burn_in = per_chain / 2;
+        // At least one kept step per chain (`mcmc_steps` >= 4 per chain, `burn_in_fraction` < 1).
+        let burn_in = ((per_chain as f64 * self.burn_in_fraction).floor() as usize).min(per_chain.saturating_sub(1));
         let kept = per_chain - burn_in;
         // Keep at most 2,500 states per chain: enough for the mean and the 750 design samples.
         let thin = kept.div_ceil(2_500).max(1);
