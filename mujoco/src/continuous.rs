@@ -467,7 +467,8 @@ pub fn run_continuous_outcome(
     let pb = unit_bar(quiet);
     let obs = |e: &Event| observe(&pb, e);
     let say = |m: String| {
-        if !quiet {
+        // Warnings (e.g. a design whose levels cannot normalise scores well) are printed even with --quiet.
+        if !quiet || m.starts_with("warning:") {
             pb.suspend(|| eprintln!("{m}"));
         }
     };

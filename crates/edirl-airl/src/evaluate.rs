@@ -41,9 +41,45 @@ pub fn evaluate_reward<E: Env>(
     Ok((Evaluation { train_return, rollout_return, env_steps: t.env_steps() }, policy))
 }
 
-/// The paper's normalised score: 100 at the expert's level, 0 at the untrained policy's.
+/// The paper's normalised score: 100 at the expert's level, 0 at the untrained policy's. Check the levels with
+/// [`check_levels`] first: the score divides by their difference.
 pub fn normalised_score(ret: f64, random: f64, expert: f64) -> f64 {
     100.0 * (ret - random) / (expert - random)
+}
+
+/// Whether a design's levels can normalise scores, given `typical`, the median of `expert - random` over the
+/// task's designs. `Err` (naming the design) when the levels are not finite or equal to within 1e-9 of their
+/// magnitude: every score would be infinite or NaN. `Ok(Some(warning))` when the expert is below the random level
+/// (its scores are inverted: a better return scores lower), or when its range is below a tenth of the typical one
+/// (its scores magnify return differences more than ten times as much as other designs' do).
+pub fn check_levels(design: &str, random: f64, expert: f64, typical: f64) -> Result<Option<String>, String> {
+    let gap = expert - random;
+    let scale = random.abs().max(expert.abs()).max(1.0);
+    if !gap.is_finite() || gap.abs() <= 1e-9 * scale {
+        return Err(format!(
+            "design {design:?}: expert level {expert} and random level {random} are equal or not finite, so its \
+             normalised scores are undefined (the expert learned nothing beyond its first update)"
+        ));
+    }
+    Ok(if gap < 0.0 {
+        Some(format!(
+            "design {design:?}: the expert level {expert:.3} is below the random level {random:.3}: its normalised \
+             scores are inverted"
+        ))
+    } else if gap < 0.1 * typical {
+        Some(format!(
+            "design {design:?}: expert level {expert:.3}, random level {random:.3}: a range below a tenth of the \
+             designs' median ({typical:.3}), so its normalised scores magnify return differences"
+        ))
+    } else {
+        None
+    })
+}
+
+/// The median of `expert - random` over `levels` (`(random, expert)` pairs; NaN if empty).
+pub fn median_level_range(levels: impl IntoIterator<Item = (f64, f64)>) -> f64 {
+    let gaps: Vec<f64> = levels.into_iter().map(|(r, e)| e - r).collect();
+    quantile(&gaps, 0.5)
 }
 
 /// The `q`-quantile (linear interpolation between order statistics, numpy's default) of `values`.
@@ -66,6 +102,23 @@ mod tests {
     fn score_and_quantiles_by_hand() {
         assert_eq!(normalised_score(2.0, 1.0, 3.0), 50.0);
         assert_eq!(normalised_score(0.0, 1.0, 3.0), -50.0);
+    }
+
+    #[test]
+    fn levels_that_cannot_normalise_are_refused_and_doubtful_ones_flagged() {
+        assert_eq!(check_levels("base", 1.0, 3.0, 2.0), Ok(None));
+        assert_eq!(check_levels("base", -50.0, 20.0, 2.0), Ok(None));
+        for (r, e) in [(2.0, 2.0), (1e6, 1e6 + 1e-4), (f64::NAN, 1.0), (0.0, f64::INFINITY)] {
+            let err = check_levels("demo:14", r, e, 2.0).unwrap_err();
+            assert!(err.starts_with("design \"demo:14\": expert level"), "{err}");
+        }
+        let inverted = check_levels("demo:3", 5.0, 1.0, 2.0).unwrap().unwrap();
+        assert!(inverted.contains("inverted"), "{inverted}");
+        // The maze's demo 14 in one run: -0.258 / -0.205 against a median range of about 1.3.
+        let narrow = check_levels("demo:14", -0.258, -0.205, 1.3).unwrap().unwrap();
+        assert!(narrow.contains("below a tenth"), "{narrow}");
+        assert_eq!(check_levels("demo:14", -0.258, -0.205, 0.5), Ok(None));
+        assert_eq!(median_level_range([(0.0, 1.0), (0.0, 3.0), (1.0, 2.0)]), 1.0);
         let v = [4.0, 1.0, 3.0, 2.0];
         assert_eq!(quantile(&v, 0.0), 1.0);
         assert_eq!(quantile(&v, 1.0), 4.0);

@@ -10,7 +10,7 @@ use crate::ed::{
     airl_spec, demo_input, AirlBelief, AirlDesigner, AirlLearner, Candidate, Executor, PolicyMin, RecordedExpert, Rule,
     VStar, WarmStart,
 };
-use crate::evaluate::{normalised_score, quantile};
+use crate::evaluate::{check_levels, median_level_range, normalised_score, quantile};
 use crate::rime::RimeConfig;
 use crate::units::{Level, UnitEvaluation, World};
 use edirl_core::{Engine, Round, Schedule};
@@ -317,6 +317,13 @@ pub fn run_experiment<W: World>(
         let level: Option<Level> = edirl_core::files::read_json(&lp).map_err(|e| e.to_string())?;
         if let Some(l) = level {
             levels.insert(d.clone(), l);
+        }
+    }
+    // Scores divide by each design's expert - random range: refuse ranges of zero, flag doubtful ones.
+    let typical = median_level_range(levels.values().map(|l: &Level| (l.random, l.expert)));
+    for (d, l) in &levels {
+        if let Some(w) = check_levels(d, l.random, l.expert, typical)? {
+            say(format!("warning: {w}"));
         }
     }
     let budget = p.rounds * p.per_round;

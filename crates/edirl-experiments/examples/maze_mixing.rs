@@ -1,5 +1,6 @@
-//! Mixing of the BIRL sampler on maze posteriors at the paper's budget (100,000 MCMC steps per round, 2
-//! chains, half burn-in, thinned to 2,500 states per chain, as `edirl maze` runs it), against a run ten times
+//! Mixing of the BIRL sampler on maze posteriors at `edirl maze`'s budget per round (2 chains, kept states thinned
+//! to 2,500 per chain; by default the authors' 100,000 steps with half burn-in, `steps=` and `burn=` for others,
+//! e.g. `steps=300000 burn=0.25`, `edirl maze`'s default), against a run ten times
 //! longer. Prints per scenario: the largest rank-normalised split R-hat and the smallest bulk ESS over all
 //! coordinates and over the coordinates the data can inform, the largest distance of the posterior mean from the
 //! reference run's, and the wall time.
