@@ -32,7 +32,8 @@ fn method(name: &str) -> Result<Chooser, String> {
 /// ``rounds``) and ``aggregate``).
 ///
 /// ``layout`` is ``"original"``, ``"lava-bars"``, a maze as text, or a maze file. ``settings`` are fields of
-/// the experiment's settings (``rounds``, ``trajectories_per_round``, ``mcmc_steps``, ``chains``,
+/// the experiment's settings (``rounds``, ``trajectories_per_round``, ``mcmc_steps`` (default 300,000 per round),
+/// ``burn_in_fraction`` (default 0.25; the authors' code: 100,000 and 0.5), ``chains``,
 /// ``design_samples``, ``candidates``, ``test_mazes``, ``design``, ...); unknown names and bad values raise
 /// ``ValueError`` naming the field.
 #[pyfunction]

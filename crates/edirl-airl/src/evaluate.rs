@@ -56,9 +56,10 @@ pub fn check_levels(design: &str, random: f64, expert: f64, typical: f64) -> Res
     let gap = expert - random;
     let scale = random.abs().max(expert.abs()).max(1.0);
     if !gap.is_finite() || gap.abs() <= 1e-9 * scale {
+        let why = if gap.is_finite() { " (the expert learned nothing beyond its first update)" } else { "" };
         return Err(format!(
             "design {design:?}: expert level {expert} and random level {random} are equal or not finite, so its \
-             normalised scores are undefined (the expert learned nothing beyond its first update)"
+             normalised scores are undefined{why}"
         ));
     }
     Ok(if gap < 0.0 {

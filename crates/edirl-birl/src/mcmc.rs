@@ -669,7 +669,8 @@ impl Moments {
 pub const MAX_BLOCK_STATES: usize = 256;
 
 /// Burn-in draws per relevant coordinate that the block move's covariance window (half of burn-in) must hold.
-/// The maze's 25,000-step burn-in gives 255 per coordinate, and the block move mixes better there; the random
+/// The maze's burn-in of 37,500 steps per chain gives 382 per coordinate (25,000 and 255 at the authors' budget),
+/// and the block move mixes better there; the random
 /// MDPs' 1,000 give 10, from chains whose ESS is 3-6, and blocks fitted to that made the chains stick (R-hat
 /// 1.83-1.89 against 1.24-1.75, acceptance 0.4-0.5, higher losses: docs/benchmarks.md).
 pub const BLOCK_DRAWS_PER_STATE: usize = 100;
@@ -1249,7 +1250,8 @@ mod tests {
 
     #[test]
     fn block_move_applies_only_where_it_was_measured() {
-        // The maze's burn-in (25,000 per chain, 49 informed cells) and the random MDPs' (1,000, 50 states).
+        // The maze's burn-in at the authors' budget (25,000 per chain, 49 informed cells; edirl's default 37,500)
+        // and the random MDPs' (1,000, 50 states).
         let c = BirlConfig { burn_in: 25_000, ..Default::default() };
         assert!(block_move_applies(&c, 49));
         assert!(!block_move_applies(&BirlConfig { burn_in: 1_000, ..c.clone() }, 50), "too few draws per state");

@@ -77,6 +77,16 @@ pub fn unit(s: &str) -> Result<f64, String> {
     }
 }
 
+/// A fraction in `[0, 1)` (a share that must leave something over, e.g. burn-in of a chain).
+pub fn fraction(s: &str) -> Result<f64, String> {
+    let v = number(s)?;
+    if (0.0..1.0).contains(&v) {
+        Ok(v)
+    } else {
+        Err("must lie in [0, 1)".into())
+    }
+}
+
 /// A reward in `[-MAX_ABS_REWARD, MAX_ABS_REWARD]`.
 pub fn reward(s: &str) -> Result<f64, String> {
     let v = number(s)?;

@@ -76,7 +76,7 @@ pub struct MazeArgs {
     #[arg(long, value_parser = flags::count(limits::MAX_MCMC_STEPS))]
     pub mcmc_steps: Option<usize>,
     /// The fraction of each chain's steps spent in burn-in, in [0, 1) (default 0.25; the authors' code: 0.5).
-    #[arg(long, value_parser = flags::unit, allow_negative_numbers = true)]
+    #[arg(long, value_parser = flags::fraction, allow_negative_numbers = true)]
     pub burn_in_fraction: Option<f64>,
     /// MCMC chains, 1..=1024.
     #[arg(long, value_parser = flags::count(limits::MAX_CHAINS))]
@@ -131,8 +131,8 @@ fn settings(a: &MazeArgs) -> Result<MazeConfig> {
         ($($f:ident => $g:ident),*) => { $(if let Some(v) = a.$f { c.$g = v; })* };
     }
     set!(rounds => rounds, trajectories => trajectories_per_round, expert_beta => expert_beta, horizon => horizon,
-         birl_beta => birl_beta, mcmc_steps => mcmc_steps, burn_in_fraction => burn_in_fraction, chains => chains, design_samples => design_samples,
-         lava => lava_reward, slip => slip, candidates => candidates, test_mazes => test_mazes);
+         birl_beta => birl_beta, mcmc_steps => mcmc_steps, burn_in_fraction => burn_in_fraction, chains => chains,
+         design_samples => design_samples, lava => lava_reward, slip => slip, candidates => candidates, test_mazes => test_mazes);
     if let Some(b) = a.infer_beta {
         c.infer_beta = Some(b);
     }
@@ -229,7 +229,12 @@ pub fn maze(a: MazeArgs, g: Global) -> Result<()> {
     let stamp = serde_json::json!({"layout": base.to_text(), "settings": cfg, "seed": g.seed});
     let stamp_path = a.out.join("settings.json");
     if a.resume && stamp_path.exists() {
-        let old: serde_json::Value = read_json(&stamp_path)?;
+        let mut old: serde_json::Value = read_json(&stamp_path)?;
+        // Folders from before `burn_in_fraction` existed burned in half of each chain (`per_chain / 2`, which
+        // `floor(0.5 * per_chain)` equals), so they resume with `--burn-in-fraction 0.5`.
+        if let Some(s) = old.get_mut("settings").and_then(|s| s.as_object_mut()) {
+            s.entry("burn_in_fraction").or_insert(serde_json::json!(0.5));
+        }
         // Everything that affects a method's rounds must match; the methods themselves need not (each has its
         // own folder and random streams, so one may be resumed or added alone).
         let without_methods = |v: &serde_json::Value| {

@@ -1,7 +1,8 @@
 //! The paper's headline tabular result as a test that can fail: on the original maze, ED-BIRL's designed mazes
 //! recover more goals than the fixed maze after three rounds, across seeds (paper Figure 1 / Section 6.1;
 //! docs/results.md: ED 3/3 goals in every seed at the paper's scale, fixed 1). Run here at 30,000 MCMC steps per
-//! round (the authors' budget is 100,000, edirl's default 300,000) and three seeds, about half a minute.
+//! round (the authors' budget is 100,000, edirl's default 300,000; both with the default quarter burn-in since
+//! 2026-12-22, rerun then) and three seeds, about half a minute.
 
 use serde_json::Value;
 use std::process::Command;

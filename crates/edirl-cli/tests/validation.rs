@@ -130,8 +130,8 @@ fn every_bad_flag_is_refused_with_its_range() {
         (maze(&["--chains", HUGE]), vec!["--chains", "1..=1024"]),
         (maze(&["--rounds", "0"]), vec!["--rounds", "1..=10000"]),
         (maze(&["--mcmc-steps", "7", "--chains", "2"]), vec!["mcmc_steps", "8..="]),
-        (maze(&["--burn-in-fraction", "1"]), vec!["burn_in_fraction", "[0, 1)"]),
-        (maze(&["--burn-in-fraction", "-0.5"]), vec!["--burn-in-fraction", "[0, 1]"]),
+        (maze(&["--burn-in-fraction", "-0.5"]), vec!["--burn-in-fraction", "[0, 1)"]),
+        (maze(&["--burn-in-fraction", "1"]), vec!["--burn-in-fraction", "[0, 1)"]),
         (maze(&["--candidates", HUGE]), vec!["--candidates", "0..=10000"]),
         (maze(&["--design", "candidates", "--candidates", "0"]), vec!["candidates:"]),
         (maze(&["--slip", "1.5"]), vec!["--slip", "[0, 1]"]),
@@ -327,6 +327,7 @@ fn maze_resume_refuses_any_change_of_settings_and_stale_temporaries_are_removed(
         (&[("--lava", "-10")][..], "settings.lava_reward = -1.0, this one has -10.0"),
         (&[("--slip", "0.1")][..], "settings.slip"),
         (&[("--mcmc-steps", "1200")][..], "settings.mcmc_steps"),
+        (&[("--burn-in-fraction", "0.5")][..], "settings.burn_in_fraction"),
         (&[("--expert-beta", "5")][..], "settings.expert_beta"),
         (&[("--test-mazes", "3")][..], "settings.test_mazes"),
         (&[("--rounds", "3")][..], "settings.rounds"),
@@ -344,5 +345,15 @@ fn maze_resume_refuses_any_change_of_settings_and_stale_temporaries_are_removed(
     let args = with(&[]);
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let o = edirl(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // A folder from before `burn_in_fraction` (its stamp lacks the field) burned in half of each chain: it resumes
+    // with --burn-in-fraction 0.5 and is refused with the new default.
+    let mut stamp: serde_json::Value = serde_json::from_str(&settings).unwrap();
+    stamp["settings"].as_object_mut().unwrap().remove("burn_in_fraction");
+    std::fs::write(d.p("o/settings.json"), serde_json::to_string_pretty(&stamp).unwrap()).unwrap();
+    refused(&args, &["settings.json", "--resume", "settings.burn_in_fraction = 0.5"]);
+    let old = with(&[("--burn-in-fraction", "0.5")]);
+    let old: Vec<&str> = old.iter().map(String::as_str).collect();
+    let o = edirl(&old);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 }

@@ -13,7 +13,7 @@ use edirl_birl::diagnostics::{bulk_ess, rank_rhat};
 use edirl_birl::prior::MoveKind;
 use edirl_birl::{run_birl, seed, BirlConfig, BoltzmannExpert, Likelihood, Proposal, Trajectory};
 use edirl_envs::maze::{MazeLayout, N_ACTIONS};
-use edirl_experiments::maze::maze_id;
+use edirl_experiments::maze::{maze_id, MazeConfig};
 use edirl_mdp::{point_mass, Transitions};
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -32,19 +32,28 @@ fn main() {
         .iter()
         .find_map(|a| a.strip_prefix("blocks="))
         .map_or(Proposal::default().block_prob, |p| p.parse().expect("blocks=P"));
-    // `steps=N`: MCMC steps per round over both chains (default 100,000, the paper's), half of them burn-in, as
-    // `edirl maze --config '{"mcmc_steps": N}'` runs them; the reference keeps ten times as many.
-    let per_chain: usize =
-        args.iter().find_map(|a| a.strip_prefix("steps=")).map_or(50_000, |n| n.parse::<usize>().expect("steps=N") / 2);
     let base = MazeLayout::original();
     let (ns, gamma) = (base.n_states(), 0.9);
     let truth = base.reward(1.0, -1.0);
     let expert = BoltzmannExpert { beta: 30.0, horizon: 18 };
     let init = point_mass(ns, base.start_state());
-    // `burn=F`: the fraction of each chain's steps spent in burn-in (default 1/2, as `edirl maze`).
-    let burn_frac: f64 = args.iter().find_map(|a| a.strip_prefix("burn=")).map_or(0.5, |f| f.parse().expect("burn=F"));
-    let burn_in = (per_chain as f64 * burn_frac).round() as usize;
-    let kept = per_chain - burn_in;
+    // `steps=N`: MCMC steps per round over both chains (default 100,000, the authors'); `burn=F`: the share of
+    // each chain spent in burn-in (default 1/2, the authors'). `edirl maze` defaults to `steps=300000 burn=0.25`.
+    // The split is `edirl maze`'s own (`MazeConfig::loop_config`), and bad values get its messages. The reference
+    // keeps ten times as many steps.
+    let mcmc_steps: usize =
+        args.iter().find_map(|a| a.strip_prefix("steps=")).map_or(100_000, |n| n.parse().expect("steps=N"));
+    let burn_in_fraction: f64 =
+        args.iter().find_map(|a| a.strip_prefix("burn=")).map_or(0.5, |f| f.parse().expect("burn=F"));
+    let budget = MazeConfig { mcmc_steps, burn_in_fraction, chains: 2, ..Default::default() };
+    if let Err(e) = budget.validate() {
+        eprintln!("maze_mixing: {e}");
+        std::process::exit(2);
+    }
+    let (burn_in, kept) = {
+        let b = budget.loop_config().birl;
+        (b.burn_in, b.steps)
+    };
     let cfg = |steps_per_chain: usize, kind: MoveKind| BirlConfig {
         beta: 20.0,
         burn_in,

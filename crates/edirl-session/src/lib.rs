@@ -189,7 +189,7 @@ fn default_candidates() -> usize {
 }
 
 /// Settings a new session starts from (everything but the problem and the seed), with the maze experiment's
-/// defaults: 2 chains x 50,000 MCMC steps, 750 design samples, expert inverse temperature 30.
+/// defaults: 2 chains x 150,000 MCMC steps (a quarter burn-in), 750 design samples, expert inverse temperature 30.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SessionSettings {
