@@ -1,5 +1,6 @@
 //! `edirl bench`: times the kernels named in the tabular issue and prints a Markdown table with the reference
-//! code's numbers beside ours (from `reference-tabular.md`, measured on this machine kind). Kernels run on one
+//! code's numbers beside ours (from `reference-tabular.md`, measured once on a loaded machine of this kind, not
+//! beside this run: the ratio is not a side-by-side speed-up). Kernels run on one
 //! thread unless the row says otherwise; each figure is the median over repeated batches.
 
 use crate::Global;
@@ -381,7 +382,7 @@ pub fn bench(a: BenchArgs, g: Global) -> Result<()> {
             .collect();
         return crate::print_json(&v);
     }
-    println!("| kernel | edirl | reference | speed-up | note |");
+    println!("| kernel | edirl | reference (another sitting) | ratio to that figure | note |");
     println!("|---|---|---|---|---|");
     for r in &rows {
         let (rf, sp) = match r.reference {
@@ -390,5 +391,12 @@ pub fn bench(a: BenchArgs, g: Global) -> Result<()> {
         };
         println!("| {} | {} | {} | {} | {} |", r.kernel, fmt(r.ours), rf, sp, r.note);
     }
+    // The reference figures were measured once, on a loaded machine, not beside this run: the ratio is not a
+    // side-by-side speed-up (reference-tabular.md: side by side on a quiet machine the dense kernels were 230-730x).
+    println!();
+    println!(
+        "The reference column holds the authors' code's figures from one earlier sitting on a loaded machine of this \
+         kind (reference-tabular.md), not a side-by-side measurement; compare speeds only side by side."
+    );
     Ok(())
 }
