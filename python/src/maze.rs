@@ -53,6 +53,16 @@ pub fn maze_experiment<'py>(
     }
     let mut value = serde_json::to_value(MazeConfig::default()).map_err(|e| value_error(e.to_string()))?;
     if let Some(s) = settings {
+        // JSON has no NaN or infinity, and the parse error for them would not name the field: check each setting
+        // on its own first.
+        let strict = PyDict::new(py);
+        strict.set_item("allow_nan", false)?;
+        for (k, v) in s.iter() {
+            let key: String = k.str()?.extract()?;
+            json.call_method("dumps", (v,), Some(&strict)).map_err(|e| {
+                value_error(format!("{key}: must be finite numbers and JSON values ({})", e.value(py)))
+            })?;
+        }
         let text: String = json
             .call_method1("dumps", (s,))
             .map_err(|e| value_error(format!("settings: not JSON-serialisable ({})", e.value(py))))?

@@ -60,6 +60,10 @@ def test_maze_layout_as_text_and_one_method():
         (dict(rounds=0), "rounds:"),
         (dict(gamma=1.0), "gamma: must lie in [0, 1)"),
         (dict(roundz=1), "settings: unknown field `roundz`"),
+        (dict(burn_in_fraction=1.0), "burn_in_fraction: must lie in [0, 1)"),
+        (dict(burn_in_fraction=float("nan")), "burn_in_fraction: must be finite"),
+        (dict(slip=float("inf")), "slip: must be finite"),
+        (dict(polish={"max_passes": 1, "max_evals": float("nan")}), "polish: must be finite"),
         (dict(layout="no/such/maze.txt"), "layout: "),
     ],
 )
