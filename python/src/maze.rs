@@ -59,9 +59,8 @@ pub fn maze_experiment<'py>(
         strict.set_item("allow_nan", false)?;
         for (k, v) in s.iter() {
             let key: String = k.str()?.extract()?;
-            json.call_method("dumps", (v,), Some(&strict)).map_err(|e| {
-                value_error(format!("{key}: must be finite numbers and JSON values ({})", e.value(py)))
-            })?;
+            json.call_method("dumps", (v,), Some(&strict))
+                .map_err(|e| value_error(format!("{key}: must be finite numbers and JSON values ({})", e.value(py))))?;
         }
         let text: String = json
             .call_method1("dumps", (s,))
