@@ -53,24 +53,19 @@ pub fn maze_experiment<'py>(
     }
     let mut value = serde_json::to_value(MazeConfig::default()).map_err(|e| value_error(e.to_string()))?;
     if let Some(s) = settings {
-        // JSON has no NaN or infinity, and the parse error for them would not name the field: check each setting
-        // on its own first.
+        // Each setting is written as JSON on its own, without NaN or infinity (JSON has neither), so an error
+        // names the setting.
         let strict = PyDict::new(py);
         strict.set_item("allow_nan", false)?;
+        let obj = value.as_object_mut().expect("MazeConfig serialises to an object");
         for (k, v) in s.iter() {
             let key: String = k.str()?.extract()?;
-            json.call_method("dumps", (v,), Some(&strict))
-                .map_err(|e| value_error(format!("{key}: must be finite numbers and JSON values ({})", e.value(py))))?;
-        }
-        let text: String = json
-            .call_method1("dumps", (s,))
-            .map_err(|e| value_error(format!("settings: not JSON-serialisable ({})", e.value(py))))?
-            .extract()?;
-        let over: serde_json::Value = serde_json::from_str(&text).map_err(|e| value_error(format!("settings: {e}")))?;
-        if let (Some(obj), Some(o)) = (value.as_object_mut(), over.as_object()) {
-            for (k, v) in o {
-                obj.insert(k.clone(), v.clone());
-            }
+            let text: String = json
+                .call_method("dumps", (v,), Some(&strict))
+                .map_err(|e| value_error(format!("{key}: must be finite numbers and JSON values ({})", e.value(py))))?
+                .extract()?;
+            let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| value_error(format!("{key}: {e}")))?;
+            obj.insert(key, v);
         }
     }
     let mut cfg: MazeConfig = serde_json::from_value(value).map_err(|e| value_error(format!("settings: {e}")))?;

@@ -391,8 +391,7 @@ pub fn bench(a: BenchArgs, g: Global) -> Result<()> {
         };
         println!("| {} | {} | {} | {} | {} |", r.kernel, fmt(r.ours), rf, sp, r.note);
     }
-    // The reference figures were measured once, on a loaded machine, not beside this run: the ratio is not a
-    // side-by-side speed-up (reference-tabular.md: side by side on a quiet machine the dense kernels were 230-730x).
+    // reference-tabular.md: side by side on a quiet machine the dense kernels were 230-730x.
     println!();
     println!(
         "The reference column holds the authors' code's figures from one earlier sitting on a loaded machine of this \

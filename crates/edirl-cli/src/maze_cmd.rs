@@ -132,7 +132,8 @@ fn settings(a: &MazeArgs) -> Result<MazeConfig> {
     }
     set!(rounds => rounds, trajectories => trajectories_per_round, expert_beta => expert_beta, horizon => horizon,
          birl_beta => birl_beta, mcmc_steps => mcmc_steps, burn_in_fraction => burn_in_fraction, chains => chains,
-         design_samples => design_samples, lava => lava_reward, slip => slip, candidates => candidates, test_mazes => test_mazes);
+         design_samples => design_samples, lava => lava_reward, slip => slip, candidates => candidates,
+         test_mazes => test_mazes);
     if let Some(b) = a.infer_beta {
         c.infer_beta = Some(b);
     }

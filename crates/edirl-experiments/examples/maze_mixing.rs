@@ -50,18 +50,15 @@ fn main() {
         eprintln!("maze_mixing: {e}");
         std::process::exit(2);
     }
-    let (burn_in, kept) = {
-        let b = budget.loop_config().birl;
-        (b.burn_in, b.steps)
-    };
+    let birl = budget.loop_config().birl;
+    let (burn_in, kept) = (birl.burn_in, birl.steps);
+    // `edirl maze`'s settings (likelihood inverse temperature 20, 2 chains, the burn-in above) with the kernel and
+    // kept steps of this run, thinned to 2,500 states per chain.
     let cfg = |steps_per_chain: usize, kind: MoveKind| BirlConfig {
-        beta: 20.0,
-        burn_in,
         steps: steps_per_chain,
         thin: steps_per_chain.div_ceil(2_500),
-        chains: 2,
         proposal: Proposal { kind, block_prob, ..Default::default() },
-        ..Default::default()
+        ..birl.clone()
     };
     println!("kernel {kind:?}, block_prob {block_prob}, {burn_in} burn-in + {kept} kept steps per chain");
     println!("scenario seed | all coords: max R-hat, min ESS | informed coords (n): max R-hat, min ESS | max |mean - ref| | seconds");
