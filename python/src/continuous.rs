@@ -137,12 +137,27 @@ fn design_spec(obj: &Bound<'_, PyAny>) -> PyResult<String> {
     if let Ok(s) = obj.downcast::<PyString>() {
         return s.extract();
     }
-    if obj.downcast::<PyDict>().is_ok() {
-        let json = obj.py().import("json")?;
-        let text = json
-            .call_method1("dumps", (obj,))
-            .map_err(|e| value_error(format!("design: cannot be written as JSON ({})", e.value(obj.py()))))?;
-        return text.extract();
+    if let Ok(dict) = obj.downcast::<PyDict>() {
+        // Each field is written as JSON on its own, without NaN or infinity (JSON has neither), so an error names
+        // the field; the object is then put together in Rust, in the dict's order.
+        let py = obj.py();
+        let json = py.import("json")?;
+        let strict = PyDict::new(py);
+        strict.set_item("allow_nan", false)?;
+        let mut fields = serde_json::Map::new();
+        for (k, v) in dict.iter() {
+            let key: String =
+                k.str()?.extract().map_err(|_| value_error("design: a field name cannot be read as a str"))?;
+            let text: String = json
+                .call_method("dumps", (v,), Some(&strict))
+                .map_err(|e| {
+                    value_error(format!("design.{key}: must be a finite number or a JSON value ({})", e.value(py)))
+                })?
+                .extract()?;
+            let value: Value = serde_json::from_str(&text).map_err(|e| value_error(format!("design.{key}: {e}")))?;
+            fields.insert(key, value);
+        }
+        return Ok(Value::Object(fields).to_string());
     }
     Err(value_error("design: expected a str (\"base\", \"demo:K\", \"test:K\") or a dict of design parameters"))
 }

@@ -163,6 +163,9 @@ def test_terminate_when_unhealthy_ends_a_falling_hopper():
         ({"mass_99": 1.0}, r"design\.mass_99:"),
         ({"gravity": "strong"}, r"design\.gravity:"),
         ({"mass_02": -1.0}, r"design\.mass_02: .*positive"),
+        ({"gravity": float("nan")}, r"design\.gravity: must be a finite number"),
+        ({"mass_02": float("inf")}, r"design\.mass_02: must be a finite number"),
+        ({"gravity": -9.81, "friction": {"x": float("-inf")}}, r"design\.friction: must be a finite number"),
         (3, r"design: expected a str"),
     ],
 )
