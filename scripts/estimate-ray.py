@@ -10,6 +10,7 @@ they score). A batch's units run in parallel; a batch ends when its last unit do
 batches of a list-scheduled makespan (longest unit first, dependencies respected) on N workers.
 """
 
+import functools
 import heapq
 import random
 import sys
@@ -33,6 +34,7 @@ COST = {
 }
 
 
+@functools.lru_cache(maxsize=None)
 def policies_per_round(trials=2000, seed=0):
     """Expected new inner policies in ED rounds 2..ROUNDS with the policy cache (crates/edirl-airl/src/ed.rs): a
     policy is one unit per (candidate design, reward), so a candidate drawn again reuses its policies for the
@@ -57,7 +59,12 @@ def policies_per_round(trials=2000, seed=0):
             chosen = rnd.choice(cands)
             remaining.remove(chosen)
             estimates.append(chosen)
-    return [t / trials for t in totals]
+    return tuple(t / trials for t in totals)
+
+
+def policy_counts(reuse):
+    """New inner policies in ED rounds 2..ROUNDS: expected with the cache (`reuse`), else the bound S x r."""
+    return [round(x) for x in policies_per_round()] if reuse else [SUBSET * r for r in range(2, ROUNDS + 1)]
 
 
 def makespan(units, workers):
@@ -90,7 +97,7 @@ def batches(separate_seeds=False, reuse=False):
     --seeds 1`, each its own output folder and experts) all at once on the cluster: their batches of a round
     overlap, modelled as one batch holding every seed's units."""
     copies = SEEDS if separate_seeds else 1
-    per_round = [round(x) for x in policies_per_round()] if reuse else [SUBSET * r for r in range(2, ROUNDS + 1)]
+    per_round = policy_counts(reuse)
     out = [("experts", [(COST["expert"], [])] * (DEMO + TEST) * copies)]
     for _seed in range(1 if separate_seeds else SEEDS):
         for r in range(2, ROUNDS + 1):
@@ -114,11 +121,11 @@ def ed_one_seed(policy_scale, workers=2, reuse=False, cost=None):
     `policy_scale` (a warm start's share of the 2.8M steps), policies counted with the cache (`reuse`) or without;
     `cost` replaces COST's entries; returns (hours, hours without the experts)."""
     c = dict(COST, **(cost or {}))
-    per_round = policies_per_round() if reuse else [SUBSET * r for r in range(2, ROUNDS + 1)]
+    per_round = policy_counts(reuse)
     bs = [("experts", [(c["expert"], [])] * (DEMO + TEST))]
     for r in range(2, ROUNDS + 1):
         bs.append(("ed airl", [(c["estimate"], []), ((r - 1) * c["me_per_design"], [])]))
-        bs.append(("ed policies", [(c["policy"] * policy_scale, [])] * round(per_round[r - 2])))
+        bs.append(("ed policies", [(c["policy"] * policy_scale, [])] * per_round[r - 2]))
     evals = [(ROUNDS * c["me_per_design"], [])] + [(c["evaluate"], [0])] * (DEMO - DISABLED + TEST)
     bs.append(("evaluations", evals))
     t = [makespan(us, workers) for _, us in bs]
@@ -137,15 +144,14 @@ def main():
         measured = {"expert": 326.0, "policy": 70.0 * 2.8}
         print("| inner policies | unit costs | policies | one ED seed on 2 cores | without the experts |")
         print("|---|---|---|---|---|")
-        for label, scale in [("cold, 2.8M steps", 1.0), ("warm, 40% of the steps", 0.4), ("warm, 1M steps", 1 / 2.8)]:
+        small = "small-profile per-step"
+        cases = [("cold, 2.8M steps", 1.0, small, None), ("warm, 40% of the steps", 0.4, small, None)]
+        cases += [("warm, 1M steps", 1 / 2.8, small, None), ("warm, 1M steps", 1 / 2.8, "2026-12-22 experts and policies", measured)]
+        for label, scale, costs, cost in cases:
             for reuse in (False, True):
-                t, tx = ed_one_seed(scale, reuse=reuse)
+                t, tx = ed_one_seed(scale, reuse=reuse, cost=cost)
                 count = "with the cache" if reuse else "no reuse (bound)"
-                print(f"| {label} | small-profile per-step | {count} | {t:.1f} h | {tx:.1f} h |")
-        for reuse in (False, True):
-            t, tx = ed_one_seed(1 / 2.8, reuse=reuse, cost=measured)
-            count = "with the cache" if reuse else "no reuse (bound)"
-            print(f"| warm, 1M steps | 2026-12-22 experts and policies | {count} | {t:.1f} h | {tx:.1f} h |")
+                print(f"| {label} | {costs} | {count} | {t:.1f} h | {tx:.1f} h |")
         return
     print("| unit | seconds |\n|---|---|")
     for k, v in COST.items():

@@ -14,7 +14,7 @@ use pyo3::types::{PyDict, PyString};
 use rayon::prelude::*;
 use serde_json::Value;
 
-use crate::convert::{f64_array, matrix, value_error};
+use crate::convert::{f64_array, matrix, strict_json, value_error};
 
 /// A task: one of the five MuJoCo tasks or the maze.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -138,23 +138,13 @@ fn design_spec(obj: &Bound<'_, PyAny>) -> PyResult<String> {
         return s.extract();
     }
     if let Ok(dict) = obj.downcast::<PyDict>() {
-        // Each field is written as JSON on its own, without NaN or infinity (JSON has neither), so an error names
-        // the field; the object is then put together in Rust, in the dict's order.
-        let py = obj.py();
-        let json = py.import("json")?;
-        let strict = PyDict::new(py);
-        strict.set_item("allow_nan", false)?;
+        // Each field is written as JSON on its own, so an error names the field; the object is then put together
+        // in Rust, in the dict's order.
         let mut fields = serde_json::Map::new();
         for (k, v) in dict.iter() {
             let key: String =
                 k.str()?.extract().map_err(|_| value_error("design: a field name cannot be read as a str"))?;
-            let text: String = json
-                .call_method("dumps", (v,), Some(&strict))
-                .map_err(|e| {
-                    value_error(format!("design.{key}: must be a finite number or a JSON value ({})", e.value(py)))
-                })?
-                .extract()?;
-            let value: Value = serde_json::from_str(&text).map_err(|e| value_error(format!("design.{key}: {e}")))?;
+            let value = strict_json(&v, &format!("design.{key}"), "must be a finite number or a JSON value")?;
             fields.insert(key, value);
         }
         return Ok(Value::Object(fields).to_string());

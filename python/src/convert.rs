@@ -12,6 +12,20 @@ pub fn value_error(msg: impl Into<String>) -> PyErr {
     PyValueError::new_err(msg.into())
 }
 
+/// A Python value (one field of a settings or design dict) as JSON, written by Python's `json.dumps` without NaN or
+/// infinity (JSON has neither), so that an error names the field: `{field}: {rule} (Python's reason)`.
+pub fn strict_json(value: &Bound<'_, PyAny>, field: &str, rule: &str) -> PyResult<serde_json::Value> {
+    let py = value.py();
+    let strict = pyo3::types::PyDict::new(py);
+    strict.set_item("allow_nan", false)?;
+    let text: String = py
+        .import("json")?
+        .call_method("dumps", (value,), Some(&strict))
+        .map_err(|e| value_error(format!("{field}: {rule} ({})", e.value(py))))?
+        .extract()?;
+    serde_json::from_str(&text).map_err(|e| value_error(format!("{field}: {e}")))
+}
+
 /// An engine error as a `ValueError`.
 pub fn mdp_error(e: MdpError) -> PyErr {
     value_error(e.to_string())

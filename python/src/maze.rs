@@ -1,6 +1,6 @@
 //! The discrete maze experiment (paper Section 6.1), as `edirl maze` runs it for one seed.
 
-use crate::convert::value_error;
+use crate::convert::{strict_json, value_error};
 use edirl_design::Chooser;
 use edirl_envs::maze::{load_maze, MazeLayout};
 use edirl_experiments::maze::{aggregate, run_method, test_mazes, MazeConfig};
@@ -53,18 +53,11 @@ pub fn maze_experiment<'py>(
     }
     let mut value = serde_json::to_value(MazeConfig::default()).map_err(|e| value_error(e.to_string()))?;
     if let Some(s) = settings {
-        // Each setting is written as JSON on its own, without NaN or infinity (JSON has neither), so an error
-        // names the setting.
-        let strict = PyDict::new(py);
-        strict.set_item("allow_nan", false)?;
+        // Each setting is written as JSON on its own, so an error names the setting.
         let obj = value.as_object_mut().expect("MazeConfig serialises to an object");
         for (k, v) in s.iter() {
             let key: String = k.str()?.extract()?;
-            let text: String = json
-                .call_method("dumps", (v,), Some(&strict))
-                .map_err(|e| value_error(format!("{key}: must be finite numbers and JSON values ({})", e.value(py))))?
-                .extract()?;
-            let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| value_error(format!("{key}: {e}")))?;
+            let v = strict_json(&v, &key, "must be finite numbers and JSON values")?;
             obj.insert(key, v);
         }
     }
