@@ -77,6 +77,22 @@ pub fn check_levels(design: &str, random: f64, expert: f64, typical: f64) -> Res
     })
 }
 
+/// A warning when a design's demonstrations fall short of what its expert learned: their mean true return
+/// `demo_return` is below the middle of the expert's `random`..`expert` range. The level is the stochastic
+/// training policy's, the demonstrations are its mean action's (the authors' protocol), and the two can part:
+/// a 1M-step maze expert on demo design 5 trained to 1.98 while its mean action stuck at a wall (-0.03), so every
+/// method fed that design learned from a failure.
+pub fn check_demonstrations(design: &str, demo_return: f64, random: f64, expert: f64) -> Option<String> {
+    let gap = expert - random;
+    (gap > 0.0 && !(demo_return >= random + 0.5 * gap)).then(|| {
+        format!(
+            "design {design:?}: the expert's demonstrations return {demo_return:.3} on average, against its training \
+             level {expert:.3} (random {random:.3}): they do not show what the expert learned (train the experts \
+             longer: expert_ppo.total_timesteps)"
+        )
+    })
+}
+
 /// The median of `expert - random` over `levels` (`(random, expert)` pairs; NaN if empty).
 pub fn median_level_range(levels: impl IntoIterator<Item = (f64, f64)>) -> f64 {
     let gaps: Vec<f64> = levels.into_iter().map(|(r, e)| e - r).collect();
@@ -103,6 +119,20 @@ mod tests {
     fn score_and_quantiles_by_hand() {
         assert_eq!(normalised_score(2.0, 1.0, 3.0), 50.0);
         assert_eq!(normalised_score(0.0, 1.0, 3.0), -50.0);
+    }
+
+    #[test]
+    fn demonstrations_below_the_middle_of_the_range_are_flagged() {
+        // demo:5 of the 1M-step maze experts: level 1.977, random 0.664, demonstrations -0.03.
+        let w = check_demonstrations("demo:5", -0.03, 0.664, 1.977).expect("flagged");
+        assert!(w.starts_with("design \"demo:5\": the expert's demonstrations return -0.030"), "{w}");
+        // test:3 of the same run: 1.21 against 0.263..1.596 (above the middle, 0.93): not flagged.
+        assert_eq!(check_demonstrations("test:3", 1.21, 0.263, 1.596), None);
+        assert_eq!(check_demonstrations("base", 2.98, 1.15, 2.74), None);
+        assert!(check_demonstrations("x", 0.9, 0.0, 2.0).is_some());
+        assert!(check_demonstrations("x", f64::NAN, 0.0, 2.0).is_some(), "NaN is not a pass");
+        // Inverted or empty ranges are check_levels' business.
+        assert_eq!(check_demonstrations("x", -5.0, 2.0, 1.0), None);
     }
 
     #[test]

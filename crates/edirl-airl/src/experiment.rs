@@ -10,7 +10,7 @@ use crate::ed::{
     airl_spec, demo_input, AirlBelief, AirlDesigner, AirlLearner, Candidate, Executor, PolicyMin, RecordedExpert, Rule,
     VStar, WarmStart,
 };
-use crate::evaluate::{check_levels, median_level_range, normalised_score, quantile};
+use crate::evaluate::{check_demonstrations, check_levels, median_level_range, normalised_score, quantile};
 use crate::rime::RimeConfig;
 use crate::units::{Level, UnitEvaluation, World};
 use edirl_core::{Engine, Round, Schedule};
@@ -323,6 +323,11 @@ pub fn run_experiment<W: World>(
     let typical = median_level_range(levels.values().map(|l: &Level| (l.random, l.expert)));
     for (d, l) in &levels {
         if let Some(w) = check_levels(d, l.random, l.expert, typical)? {
+            say(format!("warning: {w}"));
+        }
+        let ds = &demos[d];
+        let demo_return = ds.iter().map(|t| t.ret).sum::<f64>() / ds.len().max(1) as f64;
+        if let Some(w) = check_demonstrations(d, demo_return, l.random, l.expert) {
             say(format!("warning: {w}"));
         }
     }
