@@ -1,13 +1,17 @@
 #!/usr/bin/env python3
 """Paired comparison of `edirl continuous` methods across seeds, from one or more `report.json` files.
 
-    python3 scripts/paired-seeds.py RUN/report.json [RUN2/report.json ...] [--against airl,dr] [--method ed]
+    python3 scripts/paired-seeds.py RUN/report.json [RUN2/report.json ...] [--against airl,dr] [--method ed] [--chosen]
 
 For every seed that has the final-budget run of both methods, it prints the per-seed means over each set's designs
 (the tables' "per run" numbers), then per set the paired differences (method - other): their mean, standard error,
 how many are positive, the paired t statistic and its two-sided p-value (Student's t with n - 1 degrees of
 freedom; exact by numerical integration, no SciPy needed). A later report overrides an earlier one for the same
 (method, seed).
+
+With --chosen it prints instead, for every design that the design-choosing methods (ED, DR) demonstrated in, how
+many of their final runs used it and the mean score of those runs against the other runs' on each set: a design
+whose demonstrations mislead (an expert that failed there, say) shows up as a large negative difference.
 """
 
 import json
@@ -28,10 +32,12 @@ def t_two_sided_p(t, df):
 
 
 def main(argv):
-    against, method, paths = ["airl", "dr"], "ed", []
+    against, method, paths, chosen = ["airl", "dr"], "ed", [], False
     it = iter(argv)
     for a in it:
-        if a == "--against":
+        if a == "--chosen":
+            chosen = True
+        elif a == "--against":
             against = next(it).split(",")
         elif a == "--method":
             method = next(it)
@@ -39,7 +45,7 @@ def main(argv):
             paths.append(a)
     if not paths:
         sys.exit(__doc__)
-    runs = {}
+    runs, selections = {}, {}
     for p in paths:
         try:
             rep = json.load(open(p))
@@ -51,6 +57,11 @@ def main(argv):
                 continue  # the budget figure's intermediate rounds
             means = {s: sum(x[2] for x in v) / len(v) for s, v in r["sets"].items() if v}
             runs[(r["method"], r["seed"])] = means
+            sel = rep.get("selections", {}).get(f"{r['method']}/seed-{r['seed']}")
+            if sel is not None:
+                selections[(r["method"], r["seed"])] = sel
+    if chosen:
+        return print_chosen(runs, selections)
     seeds = sorted({s for (_, s) in runs})
     sets = sorted({k for v in runs.values() for k in v})
     names = [method] + against
@@ -75,6 +86,23 @@ def main(argv):
             p = t_two_sided_p(t, n - 1)
             pos = sum(x > 0 for x in d)
             print(f"| {other} | {s} | {n} | {mean:+.1f} ± {se:.1f} | {pos} of {n} | {t:.2f} | {p:.3f} |")
+
+
+def print_chosen(runs, selections):
+    keys = sorted(k for k in selections if k in runs)
+    if not keys:
+        sys.exit("no final runs with selections (ED or DR) in these reports")
+    sets = sorted({s for k in keys for s in runs[k]})
+    designs = sorted({d for k in keys for d in selections[k]}, key=lambda d: (d.split(":")[0], int(d.split(":")[-1]) if d.split(":")[-1].isdigit() else 0))
+    mean = lambda xs: sum(xs) / len(xs) if xs else float("nan")  # noqa: E731
+    print(f"{len(keys)} runs ({', '.join(sorted({m for m, _ in keys}))})")
+    print("| design | runs using it | " + " | ".join(f"{s}: with / without" for s in sets) + " |")
+    print("|---" * (2 + len(sets)) + "|")
+    for d in designs:
+        w = [k for k in keys if d in selections[k]]
+        wo = [k for k in keys if d not in selections[k]]
+        cells = [f"{mean([runs[k][s] for k in w if s in runs[k]]):.1f} / {mean([runs[k][s] for k in wo if s in runs[k]]):.1f}" for s in sets]
+        print(f"| {d} | {len(w)} | " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":
