@@ -22,7 +22,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 
-use crate::airl_cli::airl_preset;
+use crate::airl_cli::{airl_me_preset, airl_preset};
 use crate::cli::ExpertTask;
 use crate::eval_cli::evaluation_ppo;
 use crate::learn::{LearnEnv, MazeLearnEnv};
@@ -178,6 +178,7 @@ fn mujoco_world(task: Task, dir: &Path, spec: &WorldSpec) -> Result<MujocoWorld,
 /// its scores mean nothing).
 pub fn profile(task: ExpertTask, name: &str) -> Result<Profile, String> {
     let preset = airl_preset(task);
+    let me_preset = airl_me_preset(task);
     let expert = task.ppo_defaults();
     let with_iters = |n: usize| AirlConfig { iterations: n, ..preset.clone() };
     let maze = task == ExpertTask::Maze;
@@ -199,7 +200,7 @@ pub fn profile(task: ExpertTask, name: &str) -> Result<Profile, String> {
                 per_round: if maze { 5 } else { 10 },
                 subset: if maze { 10 } else { 5 },
                 airl: with_iters(a),
-                airl_me: with_iters(me),
+                airl_me: AirlConfig { iterations: me, ..me_preset.clone() },
                 airl_baseline: with_iters(base),
                 gail: AirlConfig { kind: Kind::Gail, ..with_iters(base) },
                 bc,
@@ -725,4 +726,34 @@ fn open_store(dir: &Path) -> Result<Store, String> {
         return Err(format!("{}: no units here (expected the output folder of `edirl continuous`)", dir.display()));
     }
     Store::open(units).map_err(|e| e.to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The paper profile's best guesses run the authors' AIRL-ME discriminator (reference-airl.md §1), not AIRL's;
+    /// everything else is the AIRL preset's, so the generators still warm-start the inner policies.
+    #[test]
+    fn the_paper_profiles_airl_me_has_the_authors_discriminator() {
+        let p = profile(ExpertTask::Maze, "paper").unwrap();
+        let (me, a) = (&p.airl_me, &p.airl);
+        assert_eq!((me.disc_batch, me.disc_steps, me.replay_batches, me.iterations), (512, 64, 12, 15));
+        assert_eq!((a.disc_batch, a.disc_steps, a.replay_batches, a.iterations), (128, 8, 5, 45));
+        let same = AirlConfig {
+            disc_batch: a.disc_batch,
+            disc_steps: a.disc_steps,
+            replay_batches: a.replay_batches,
+            iterations: a.iterations,
+            ..me.clone()
+        };
+        assert_eq!(&same, a, "only the discriminator settings differ");
+        for t in [Task::Hopper, Task::HalfCheetah, Task::Swimmer, Task::Ant, Task::Walker2d] {
+            let p = profile(ExpertTask::Mujoco(t), "paper").unwrap();
+            assert_eq!(p.airl_me.ppo, p.airl.ppo, "{t:?}");
+            p.validate(&[Method::Ed, Method::Dr, Method::Airl]).unwrap();
+        }
+        let hc = profile(ExpertTask::Mujoco(Task::HalfCheetah), "paper").unwrap().airl_me;
+        assert_eq!((hc.disc_batch, hc.disc_steps, hc.replay_batches), (2048, 8, 2));
+    }
 }
