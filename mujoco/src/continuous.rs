@@ -218,9 +218,13 @@ pub fn profile(task: ExpertTask, name: &str) -> Result<Profile, String> {
         }
         "small" => {
             // Reference notes §6: N = 5 rounds x 5 demonstrations, S = 5; AIRL 0.4M steps, AIRL-ME 0.3M per
-            // design; inner policies 0.25M steps in 10k batches; evaluation 0.15M steps; experts 1M. Inner policies
-            // are valued on the authors' 100 rollouts (not §6's 20: 25k more steps, ~10% of an inner policy's
-            // cost, for value gaps with 2.2x less noise).
+            // design; inner policies 0.25M steps in 10k batches; evaluation 0.15M steps. Inner policies are valued
+            // on the authors' 100 rollouts (not §6's 20: 25k more steps, ~10% of an inner policy's cost, for value
+            // gaps with 2.2x less noise). The maze's experts are the paper profile's (3M steps, 50
+            // demonstrations), not §6's 1M (the MuJoCo tasks keep 1M): at 1M the expert of demo:5 trained to 1.98
+            // while its mean action, which the demonstrations use, stuck at a wall (-0.03), demo:18's stopped a
+            // target short of what 3M reaches (1.97 against 2.94), and so did test:0, 3, 4 and 8's, whose levels
+            // normalise the scores. The same expert units serve a paper-profile run in the same folder.
             let gen = PpoConfig { n_envs: 2, n_steps: 10_000, batch_size: 4_000, ..preset.ppo.clone() };
             let airl = |n| AirlConfig { iterations: n, ppo: gen.clone(), ..preset.clone() };
             let inner = PpoConfig {
@@ -256,8 +260,8 @@ pub fn profile(task: ExpertTask, name: &str) -> Result<Profile, String> {
                 inner_warm_start: None,
                 eval_ppo: eval,
                 eval_episodes: 10,
-                expert_ppo: PpoConfig { total_timesteps: 1_000_000, ..expert },
-                demos_per_design: 25,
+                expert_ppo: PpoConfig { total_timesteps: if maze { 3_000_000 } else { 1_000_000 }, ..expert },
+                demos_per_design: if maze { 50 } else { 25 },
                 // 30 iterations of 10k steps per design: as many steps per design as the small AIRL-ME (0.3M);
                 // a warm-up of 20 passes in 5 iterations instead of 100 in 10 (the discriminator's cost).
                 rime: RimeConfig {
@@ -735,7 +739,7 @@ mod tests {
     /// The paper profile's best guesses run the authors' AIRL-ME discriminator (reference-airl.md §1), not AIRL's;
     /// everything else is the AIRL preset's, so the generators still warm-start the inner policies.
     #[test]
-    fn the_paper_profiles_airl_me_has_the_authors_discriminator() {
+    fn the_paper_profiles_airl_me_has_the_authors_discriminator_and_its_experts_are_the_small_ones() {
         let p = profile(ExpertTask::Maze, "paper").unwrap();
         let (me, a) = (&p.airl_me, &p.airl);
         assert_eq!((me.disc_batch, me.disc_steps, me.replay_batches, me.iterations), (512, 64, 12, 15));
@@ -753,6 +757,9 @@ mod tests {
             assert_eq!(p.airl_me.ppo, p.airl.ppo, "{t:?}");
             p.validate(&[Method::Ed, Method::Dr, Method::Airl]).unwrap();
         }
+        // The small profile's maze experts are the paper's: one folder serves both without training them twice.
+        let small = profile(ExpertTask::Maze, "small").unwrap();
+        assert_eq!((&small.expert_ppo, small.demos_per_design), (&p.expert_ppo, p.demos_per_design));
         let hc = profile(ExpertTask::Mujoco(Task::HalfCheetah), "paper").unwrap().airl_me;
         assert_eq!((hc.disc_batch, hc.disc_steps, hc.replay_batches), (2048, 8, 2));
     }
