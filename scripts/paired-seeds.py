@@ -58,8 +58,10 @@ def main(argv):
             means = {s: sum(x[2] for x in v) / len(v) for s, v in r["sets"].items() if v}
             runs[(r["method"], r["seed"])] = means
             sel = rep.get("selections", {}).get(f"{r['method']}/seed-{r['seed']}")
-            if sel is not None:
+            if sel is not None and r["method"] in ("ed", "dr"):  # RIME reuses DR's designs
                 selections[(r["method"], r["seed"])] = sel
+            else:
+                selections.pop((r["method"], r["seed"]), None)
     if chosen:
         return print_chosen(runs, selections)
     seeds = sorted({s for (_, s) in runs})

@@ -186,8 +186,9 @@ pub(crate) fn open_run<C: DeserializeOwned>(out: &Path, resume: bool, finished: 
     same["complete"] = json!(true);
     if same != *finished {
         return Err(format!(
-            "--resume: {}: holds a run with another task, demonstrations, config or seed; use another --out",
-            out.display()
+            "--resume: {}: holds a run with another task, demonstrations, config or seed ({}); use another --out",
+            out.display(),
+            what_differs(&same, finished)
         ));
     }
     if prev["complete"] == json!(true) {
@@ -195,6 +196,41 @@ pub(crate) fn open_run<C: DeserializeOwned>(out: &Path, resume: bool, finished: 
     }
     let ckpt: C = edirl_mdp::io::read_json(&ckpt_path).map_err(|e| format!("--resume: {e}"))?;
     Ok(Start::Resume(ckpt))
+}
+
+/// The first few differences between a run's record and the one a resume would write, for the refusal (presets
+/// change between versions; the run's own config is in its record).
+pub(crate) fn what_differs(recorded: &Value, now: &Value) -> String {
+    let mut diffs = Vec::new();
+    differing(recorded, now, "", &mut diffs);
+    let more = if diffs.len() > 4 { format!(" and {} more", diffs.len() - 4) } else { String::new() };
+    diffs.truncate(4);
+    format!("{}{more}; the run's own settings are in its run.json", diffs.join("; "))
+}
+
+/// The leaves where `recorded` and `now` differ, as `path: recorded there, now here` (objects compared key by key).
+fn differing(recorded: &Value, now: &Value, path: &str, out: &mut Vec<String>) {
+    match (recorded, now) {
+        (Value::Object(a), Value::Object(b)) => {
+            let keys: std::collections::BTreeSet<&String> = a.keys().chain(b.keys()).collect();
+            for k in keys {
+                let p = if path.is_empty() { k.clone() } else { format!("{path}.{k}") };
+                differing(a.get(k).unwrap_or(&Value::Null), b.get(k).unwrap_or(&Value::Null), &p, out);
+            }
+        }
+        (a, b) if a != b => {
+            let short = |v: &Value| {
+                let s = v.to_string();
+                if s.len() > 40 {
+                    format!("{}...", &s[..s.char_indices().nth(37).map_or(s.len(), |(i, _)| i)])
+                } else {
+                    s
+                }
+            };
+            out.push(format!("{path}: {} recorded, {} now", short(a), short(b)));
+        }
+        _ => {}
+    }
 }
 
 /// A bar over `total` environment steps, at `done` (hidden when `quiet`).
@@ -228,4 +264,29 @@ pub(crate) fn content_hash(text: &str) -> String {
         h = h.wrapping_mul(0x0100_0000_01b3);
     }
     format!("{h:016x}")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_refused_resume_names_what_differs() {
+        let rec = json!({"seed": 3, "config": {"disc_batch": 128, "ppo": {"n_steps": 300}}, "task": "maze"});
+        let now =
+            json!({"seed": 3, "config": {"disc_batch": 512, "ppo": {"n_steps": 300}, "new": true}, "task": "maze"});
+        let msg = what_differs(&rec, &now);
+        assert!(
+            msg.starts_with("config.disc_batch: 128 recorded, 512 now; config.new: null recorded, true now"),
+            "{msg}"
+        );
+        let many = json!({"a": "x".repeat(100), "b": 2, "c": 3, "d": 4, "e": 5});
+        let msg = what_differs(&json!({}), &many);
+        assert!(msg.contains(" and 1 more;"), "{msg}");
+        assert!(
+            msg.starts_with("a: null recorded, \"xxx") && msg.contains("x... now; b: null recorded, 2 now"),
+            "{msg}"
+        );
+        assert!(!msg.contains(&"x".repeat(50)), "long values are shortened: {msg}");
+    }
 }

@@ -51,8 +51,11 @@ def test_paired_differences_by_hand(tmp_path):
 def test_chosen_splits_runs_by_the_designs_they_used(tmp_path):
     p = report(
         tmp_path,
-        [("ed", 0, 2, [10, 30]), ("ed", 1, 2, [60, 60]), ("dr", 0, 2, [80, 100]), ("airl", 0, 2, [1, 1])],
-        {"ed/seed-0": ["demo:0", "demo:5"], "ed/seed-1": ["demo:0", "demo:3"], "dr/seed-0": ["demo:0", "demo:3"]},
+        [("ed", 0, 2, [10, 30]), ("ed", 1, 2, [60, 60]), ("dr", 0, 2, [80, 100]), ("airl", 0, 2, [1, 1]),
+         ("rime", 0, 2, [0, 0])],
+        # RIME deploys one policy trained on DR's designs: not a design-choosing run of its own.
+        {"ed/seed-0": ["demo:0", "demo:5"], "ed/seed-1": ["demo:0", "demo:3"], "dr/seed-0": ["demo:0", "demo:3"],
+         "rime/seed-0": ["demo:0", "demo:3"]},
     )
     out = run(p, "--chosen")
     assert out.startswith("3 runs (dr, ed)"), out

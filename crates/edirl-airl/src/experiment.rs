@@ -325,6 +325,10 @@ pub fn run_experiment<W: World>(
         if let Some(w) = check_levels(d, l.random, l.expert, typical)? {
             say(format!("warning: {w}"));
         }
+        // Only the base's and the demo set's demonstrations are learned from (a test design's expert gives levels).
+        if *d != plan.sets.base && !plan.sets.demo.contains(d) {
+            continue;
+        }
         let ds = &demos[d];
         let demo_return = ds.iter().map(|t| t.ret).sum::<f64>() / ds.len().max(1) as f64;
         if let Some(w) = check_demonstrations(d, demo_return, l.random, l.expert) {

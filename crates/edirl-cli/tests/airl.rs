@@ -120,7 +120,7 @@ mod with_mujoco {
         // A resume with another seed or config is refused; a new run in a used folder too.
         fails(
             &["--seed", "4", "airl", "train", "--task", "maze", "--demos", &d, "--config", &c, "--out", &s, "--resume"],
-            "another",
+            "seed: 3 recorded, 4 now",
         );
         fails(
             &["--seed", "3", "airl", "train", "--task", "maze", "--demos", &d, "--config", &c, "--out", &s],

@@ -102,8 +102,9 @@ fn train_on<E: Env>(job: &TrainJob, make: impl Fn(usize) -> E) -> Result<(), Str
         same["complete"] = json!(true);
         if same != finished {
             return Err(format!(
-                "--resume: {}: holds a run with another task, design, config or seed; use another --out",
-                out.display()
+                "--resume: {}: holds a run with another task, design, config or seed ({}); use another --out",
+                out.display(),
+                crate::train_run::what_differs(&same, &finished)
             ));
         }
         if prev["complete"] == json!(true) {
