@@ -164,28 +164,10 @@ pub fn airl_preset(task: ExpertTask) -> AirlConfig {
     }
 }
 
-/// The AIRL-ME presets: [`airl_preset`] with the authors' AIRL-ME discriminator settings
-/// (`../shared/docs/reference-airl.md` §1): the maze B 512, 64 steps, 12 rollouts kept (its AIRL: 128 / 8 / 5),
-/// Hopper and Walker 1,024 / 8, HalfCheetah 2,048 / 8 / 2, Ant 2,048 / 20 / 7, Swimmer as its AIRL. Replay stays
-/// capped at 20 rollouts, and the generator PPO stays AIRL's: the authors' maze AIRL-ME generators run RLlib's
-/// defaults (lr 5e-5, batch 4,000), but AIRL's keeps every generator's network the shape the inner policies of
-/// ED-AIRL start from.
-pub fn airl_me_preset(task: ExpertTask) -> AirlConfig {
-    let a = airl_preset(task);
-    let (disc_batch, disc_steps, replay_batches) = match task {
-        ExpertTask::Maze => (512, 64, 12),
-        ExpertTask::Mujoco(Task::Hopper | Task::Walker2d) => (1024, 8, a.replay_batches),
-        ExpertTask::Mujoco(Task::HalfCheetah) => (2048, 8, 2),
-        ExpertTask::Mujoco(Task::Swimmer) => (a.disc_batch, a.disc_steps, a.replay_batches),
-        ExpertTask::Mujoco(Task::Ant) => (2048, 20, 7),
-    };
-    AirlConfig { disc_batch, disc_steps, replay_batches, ..a }
-}
-
 fn load_config(task: ExpertTask, kind: Kind, a: &TrainArgs) -> Result<AirlConfig, String> {
-    // Several designs' demonstrations make it AIRL-ME, with the authors' AIRL-ME discriminator settings.
-    let preset = if kind == Kind::Airl && a.run.demos.len() > 1 { airl_me_preset(task) } else { airl_preset(task) };
-    let mut cfg = with_overrides(AirlConfig { kind, ..preset }, a.run.config.as_deref())?;
+    // AIRL-ME (several designs) runs AIRL's preset too: the authors' AIRL-ME discriminator (on the maze B 512, 64
+    // steps, 12 kept) gave DR-AIRL far worse rewards here (docs/results.md, 2026-12-25).
+    let mut cfg = with_overrides(AirlConfig { kind, ..airl_preset(task) }, a.run.config.as_deref())?;
     if let Some(n) = a.run.iterations {
         cfg.iterations = n;
     }

@@ -22,7 +22,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 
-use crate::airl_cli::{airl_me_preset, airl_preset};
+use crate::airl_cli::airl_preset;
 use crate::cli::ExpertTask;
 use crate::eval_cli::evaluation_ppo;
 use crate::learn::{LearnEnv, MazeLearnEnv};
@@ -178,7 +178,6 @@ fn mujoco_world(task: Task, dir: &Path, spec: &WorldSpec) -> Result<MujocoWorld,
 /// its scores mean nothing).
 pub fn profile(task: ExpertTask, name: &str) -> Result<Profile, String> {
     let preset = airl_preset(task);
-    let me_preset = airl_me_preset(task);
     let expert = task.ppo_defaults();
     let with_iters = |n: usize| AirlConfig { iterations: n, ..preset.clone() };
     let maze = task == ExpertTask::Maze;
@@ -200,7 +199,10 @@ pub fn profile(task: ExpertTask, name: &str) -> Result<Profile, String> {
                 per_round: if maze { 5 } else { 10 },
                 subset: if maze { 10 } else { 5 },
                 airl: with_iters(a),
-                airl_me: AirlConfig { iterations: me, ..me_preset.clone() },
+                // AIRL's discriminator settings, not the authors' AIRL-ME ones (B 512, 64 steps, 12 kept on the
+                // maze): with those, DR-AIRL's rewards scored 21 / 18 against 55 / 51 (small profile, nine seeds,
+                // docs/results.md 2026-12-25).
+                airl_me: with_iters(me),
                 airl_baseline: with_iters(base),
                 gail: AirlConfig { kind: Kind::Gail, ..with_iters(base) },
                 bc,
@@ -736,31 +738,16 @@ fn open_store(dir: &Path) -> Result<Store, String> {
 mod tests {
     use super::*;
 
-    /// The paper profile's best guesses run the authors' AIRL-ME discriminator (reference-airl.md §1), not AIRL's;
-    /// everything else is the AIRL preset's, so the generators still warm-start the inner policies.
+    /// The small profile's maze experts are the paper's: one folder serves both without training them twice.
     #[test]
-    fn the_paper_profiles_airl_me_has_the_authors_discriminator_and_its_experts_are_the_small_ones() {
-        let p = profile(ExpertTask::Maze, "paper").unwrap();
-        let (me, a) = (&p.airl_me, &p.airl);
-        assert_eq!((me.disc_batch, me.disc_steps, me.replay_batches, me.iterations), (512, 64, 12, 15));
-        assert_eq!((a.disc_batch, a.disc_steps, a.replay_batches, a.iterations), (128, 8, 5, 45));
-        let same = AirlConfig {
-            disc_batch: a.disc_batch,
-            disc_steps: a.disc_steps,
-            replay_batches: a.replay_batches,
-            iterations: a.iterations,
-            ..me.clone()
-        };
-        assert_eq!(&same, a, "only the discriminator settings differ");
-        for t in [Task::Hopper, Task::HalfCheetah, Task::Swimmer, Task::Ant, Task::Walker2d] {
-            let p = profile(ExpertTask::Mujoco(t), "paper").unwrap();
-            assert_eq!(p.airl_me.ppo, p.airl.ppo, "{t:?}");
+    fn the_small_profiles_maze_experts_are_the_paper_ones() {
+        let (small, paper) = (profile(ExpertTask::Maze, "small").unwrap(), profile(ExpertTask::Maze, "paper").unwrap());
+        assert_eq!((&small.expert_ppo, small.demos_per_design), (&paper.expert_ppo, paper.demos_per_design));
+        assert_eq!(small.expert_ppo.total_timesteps, 3_000_000);
+        let hopper = profile(ExpertTask::Mujoco(Task::Hopper), "small").unwrap();
+        assert_eq!((hopper.expert_ppo.total_timesteps, hopper.demos_per_design), (1_000_000, 25));
+        for p in [small, paper, hopper] {
             p.validate(&[Method::Ed, Method::Dr, Method::Airl]).unwrap();
         }
-        // The small profile's maze experts are the paper's: one folder serves both without training them twice.
-        let small = profile(ExpertTask::Maze, "small").unwrap();
-        assert_eq!((&small.expert_ppo, small.demos_per_design), (&p.expert_ppo, p.demos_per_design));
-        let hc = profile(ExpertTask::Mujoco(Task::HalfCheetah), "paper").unwrap().airl_me;
-        assert_eq!((hc.disc_batch, hc.disc_steps, hc.replay_batches), (2048, 8, 2));
     }
 }
