@@ -84,7 +84,7 @@ pub fn check_levels(design: &str, random: f64, expert: f64, typical: f64) -> Res
 /// method fed that design learned from a failure.
 pub fn check_demonstrations(design: &str, demo_return: f64, random: f64, expert: f64) -> Option<String> {
     let gap = expert - random;
-    (gap > 0.0 && !(demo_return >= random + 0.5 * gap)).then(|| {
+    (gap > 0.0 && (demo_return.is_nan() || demo_return < random + 0.5 * gap)).then(|| {
         format!(
             "design {design:?}: the expert's demonstrations return {demo_return:.3} on average, against its training \
              level {expert:.3} (random {random:.3}): they do not show what the expert learned (train the experts \
