@@ -90,12 +90,18 @@ def main(argv):
             print(f"| {other} | {s} | {n} | {mean:+.1f} ± {se:.1f} | {pos} of {n} | {t:.2f} | {p:.3f} |")
 
 
+def design_order(design):
+    """`SET:K` designs by set, then numerically by K (`demo:2` before `demo:10`)."""
+    name, _, k = design.rpartition(":")
+    return (name, int(k)) if k.isdigit() else (design, 0)
+
+
 def print_chosen(runs, selections):
     keys = sorted(k for k in selections if k in runs)
     if not keys:
         sys.exit("no final runs with selections (ED or DR) in these reports")
     sets = sorted({s for k in keys for s in runs[k]})
-    designs = sorted({d for k in keys for d in selections[k]}, key=lambda d: (d.split(":")[0], int(d.split(":")[-1]) if d.split(":")[-1].isdigit() else 0))
+    designs = sorted({d for k in keys for d in selections[k]}, key=design_order)
     mean = lambda xs: sum(xs) / len(xs) if xs else float("nan")  # noqa: E731
     print(f"{len(keys)} runs ({', '.join(sorted({m for m, _ in keys}))})")
     print("| design | runs using it | " + " | ".join(f"{s}: with / without" for s in sets) + " |")

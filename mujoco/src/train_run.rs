@@ -201,36 +201,19 @@ pub(crate) fn open_run<C: DeserializeOwned>(out: &Path, resume: bool, finished: 
 /// The first few differences between a run's record and the one a resume would write, for the refusal (presets
 /// change between versions; the run's own config is in its record).
 pub(crate) fn what_differs(recorded: &Value, now: &Value) -> String {
-    let mut diffs = Vec::new();
-    differing(recorded, now, "", &mut diffs);
+    let short = |v: Option<&Value>| {
+        let s = v.unwrap_or(&Value::Null).to_string();
+        if s.len() > 40 {
+            s.chars().take(37).collect::<String>() + "..."
+        } else {
+            s
+        }
+    };
+    let diffs = edirl_core::files::json_differences(recorded, now);
     let more = if diffs.len() > 4 { format!(" and {} more", diffs.len() - 4) } else { String::new() };
-    diffs.truncate(4);
-    format!("{}{more}; the run's own settings are in its run.json", diffs.join("; "))
-}
-
-/// The leaves where `recorded` and `now` differ, as `path: recorded there, now here` (objects compared key by key).
-fn differing(recorded: &Value, now: &Value, path: &str, out: &mut Vec<String>) {
-    match (recorded, now) {
-        (Value::Object(a), Value::Object(b)) => {
-            let keys: std::collections::BTreeSet<&String> = a.keys().chain(b.keys()).collect();
-            for k in keys {
-                let p = if path.is_empty() { k.clone() } else { format!("{path}.{k}") };
-                differing(a.get(k).unwrap_or(&Value::Null), b.get(k).unwrap_or(&Value::Null), &p, out);
-            }
-        }
-        (a, b) if a != b => {
-            let short = |v: &Value| {
-                let s = v.to_string();
-                if s.len() > 40 {
-                    format!("{}...", &s[..s.char_indices().nth(37).map_or(s.len(), |(i, _)| i)])
-                } else {
-                    s
-                }
-            };
-            out.push(format!("{path}: {} recorded, {} now", short(a), short(b)));
-        }
-        _ => {}
-    }
+    let shown: Vec<String> =
+        diffs.iter().take(4).map(|(p, a, b)| format!("{p}: {} recorded, {} now", short(*a), short(*b))).collect();
+    format!("{}{more}; the run's own settings are in its run.json", shown.join("; "))
 }
 
 /// A bar over `total` environment steps, at `done` (hidden when `quiet`).

@@ -329,9 +329,7 @@ pub fn run_experiment<W: World>(
         if *d != plan.sets.base && !plan.sets.demo.contains(d) {
             continue;
         }
-        let ds = &demos[d];
-        let demo_return = ds.iter().map(|t| t.ret).sum::<f64>() / ds.len().max(1) as f64;
-        if let Some(w) = check_demonstrations(d, demo_return, l.random, l.expert) {
+        if let Some(w) = check_demonstrations(d, trajectory::mean_return(&demos[d]), l.random, l.expert) {
             say(format!("warning: {w}"));
         }
     }

@@ -133,7 +133,7 @@ impl<W: World> Runner<W> {
             Some(Level { random, expert })
         };
         write_json(out, "level.json", &level)?;
-        let demo_return = demos.iter().map(|d| d.ret).sum::<f64>() / demos.len().max(1) as f64;
+        let demo_return = trajectory::mean_return(&demos);
         Ok(Some(json!({"level": level, "demo_return": demo_return, "env_steps": t.env_steps()})))
     }
 

@@ -136,11 +136,10 @@ pub fn one_line(rendered: &str) -> String {
     line.strip_prefix("error: ").unwrap_or(&line).to_string()
 }
 
-/// The first place where two JSON values differ, as `(path, old, new)`; objects are compared key by key (keys of
-/// either side), anything else as a whole.
+/// The first place where two JSON values differ, as `(path, old, new)` ([`edirl_core::files::json_differences`]'s
+/// order; long values shortened, a missing key "absent").
 pub fn first_difference(old: &serde_json::Value, new: &serde_json::Value) -> Option<(String, String, String)> {
-    use serde_json::Value;
-    fn short(v: Option<&Value>) -> String {
+    fn short(v: Option<&serde_json::Value>) -> String {
         let s = v.map_or("absent".to_string(), |v| v.to_string());
         if s.chars().count() > 60 {
             s.chars().take(57).collect::<String>() + "..."
@@ -148,23 +147,8 @@ pub fn first_difference(old: &serde_json::Value, new: &serde_json::Value) -> Opt
             s
         }
     }
-    fn walk(path: &str, old: Option<&Value>, new: Option<&Value>) -> Option<(String, String, String)> {
-        if old == new {
-            return None;
-        }
-        if let (Some(Value::Object(a)), Some(Value::Object(b))) = (old, new) {
-            // New keys first (in their order), then keys only the old side has.
-            for k in b.keys().chain(a.keys().filter(|k| !b.contains_key(*k))) {
-                let p = if path.is_empty() { k.clone() } else { format!("{path}.{k}") };
-                if let Some(d) = walk(&p, a.get(k), b.get(k)) {
-                    return Some(d);
-                }
-            }
-            return None;
-        }
-        Some((path.to_string(), short(old), short(new)))
-    }
-    walk("", Some(old), Some(new))
+    let (path, old, new) = edirl_core::files::json_differences(old, new).into_iter().next()?;
+    Some((path, short(old), short(new)))
 }
 
 /// `--resume`'s check: the folder's stamp (`stamp_path`, as written by a previous run) must equal `stamp` in

@@ -187,6 +187,33 @@ pub fn write_json_atomic<T: Serialize>(path: &Path, value: &T) -> Result<(), Fil
     write_atomic(path, s.as_bytes())
 }
 
+/// Where two JSON records differ (a resume's check against the run it would continue), as `(path, old, new)`
+/// leaves in order: objects are compared key by key (the new side's keys, then those only the old side has, `None`
+/// where a side lacks the key), anything else as a whole.
+pub fn json_differences<'a>(
+    old: &'a serde_json::Value,
+    new: &'a serde_json::Value,
+) -> Vec<(String, Option<&'a serde_json::Value>, Option<&'a serde_json::Value>)> {
+    use serde_json::Value;
+    type Diffs<'a> = Vec<(String, Option<&'a Value>, Option<&'a Value>)>;
+    fn walk<'a>(path: &str, old: Option<&'a Value>, new: Option<&'a Value>, out: &mut Diffs<'a>) {
+        if old == new {
+            return;
+        }
+        if let (Some(Value::Object(a)), Some(Value::Object(b))) = (old, new) {
+            for k in b.keys().chain(a.keys().filter(|k| !b.contains_key(*k))) {
+                let p = if path.is_empty() { k.clone() } else { format!("{path}.{k}") };
+                walk(&p, a.get(k), b.get(k), out);
+            }
+            return;
+        }
+        out.push((path.to_string(), old, new));
+    }
+    let mut out = Vec::new();
+    walk("", Some(old), Some(new), &mut out);
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

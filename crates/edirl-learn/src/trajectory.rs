@@ -129,6 +129,11 @@ pub fn rollouts<E: Env>(
         .collect()
 }
 
+/// The mean true return of `trajectories` (0 for none).
+pub fn mean_return(trajectories: &[Trajectory]) -> f64 {
+    trajectories.iter().map(|t| t.ret).sum::<f64>() / trajectories.len().max(1) as f64
+}
+
 /// Reads trajectories from JSON Lines (blank lines skipped). Every episode is validated and all must have the
 /// same observation and action sizes; errors are one line naming the file, the line and the field.
 pub fn read_jsonl(path: &Path) -> Result<Vec<Trajectory>, String> {
