@@ -63,3 +63,68 @@ def test_chosen_splits_runs_by_the_designs_they_used(tmp_path):
     assert "| demo:5 | 1 | 20.0 / 75.0 |" in rows["demo:5"], out
     assert "| demo:3 | 2 | 75.0 / 20.0 |" in rows["demo:3"], out
     assert "| demo:0 | 3 | 56.7 / nan |" in rows["demo:0"], out
+
+
+TRUE_REGRET = Path(__file__).resolve().parents[2] / "scripts" / "ed-true-regret.py"
+
+
+def ed_run(tmp_path, rounds):
+    """A hand-made ED folder: `rounds` maps a round to [(design, regret estimate, mean true return or None)]; the
+    best guess of the round before is unit `best-{round - 1}`, its policy in a design returns the given value."""
+    levels = {"demo:1": {"random": 0.0, "expert": 2.0}, "demo:2": {"random": 1.0, "expert": 3.0},
+              "demo:3": {"random": 0.0, "expert": 1.0}}
+    cands = {str(r): [{"design": d, "regret": e} for d, e, _ in cs] for r, cs in rounds.items()}
+    (tmp_path / "report.json").write_text(json.dumps({"levels": levels, "candidates": {"ed/seed-0": cands}}))
+    (tmp_path / "ed" / "seed-0").mkdir(parents=True)
+    last = max(rounds)
+    (tmp_path / "ed" / "seed-0" / "rounds.jsonl").write_text(
+        "".join(json.dumps({"round": r, "belief": {"best": f"best-{r}"}}) + "\n" for r in range(1, last + 1)))
+    units = tmp_path / "units" / "units"
+    for r, cs in rounds.items():
+        for d, _, ret in cs:
+            if ret is None:
+                continue
+            u = units / f"pol-{r}-{d}"
+            u.mkdir(parents=True)
+            spec = {"kind": "policy", "params": {"design": d}, "inputs": {"reward": {"unit": f"best-{r - 1}"}}}
+            (u / "spec.json").write_text(json.dumps(spec))
+            (u / "done.json").write_text("{}")
+            # two rollouts around the mean: the script must average them
+            (u / "trajectories.jsonl").write_text(
+                json.dumps({"return": ret - 0.25}) + "\n" + json.dumps({"return": ret + 0.25}) + "\n")
+    # an unfinished policy unit must be ignored
+    (units / "partial").mkdir()
+    (units / "partial" / "spec.json").write_text(json.dumps(
+        {"kind": "policy", "params": {"design": "demo:1"}, "inputs": {"reward": {"unit": "best-1"}}}))
+    return tmp_path
+
+
+def test_true_regret_by_hand(tmp_path):
+    # Round 2: true regrets demo:1 2 - 0.5 = 1.5, demo:2 3 - 2.5 = 0.5, the disabled demo:19 0; the estimates rank
+    # them alike (rho +1) and the pick is the truly worst. Round 3: demo:1 2 - 1.5 = 0.5, demo:3 1 - 0.0 = 1.0, the
+    # estimates rank them the other way (rho -1) and the pick is not the worst.
+    run_dir = ed_run(tmp_path, {
+        2: [("demo:1", 0.9, 0.5), ("demo:2", 0.4, 2.5), ("demo:19", 0.0, None)],
+        3: [("demo:1", 0.7, 1.5), ("demo:3", 0.2, 0.0)],
+    })
+    out = subprocess.run([sys.executable, str(TRUE_REGRET), str(run_dir)], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.splitlines()
+    assert lines[0] == ("ed/seed-0 round 2: rho +1.00; picked demo:1 (true regret 1.50), truly worst demo:1 "
+                        "(1.50), candidates' mean 0.67"), out.stdout
+    assert lines[1].startswith("ed/seed-0 round 3: rho -1.00; picked demo:1 (true regret 0.50), truly worst demo:3"), out.stdout
+    # mean rho 0; 1 hit against chance 1/3 + 1/2; picks (1.5 + 0.5) / 2 against means (0.667 + 0.75) / 2
+    assert lines[-1] == ("2 rounds (absolute true regret): mean Spearman rho +0.000; the pick was the truly worst "
+                         "candidate in 1 (chance 0.8); true regret of the pick 1.000 against the candidates' mean "
+                         "0.708"), out.stdout
+    norm = subprocess.run([sys.executable, str(TRUE_REGRET), str(run_dir), "--normalised"], capture_output=True, text=True)
+    # normalised: round 2 demo:1 1.5 / 2 = 0.75, demo:2 0.5 / 2 = 0.25
+    assert "picked demo:1 (true regret 0.75), truly worst demo:1 (0.75)" in norm.stdout.splitlines()[0], norm.stdout
+
+
+def test_true_regret_refuses_a_folder_without_ed(tmp_path):
+    (tmp_path / "report.json").write_text(json.dumps({"levels": {}, "candidates": {}}))
+    out = subprocess.run([sys.executable, str(TRUE_REGRET), str(tmp_path)], capture_output=True, text=True)
+    assert out.returncode != 0 and "no ED candidates" in out.stderr, out
+    missing = subprocess.run([sys.executable, str(TRUE_REGRET), str(tmp_path / "nowhere")], capture_output=True, text=True)
+    assert missing.returncode != 0 and "report.json" in missing.stderr, missing
