@@ -47,7 +47,8 @@ impl ResolvedInputs {
 /// gives the same output bytes on any machine and with any number of jobs. It may return a small JSON value,
 /// stored in `done.json` as `result`. An `Err` (or a panic) marks the unit failed with that message.
 ///
-/// Runs happen on the executor's rayon pool, so a runner's own rayon work shares those threads.
+/// Each run of [`run_all`] happens inside a rayon pool of its own (see [`RunOptions::jobs`]), so a runner's own
+/// rayon work stays within its unit.
 pub trait UnitRunner: Sync {
     /// Runs one unit.
     fn run(&self, spec: &UnitSpec, inputs: &ResolvedInputs, out: &Path) -> Result<Option<Value>, String>;
@@ -254,7 +255,9 @@ pub enum Event {
 #[derive(Clone, Debug, PartialEq, Eq)]
 #[non_exhaustive]
 pub struct RunOptions {
-    /// Units run at once, each on its own thread (1 to [`MAX_JOBS`]). Default: the number of cores.
+    /// Units run at once (1 to [`MAX_JOBS`]). Default: the number of cores. Each unit runs on a thread of its own
+    /// inside a rayon pool of its own with `max(1, cores / jobs)` threads for its inner parallel work (one slot of
+    /// `jobs`: the pools are made once and reused), so the units in flight never use more threads than cores.
     pub jobs: usize,
     /// Run only these units and the units they depend on (`None`: every unit of the plan). A driver that adds
     /// units as it goes (an ED-AIRL round needs some, not all) asks for exactly what it needs now.
@@ -322,68 +325,93 @@ pub fn run_all(
     let mut ready: BTreeSet<usize> = to_run.iter().copied().filter(|&i| waiting[i] == 0).collect();
     observer(&Event::Planned { units: n, already_done: n - to_run.len(), to_run: to_run.len() });
 
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(jobs)
-        .thread_name(|i| format!("edirl-unit-{i}"))
-        .build()
-        .map_err(|e| Error::Pool(e.to_string()))?;
-    let (tx, rx) = mpsc::channel::<(usize, Outcome, Option<f64>)>();
+    // One rayon pool per slot, and every unit on a plain thread of its own that `install`s into its slot's pool.
+    // Not one shared pool with the units spawned on it: a pool thread that waits inside a unit's own `join` (its
+    // environments stepped in parallel) steals whatever job is queued, a whole newly started unit included, and
+    // cannot resume its own unit before the stolen one ends. That made a 105 s expert take 525 s, with the other
+    // core idle meanwhile (the slot count forbade starting a third unit): seen in a gdb backtrace, 2026-12-25.
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let unit_threads = (cores / jobs).max(1);
+    let pools = (0..jobs)
+        .map(|s| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(unit_threads)
+                .thread_name(move |i| format!("edirl-unit-{s}.{i}"))
+                .build()
+                .map_err(|e| Error::Pool(e.to_string()))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut free_slots: Vec<usize> = (0..jobs).rev().collect();
+    let (tx, rx) = mpsc::channel::<(usize, usize, Outcome, Option<f64>)>();
     let (mut in_flight, mut finished, mut blocked, mut seconds_sum) = (0usize, 0usize, 0usize, 0.0f64);
-    // in_place_scope: this loop stays on the calling thread, so all `jobs` pool threads run units.
-    pool.in_place_scope(|scope| loop {
-        // After an interrupt request ([`edirl_core::interrupt`]) nothing new starts; the units in flight stop at
-        // their next poll.
-        while in_flight < jobs && !edirl_core::interrupt::requested() {
-            let Some(i) = ready.pop_first() else { break };
+    let spawned = std::thread::scope(|scope| -> Result<(), Error> {
+        loop {
+            // After an interrupt request ([`edirl_core::interrupt`]) nothing new starts; the units in flight stop
+            // at their next poll.
+            while in_flight < jobs && !edirl_core::interrupt::requested() {
+                let Some(i) = ready.pop_first() else { break };
+                let (id, spec) = &plan.units[i];
+                let Some(runner) = runners[i] else { continue };
+                let slot = free_slots.pop().expect("a slot is free while fewer than `jobs` units are in flight");
+                observer(&Event::Started { id: id.clone(), kind: spec.kind.clone() });
+                let (tx, pool) = (tx.clone(), &pools[slot]);
+                std::thread::Builder::new()
+                    .name(format!("edirl-unit-{slot}"))
+                    .spawn_scoped(scope, move || {
+                        let (outcome, secs) =
+                            catch_unwind(AssertUnwindSafe(|| pool.install(|| execute(store, id, spec, runner))))
+                                .unwrap_or_else(|_| {
+                                    (Outcome::Failed { message: "the executor panicked".into() }, None)
+                                });
+                        // The receiver lives until every unit in flight has reported.
+                        let _ = tx.send((i, slot, outcome, secs));
+                    })
+                    .map_err(|e| Error::Pool(e.to_string()))?;
+                in_flight += 1;
+            }
+            if in_flight == 0 {
+                break;
+            }
+            let Ok((i, slot, outcome, secs)) = rx.recv() else { break };
+            free_slots.push(slot);
+            in_flight -= 1;
+            finished += 1;
+            seconds_sum += secs.unwrap_or(0.0);
             let (id, spec) = &plan.units[i];
-            let Some(runner) = runners[i] else { continue };
-            observer(&Event::Started { id: id.clone(), kind: spec.kind.clone() });
-            let tx = tx.clone();
-            scope.spawn(move |_| {
-                let (outcome, secs) = catch_unwind(AssertUnwindSafe(|| execute(store, id, spec, runner)))
-                    .unwrap_or_else(|_| (Outcome::Failed { message: "the executor panicked".into() }, None));
-                // The receiver lives until every unit in flight has reported.
-                let _ = tx.send((i, outcome, secs));
+            if outcome == Outcome::Done {
+                for &j in &dependents[i] {
+                    waiting[j] -= 1;
+                    if waiting[j] == 0 && reports[j].is_none() {
+                        ready.insert(j);
+                    }
+                }
+            } else {
+                // Everything downstream of a failure is blocked (it can never become ready in this run).
+                let mut stack = dependents[i].clone();
+                while let Some(j) = stack.pop() {
+                    if reports[j].is_none() {
+                        reports[j] =
+                            Some(report(&plan.units[j].0, &plan.units[j].1, Outcome::Blocked { by: id.clone() }, None));
+                        blocked += 1;
+                        stack.extend(&dependents[j]);
+                    }
+                }
+            }
+            let r = report(id, spec, outcome, secs);
+            reports[i] = Some(r.clone());
+            let left = to_run.len() - finished - blocked;
+            let eta_seconds =
+                (finished > 0).then(|| seconds_sum / finished as f64 * left as f64 / left.clamp(1, jobs) as f64);
+            observer(&Event::Finished {
+                report: r,
+                progress: Progress { finished, blocked, to_run: to_run.len(), eta_seconds },
             });
-            in_flight += 1;
         }
-        if in_flight == 0 {
-            break;
-        }
-        let Ok((i, outcome, secs)) = rx.recv() else { break };
-        in_flight -= 1;
-        finished += 1;
-        seconds_sum += secs.unwrap_or(0.0);
-        let (id, spec) = &plan.units[i];
-        if outcome == Outcome::Done {
-            for &j in &dependents[i] {
-                waiting[j] -= 1;
-                if waiting[j] == 0 && reports[j].is_none() {
-                    ready.insert(j);
-                }
-            }
-        } else {
-            // Everything downstream of a failure is blocked (it can never become ready in this run).
-            let mut stack = dependents[i].clone();
-            while let Some(j) = stack.pop() {
-                if reports[j].is_none() {
-                    reports[j] =
-                        Some(report(&plan.units[j].0, &plan.units[j].1, Outcome::Blocked { by: id.clone() }, None));
-                    blocked += 1;
-                    stack.extend(&dependents[j]);
-                }
-            }
-        }
-        let r = report(id, spec, outcome, secs);
-        reports[i] = Some(r.clone());
-        let left = to_run.len() - finished - blocked;
-        let eta_seconds =
-            (finished > 0).then(|| seconds_sum / finished as f64 * left as f64 / left.clamp(1, jobs) as f64);
-        observer(&Event::Finished {
-            report: r,
-            progress: Progress { finished, blocked, to_run: to_run.len(), eta_seconds },
-        });
+        Ok(())
     });
+    // A thread that could not start leaves the units already in flight to finish (the scope joins them) and
+    // then fails the run: nothing is recorded for the unit that never started.
+    spawned?;
 
     if edirl_core::interrupt::requested() {
         return Err(Error::Interrupted);

@@ -8,8 +8,8 @@
 //!   holding its outputs and, written last and atomically, `done.json` with every output's SHA-256. Runs happen
 //!   in a scratch folder renamed into place at the end, so a killed run never looks done; a unit whose outputs
 //!   no longer match their hashes is not done either, and runs again.
-//! * A [`Registry`] maps kinds to [`UnitRunner`]s. [`run_all`] runs every unit that is not done on a pool of
-//!   `jobs` threads, each as soon as its inputs are done; [`run_one`] runs one unit for an outside scheduler;
+//! * A [`Registry`] maps kinds to [`UnitRunner`]s. [`run_all`] runs every unit that is not done, `jobs` at
+//!   a time, each on its own thread and rayon pool as soon as its inputs are done; [`run_one`] runs one unit for an outside scheduler;
 //!   [`list`] and [`list_table`] say where each unit stands.
 //!
 //! ```

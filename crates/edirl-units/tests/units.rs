@@ -612,3 +612,60 @@ fn only_runs_the_requested_units_and_what_they_depend_on() {
     let unknown: UnitId = "00000000000000000000000000000000".parse().unwrap();
     assert!(run_all(&store, &registry(toy), &RunOptions::with_jobs(1).only(vec![unknown]), &mut quiet()).is_err());
 }
+
+/// Records whether a unit started on a thread that was already inside another unit, and the rayon pool size each
+/// unit saw. Each unit waits in rayon joins whose second halves are slow, the moment a thread of a shared pool
+/// would steal queued work.
+struct Nesting {
+    nested: AtomicUsize,
+    pool_sizes: std::sync::Mutex<BTreeSet<usize>>,
+}
+
+thread_local! {
+    static IN_UNIT: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+}
+
+struct NestRunner(&'static Nesting);
+
+impl UnitRunner for NestRunner {
+    fn run(&self, spec: &UnitSpec, _: &ResolvedInputs, out: &Path) -> Result<Option<Value>, String> {
+        let this = self.0;
+        if IN_UNIT.get() > 0 {
+            this.nested.fetch_add(1, Ordering::SeqCst);
+        }
+        IN_UNIT.set(IN_UNIT.get() + 1);
+        this.pool_sizes.lock().unwrap().insert(rayon::current_num_threads());
+        let ms = 1 + spec.params["x"].as_u64().unwrap_or(0) % 4;
+        for _ in 0..4 {
+            rayon::join(
+                || std::thread::sleep(Duration::from_millis(ms)),
+                || std::thread::sleep(Duration::from_millis(3 * ms)),
+            );
+        }
+        IN_UNIT.set(IN_UNIT.get() - 1);
+        std::fs::write(out.join("out.json"), "{}").map_err(|e| e.to_string())?;
+        Ok(None)
+    }
+}
+
+#[test]
+fn a_unit_never_runs_inside_another_and_the_units_in_flight_share_the_cores() {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    for jobs in [1, 2, 3] {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(dir.path()).unwrap();
+        for x in 0..24 {
+            store.add(&UnitSpec::new("nest", 1, json!({ "x": x }))).unwrap();
+        }
+        let nesting: &'static Nesting =
+            Box::leak(Box::new(Nesting { nested: AtomicUsize::new(0), pool_sizes: Default::default() }));
+        let registry = Registry::new().with("nest", NestRunner(nesting));
+        let summary = run_all(&store, &registry, &RunOptions::with_jobs(jobs), &mut quiet()).unwrap();
+        assert_eq!(summary.ran(), 24);
+        // In one shared pool a thread waiting in its unit's join took up the next unit and finished it before
+        // resuming its own (a 105 s expert took 525 s that way).
+        assert_eq!(nesting.nested.load(Ordering::SeqCst), 0, "jobs {jobs}: a unit ran inside another");
+        let sizes: Vec<usize> = nesting.pool_sizes.lock().unwrap().iter().copied().collect();
+        assert_eq!(sizes, vec![(cores / jobs).max(1)], "jobs {jobs} on {cores} cores");
+    }
+}
