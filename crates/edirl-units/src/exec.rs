@@ -279,8 +279,13 @@ impl RunOptions {
 
 impl Default for RunOptions {
     fn default() -> Self {
-        RunOptions { jobs: std::thread::available_parallelism().map_or(1, |n| n.get()).min(MAX_JOBS), only: None }
+        RunOptions { jobs: cores().min(MAX_JOBS), only: None }
     }
+}
+
+/// This machine's cores (1 if unknown): the default of [`RunOptions::jobs`] and what the slots share.
+fn cores() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
 }
 
 /// Runs every unit of the plan that is not done, `options.jobs` at a time, each as soon as its input units are
@@ -330,8 +335,7 @@ pub fn run_all(
     // environments stepped in parallel) steals whatever job is queued, a whole newly started unit included, and
     // cannot resume its own unit before the stolen one ends. That made a 105 s expert take 525 s, with the other
     // core idle meanwhile (the slot count forbade starting a third unit): seen in a gdb backtrace, 2026-12-25.
-    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let unit_threads = (cores / jobs).max(1);
+    let unit_threads = (cores() / jobs).max(1);
     let pools = (0..jobs)
         .map(|s| {
             rayon::ThreadPoolBuilder::new()

@@ -9,8 +9,8 @@
 //!   in a scratch folder renamed into place at the end, so a killed run never looks done; a unit whose outputs
 //!   no longer match their hashes is not done either, and runs again.
 //! * A [`Registry`] maps kinds to [`UnitRunner`]s. [`run_all`] runs every unit that is not done, `jobs` at
-//!   a time, each on its own thread and rayon pool as soon as its inputs are done; [`run_one`] runs one unit for an outside scheduler;
-//!   [`list`] and [`list_table`] say where each unit stands.
+//!   a time, each on its own thread and rayon pool as soon as its inputs are done; [`run_one`] runs one unit for
+//!   an outside scheduler; [`list`] and [`list_table`] say where each unit stands.
 //!
 //! ```
 //! use edirl_units::{run_all, Registry, ResolvedInputs, RunOptions, Store, UnitRunner, UnitSpec};
