@@ -1,6 +1,7 @@
 """The analysis scripts under scripts/ on hand-made reports (no package import needed)."""
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -128,3 +129,51 @@ def test_true_regret_refuses_a_folder_without_ed(tmp_path):
     assert out.returncode != 0 and "no ED candidates" in out.stderr, out
     missing = subprocess.run([sys.executable, str(TRUE_REGRET), str(tmp_path / "nowhere")], capture_output=True, text=True)
     assert missing.returncode != 0 and "report.json" in missing.stderr, missing
+
+
+TIMELINE = SCRIPT.parent / "units-timeline.py"
+
+
+def timeline_run(tmp_path, units):
+    """A run folder whose done units are (kind, seconds, finished_at or None, mtime or None)."""
+    for k, (kind, seconds, finished, mtime) in enumerate(units):
+        d = tmp_path / "units" / "units" / f"u{k}"
+        d.mkdir(parents=True)
+        rec = {"kind": kind, "seconds": seconds}
+        if finished is not None:
+            rec["finished_at"] = finished
+        (d / "done.json").write_text(json.dumps(rec))
+        if mtime is not None:
+            os.utime(d / "done.json", (mtime, mtime))
+    # a unit in flight (no done.json) is not counted
+    (tmp_path / "units" / "units" / "running").mkdir()
+    return tmp_path
+
+
+def test_timeline_by_hand(tmp_path):
+    # Two slots: a 0-100, b 0-60, c 60-160, then nothing until d 400-450. Span 450 s, 310 unit-s, 0.69 in flight,
+    # one idle stretch 160-400 (4.0 min); with --since 300 only d: span 50 s, one unit in flight.
+    t = 1_800_000_000.0
+    run_dir = timeline_run(tmp_path, [("airl", 100.0, t + 100, None), ("policy", 60.0, t + 60, None),
+                                      ("policy", 100.0, t + 160, None), ("evaluate", 50.0, t + 450, None)])
+    out = subprocess.run([sys.executable, str(TIMELINE), str(run_dir)], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.splitlines()
+    assert lines[0].startswith("4 units from ") and lines[0].endswith(
+        ": span 7.5 min, 0.09 unit-hours, 0.69 units in flight on average"), out.stdout
+    assert "  policy: 2 units, 160 unit-s, 80.0 s each" in lines, out.stdout
+    assert lines[-1].endswith("(4.0 min)") and "nothing in flight" in lines[-1], out.stdout
+    since = subprocess.run([sys.executable, str(TIMELINE), str(run_dir), "--since", str(t + 300)],
+                           capture_output=True, text=True)
+    assert since.stdout.splitlines()[0].endswith(": span 0.8 min, 0.01 unit-hours, 1.00 units in flight on average"), since
+
+
+def test_timeline_needs_finished_at_or_mtime(tmp_path):
+    t = 1_800_000_000.0
+    run_dir = timeline_run(tmp_path, [("expert", 30.0, None, t + 30), ("expert", 30.0, None, t + 60)])
+    out = subprocess.run([sys.executable, str(TIMELINE), str(run_dir)], capture_output=True, text=True)
+    assert out.returncode != 0 and "no finished_at" in out.stderr and "--mtime" in out.stderr, out
+    mt = subprocess.run([sys.executable, str(TIMELINE), str(run_dir), "--mtime"], capture_output=True, text=True)
+    assert mt.returncode == 0 and ": span 1.0 min, 0.02 unit-hours, 1.00 units in flight" in mt.stdout, mt
+    empty = subprocess.run([sys.executable, str(TIMELINE), str(tmp_path / "nowhere")], capture_output=True, text=True)
+    assert empty.returncode != 0 and "no units/units folder" in empty.stderr, empty

@@ -574,13 +574,18 @@ pub fn run_experiment<W: World>(
         }
     }
     let mut cost: BTreeMap<String, (usize, f64)> = BTreeMap::new();
-    let mut units_csv = String::from("id,kind,seconds\n");
+    // started_at / finished_at (Unix seconds) place each unit on the timeline; empty for units recorded before
+    // `Record::finished_at` existed.
+    let mut units_csv = String::from("id,kind,seconds,started_at,finished_at\n");
     for (id, spec) in store.plan().map_err(|e| e.to_string())? {
         if let Some(r) = store.done_record(&id) {
             let c = cost.entry(spec.kind.clone()).or_default();
             c.0 += 1;
             c.1 += r.seconds;
-            units_csv.push_str(&format!("{id},{},{:.3}\n", spec.kind, r.seconds));
+            let (start, end) = r
+                .finished_at
+                .map_or((String::new(), String::new()), |f| (format!("{:.3}", f - r.seconds), format!("{f:.3}")));
+            units_csv.push_str(&format!("{id},{},{:.3},{start},{end}\n", spec.kind, r.seconds));
         }
     }
     edirl_core::files::write_atomic(&out.join("units.csv"), units_csv.as_bytes()).map_err(|e| e.to_string())?;

@@ -81,6 +81,11 @@ mod with_mujoco {
         ok(&report_only);
         assert_eq!(std::fs::read_to_string(out.join("table.csv")).unwrap(), table);
         let units = std::fs::read_to_string(out.join("units.csv")).unwrap();
+        assert!(units.starts_with("id,kind,seconds,started_at,finished_at\n"), "{units}");
+        for l in units.lines().skip(1) {
+            let f: Vec<f64> = l.split(',').skip(2).map(|x| x.parse().unwrap()).collect();
+            assert!(f.len() == 3 && (f[2] - f[1] - f[0]).abs() < 1e-2 && f[2] > 1.7e9, "a unit's timeline: {l}");
+        }
         let eval_id = units
             .lines()
             .find_map(|l| {

@@ -562,6 +562,7 @@ fn execute_in(
             .unwrap_or_else(|p| Err(format!("the runner panicked: {}", edirl_core::panic_message(&*p))))
     });
     let seconds = start.elapsed().as_secs_f64();
+    let finished_at = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).ok().map(|d| d.as_secs_f64());
     let ran = ran.and_then(|result| match [DONE, FAILED].into_iter().find(|f| scratch.join(f).exists()) {
         Some(f) => Err(format!("the runner wrote {f}, which the store reserves")),
         None => Ok(result),
@@ -571,6 +572,7 @@ fn execute_in(
         kind: spec.kind.clone(),
         status: Status::Ok,
         seconds,
+        finished_at,
         outputs: BTreeMap::new(),
         result: None,
         error: None,

@@ -39,6 +39,11 @@ pub struct Record {
     pub status: Status,
     /// Wall-clock seconds of the runner.
     pub seconds: f64,
+    /// When the runner returned, in seconds since the Unix epoch (absent in records written before it was kept):
+    /// with `seconds`, each unit's place on the run's timeline, so the wall time and the idle cores of a run can
+    /// be read from its folder.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub finished_at: Option<f64>,
     /// Every output file (path relative to the unit's folder, `/`-separated) and the SHA-256 of its bytes.
     #[serde(default)]
     pub outputs: BTreeMap<String, String>,

@@ -196,8 +196,24 @@ fn a_dag_runs_to_the_right_values_with_its_files() {
     let store = Store::open(dir.path()).unwrap();
     let [a, b, c, d, e] = dag(&store, "", json!({}));
     let toy = toy();
+    let unix = || std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_secs_f64();
+    let before = unix();
     let summary = run_all(&store, &registry(toy), &RunOptions::with_jobs(2), &mut quiet()).unwrap();
+    let after = unix();
     assert!(summary.all_done(), "{summary}");
+    // Every record places its unit on the timeline, and a unit starts only after its inputs finished.
+    let span = |id: &UnitId| {
+        let r = store.done_record(id).unwrap();
+        let end = r.finished_at.expect("finished_at is recorded");
+        assert!((before..=after).contains(&end), "{before} <= {end} <= {after}");
+        (end - r.seconds, end)
+    };
+    let (a_end, b_end, (c_start, c_end), d_start) = (span(&a).1, span(&b).1, span(&c), span(&d).0);
+    // 1 ms of slack: the runner's seconds are timed inside the span that finished_at closes.
+    assert!(
+        c_start + 1e-3 >= a_end.max(b_end) && d_start + 1e-3 >= c_end,
+        "{a_end} {b_end} {c_start} {c_end} {d_start}"
+    );
     assert_eq!((summary.ran(), summary.already_done()), (5, 0));
     let ys: Vec<f64> = [&a, &b, &c, &d, &e].iter().map(|id| y_of(&store, id)).collect();
     assert_eq!(ys, [2.0, 4.0, 12.0, 12.0, 10.0]);
