@@ -3,7 +3,10 @@
 //! scored on that design, against AIRL-ME on the same demonstrations *without* that design's (leave one out),
 //! scored there by the same evaluation (the run's own evaluation spec and seed: common random numbers, so the two
 //! scores differ by the reward alone). The gain `full − loo` is what the design's demonstrations taught the
-//! learner about that design. The AIRL baseline's score there (it never saw the design) is printed beside.
+//! learner about that design. The AIRL baseline's score there (it never saw the design) is printed beside, and
+//! the same difference on three control designs that neither reward saw (`test:0-2`), which measures what
+//! removing a design does elsewhere and the AIRL-ME seed's noise: the gain at the left-out design minus the
+//! control gain is what is specific to that design.
 //!
 //! The first call adds the leave-one-out AIRL-ME units and their evaluations to the folder's plan; `edirl units
 //! run` runs them; a second call, once they are done, prints the table (CSV on stdout, the summary on stderr).
@@ -11,13 +14,17 @@
 //! the full run's, so it is another draw of the same method.
 //!
 //!     cargo run --release -p edirl-airl --example leave_one_out -- RUN dr     # plans (and prints what is done)
-//!     edirl units run RUN/units --jobs 2                                      # the `mujoco` build of edirl
+//!     edirl units run RUN --jobs 2                                            # the `mujoco` build of edirl
 //!     cargo run --release -p edirl-airl --example leave_one_out -- RUN dr     # the table
 
 use std::collections::HashMap;
 
 use edirl_units::{InputRef, Status, Store, UnitId, UnitSpec};
 use serde_json::Value;
+
+/// Designs neither reward saw (test designs), where removing a design's demonstrations should matter only through
+/// the other designs' share of the loss and the AIRL-ME seed: the gain there is the control.
+const CONTROL: [&str; 3] = ["test:0", "test:1", "test:2"];
 
 fn main() {
     if let Err(e) = run() {
@@ -92,8 +99,9 @@ fn run() -> Result<(), String> {
     };
 
     let (mut added, mut waiting) = (0usize, 0usize);
-    let mut rows: Vec<(u64, String, f64, f64, Option<f64>)> = Vec::new();
-    println!("seed,design,full,leave_one_out,gain,airl");
+    // (seed, design, full, leave-one-out, AIRL there, the mean gain on the control designs)
+    let mut rows: Vec<(u64, String, f64, f64, Option<f64>, f64)> = Vec::new();
+    println!("seed,design,full,leave_one_out,gain,airl,control_gain");
     for r in runs.iter().filter(|r| r["method"] == method.as_str() && r["demos"].as_u64() == Some(budget)) {
         let seed = r["seed"].as_u64().ok_or("report.json: a run without a seed")?;
         let unit =
@@ -120,20 +128,32 @@ fn run() -> Result<(), String> {
                 .map(|(k, i)| (format!("demos-{k}"), spec.inputs[&format!("demos-{i}")].clone()))
                 .collect();
             let loo_id = store.add(&loo).map_err(|e| e.to_string())?;
-            let eval = full_eval.1.clone().with_input("reward", InputRef::unit(&loo_id, "reward.json"));
-            let eval_id = store.add(&eval).map_err(|e| e.to_string())?;
-            added += usize::from(!plan.contains_key(&loo_id)) + usize::from(!plan.contains_key(&eval_id));
-            let full = score_of(full_eval.0, d)?.or(full_scores.get(d).copied());
-            match (full, score_of(&eval_id, d)?) {
-                (Some(f), Some(l)) => {
+            // The left-out design, then the control designs (which neither reward saw).
+            let mut pairs = Vec::new();
+            for (k, (full_id, full_spec)) in
+                std::iter::once(full_eval).chain(CONTROL.iter().filter_map(|c| eval_of(&unit, c))).enumerate()
+            {
+                let eval = full_spec.clone().with_input("reward", InputRef::unit(&loo_id, "reward.json"));
+                let eval_id = store.add(&eval).map_err(|e| e.to_string())?;
+                added += usize::from(!plan.contains_key(&eval_id));
+                let at = full_spec.params["design"].as_str().unwrap_or_default().to_string();
+                let full = score_of(full_id, &at)?.or(if k == 0 { full_scores.get(d).copied() } else { None });
+                pairs.push(full.zip(score_of(&eval_id, &at)?));
+            }
+            added += usize::from(!plan.contains_key(&loo_id));
+            match pairs.iter().copied().collect::<Option<Vec<(f64, f64)>>>() {
+                Some(p) if p.len() == 1 + CONTROL.len() => {
+                    let (f, l) = p[0];
+                    let control = p[1..].iter().map(|(f, l)| f - l).sum::<f64>() / CONTROL.len() as f64;
                     let a = airl.get(&seed).and_then(|m| m.get(d)).copied();
                     println!(
-                        "{seed},{d},{f:.2},{l:.2},{:.2},{}",
+                        "{seed},{d},{f:.2},{l:.2},{:.2},{},{control:.2}",
                         f - l,
                         a.map_or(String::new(), |a| format!("{a:.2}"))
                     );
-                    rows.push((seed, d.clone(), f, l, a));
+                    rows.push((seed, d.clone(), f, l, a, control));
                 }
+                Some(_) => return Err(format!("run {unit}: not every control design {CONTROL:?} is evaluated")),
                 _ => waiting += 1,
             }
         }
@@ -141,12 +161,17 @@ fn run() -> Result<(), String> {
     if waiting > 0 {
         eprintln!(
             "{waiting} leave-one-out evaluations are not done ({added} units newly planned): run `edirl units run {}`",
-            dir.join("units").display()
+            dir.display()
         );
         return Ok(());
     }
+    if rows.is_empty() {
+        return Err(format!("no {method} run chose a scored design after the base"));
+    }
     let gain: Vec<f64> = rows.iter().map(|r| r.2 - r.3).collect();
     let (m, se) = mean_se(&gain);
+    let (cm, cse) = mean_se(&rows.iter().map(|r| r.5).collect::<Vec<_>>());
+    let (dm, dse) = mean_se(&rows.iter().map(|r| r.2 - r.3 - r.5).collect::<Vec<_>>());
     eprintln!(
         "{} (seed, design) pairs: full {:.1}, leave-one-out {:.1}, gain {m:+.1} ± {se:.1} (higher in {} of {})",
         rows.len(),
@@ -154,6 +179,10 @@ fn run() -> Result<(), String> {
         mean_se(&rows.iter().map(|r| r.3).collect::<Vec<_>>()).0,
         gain.iter().filter(|g| **g > 0.0).count(),
         rows.len()
+    );
+    eprintln!(
+        "  on the control designs {CONTROL:?} (neither reward saw them): gain {cm:+.1} ± {cse:.1}; gain at the \
+         left-out design minus the control gain {dm:+.1} ± {dse:.1}"
     );
     // Where the learner did badly without the design (the designs ED asks for), did the design's demonstrations help?
     let mut loo_sorted: Vec<f64> = rows.iter().map(|r| r.3).collect();
