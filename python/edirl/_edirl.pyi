@@ -385,6 +385,10 @@ class LearnedReward:
     def method(self) -> str: ...
     @property
     def n_snapshots(self) -> int: ...
+    @property
+    def config(self) -> Optional[dict[str, Any]]:
+        """The settings it was trained with (``iterations``, ``gamma``, ``reward_mode``, ``ppo``, ...), or None
+        for files written before it was kept."""
 
 class _TrajectoryDict(TypedDict):
     obs: npt.NDArray[np.float32]

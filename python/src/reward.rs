@@ -61,6 +61,14 @@ impl PyLearnedReward {
     fn method(&self) -> &str {
         &self.0.method
     }
+    /// The settings it was trained with (``edirl airl train``'s config: ``iterations``, ``gamma`` (γ_D),
+    /// ``reward_mode``, the generators' ``ppo``, ...) as a dict, or ``None`` for files written before it was kept.
+    #[getter]
+    fn config<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        let Some(c) = &self.0.config else { return Ok(None) };
+        let text = serde_json::to_string(c).map_err(|e| value_error(e.to_string()))?;
+        Ok(Some(py.import("json")?.call_method1("loads", (text,))?))
+    }
     /// How many snapshots of ``g`` are averaged.
     #[getter]
     fn n_snapshots(&self) -> usize {

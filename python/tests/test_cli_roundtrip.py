@@ -60,6 +60,9 @@ def test_rust_demonstrations_and_learned_reward_from_python(tmp_path):
     path = tmp_path / "airl" / "reward.json"
     reward = edirl.LearnedReward.load(path)
     assert reward.obs_dim == 5 and reward.task == "maze"
+    # It records how it was trained: the config given, over the maze preset.
+    assert reward.config["iterations"] == 2 and reward.config["disc_steps"] == 2, reward.config
+    assert reward.config["ppo"]["n_steps"] == 300 and reward.config["reward_mode"] == "paper", reward.config
     obs = np.concatenate([t["obs"] for t in trajs]).astype(np.float64)
     r = reward(obs)
     np.testing.assert_allclose(r, numpy_reward(json.loads(path.read_text()), obs), rtol=1e-4, atol=1e-5)

@@ -58,6 +58,7 @@ def test_learned_reward_is_the_mean_of_its_snapshots(tmp_path, activation):
     reward = edirl.LearnedReward.load(path)
     assert (reward.obs_dim, reward.task, reward.method, reward.n_snapshots) == (11, "hopper", "airl-me", 3)
     assert reward.designs == ["demo:0", "demo:3"]
+    assert reward.config is None  # a file without the settings (written by hand, or before they were kept)
     obs = np.random.default_rng(1).normal(size=(64, 11))
     r = reward(obs)
     assert r.shape == (64,) and r.dtype == np.float64

@@ -482,6 +482,7 @@ impl<E: Env> AirlMe<E> {
             method: if self.generators.len() == 1 { "airl".into() } else { "airl-me".into() },
             input: self.disc.input.clone(),
             snapshots: self.snapshots.iter().cloned().collect(),
+            config: Some(self.cfg.clone()),
         })
     }
 

@@ -6,6 +6,7 @@ use std::path::Path;
 use edirl_learn::{Mlp, RewardFn, Rollout, RunningMeanStd};
 use serde::{Deserialize, Serialize};
 
+use crate::airl::AirlConfig;
 use crate::discriminator::InputNorm;
 
 /// A learned state-only reward `R(s) = mean_j g_j(T(s))` over snapshots `g_j` and one fixed input transform `T`.
@@ -17,6 +18,10 @@ pub struct LearnedReward {
     pub method: String,
     pub input: InputNorm,
     pub snapshots: Vec<Mlp>,
+    /// The settings it was trained with (the discriminator's γ_D, reward mode, iterations, the generators' PPO,
+    /// ...), for the record; absent in files written before it was kept, and in rewards made by hand.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub config: Option<AirlConfig>,
 }
 
 impl LearnedReward {

@@ -49,6 +49,7 @@ fn run(seed: u64) -> Outcome {
         }
     }
     let learned = airl.learned_reward("point_reach", &["base".into()]).unwrap();
+    assert_eq!(learned.config.as_ref(), Some(airl.config()), "the reward records how it was trained");
     let eval = |r: LearnedReward, s: u64| {
         let mut f = LearnedRewardFn::new(r, RewardScale::Online);
         evaluate_reward(make, &ppo(60_000), &mut f, s, 10).unwrap().0.rollout_return
