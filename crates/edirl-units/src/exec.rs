@@ -257,7 +257,9 @@ pub enum Event {
 pub struct RunOptions {
     /// Units run at once (1 to [`MAX_JOBS`]). Default: the number of cores. Each unit runs on a thread of its own
     /// inside a rayon pool of its own with `max(1, cores / jobs)` threads for its inner parallel work (one slot of
-    /// `jobs`: the pools are made once and reused), so the units in flight never use more threads than cores.
+    /// `jobs`: the pools are made once and reused), so the units in flight never use more threads than cores. A
+    /// unit that starts alone (nothing else in flight or ready, so nothing else can start before it ends: an
+    /// ED-AIRL round's best guess, a run's last AIRL-ME) gets a pool of all the cores instead.
     pub jobs: usize,
     /// Run only these units and the units they depend on (`None`: every unit of the plan). A driver that adds
     /// units as it goes (an ED-AIRL round needs some, not all) asks for exactly what it needs now.
@@ -345,6 +347,18 @@ pub fn run_all(
                 .map_err(|e| Error::Pool(e.to_string()))
         })
         .collect::<Result<Vec<_>, _>>()?;
+    // A unit alone would leave `cores - unit_threads` cores idle for its whole run: it gets this pool instead.
+    // Nothing can start beside it (units become ready only when one finishes), so the cores are never
+    // oversubscribed, and a unit's results do not depend on its thread count.
+    let alone_pool = (unit_threads < cores())
+        .then(|| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(cores())
+                .thread_name(|i| format!("edirl-unit-alone.{i}"))
+                .build()
+                .map_err(|e| Error::Pool(e.to_string()))
+        })
+        .transpose()?;
     let mut free_slots: Vec<usize> = (0..jobs).rev().collect();
     let (tx, rx) = mpsc::channel::<(usize, usize, Outcome, Option<f64>)>();
     let (mut in_flight, mut finished, mut blocked, mut seconds_sum) = (0usize, 0usize, 0usize, 0.0f64);
@@ -358,7 +372,12 @@ pub fn run_all(
                 let Some(runner) = runners[i] else { continue };
                 let slot = free_slots.pop().expect("a slot is free while fewer than `jobs` units are in flight");
                 observer(&Event::Started { id: id.clone(), kind: spec.kind.clone() });
-                let (tx, pool) = (tx.clone(), &pools[slot]);
+                let alone = in_flight == 0 && ready.is_empty();
+                let pool = match &alone_pool {
+                    Some(wide) if alone => wide,
+                    _ => &pools[slot],
+                };
+                let tx = tx.clone();
                 std::thread::Builder::new()
                     .name(format!("edirl-unit-{slot}"))
                     .spawn_scoped(scope, move || {

@@ -685,3 +685,28 @@ fn a_unit_never_runs_inside_another_and_the_units_in_flight_share_the_cores() {
         assert_eq!(sizes, vec![(cores / jobs).max(1)], "jobs {jobs} on {cores} cores");
     }
 }
+
+#[test]
+fn a_unit_that_runs_alone_gets_every_core() {
+    // A chain: every unit waits for the one before, so each runs alone and may use all the cores; beside it, a
+    // fan of independent units keeps to `cores / jobs` each (the test above).
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let dir = tempfile::tempdir().unwrap();
+    let store = Store::open(dir.path()).unwrap();
+    let mut prev: Option<UnitId> = None;
+    for x in 0..4 {
+        let mut spec = UnitSpec::new("nest", 1, json!({ "x": x }));
+        if let Some(p) = &prev {
+            spec = spec.with_input("prev", InputRef::unit(p, "out.json"));
+        }
+        prev = Some(store.add(&spec).unwrap());
+    }
+    let nesting: &'static Nesting =
+        Box::leak(Box::new(Nesting { nested: AtomicUsize::new(0), pool_sizes: Default::default() }));
+    let registry = Registry::new().with("nest", NestRunner(nesting));
+    let summary = run_all(&store, &registry, &RunOptions::with_jobs(2), &mut quiet()).unwrap();
+    assert_eq!(summary.ran(), 4);
+    let sizes: Vec<usize> = nesting.pool_sizes.lock().unwrap().iter().copied().collect();
+    assert_eq!(sizes, vec![cores], "a chain of units with 2 jobs on {cores} cores");
+    assert_eq!(nesting.nested.load(Ordering::SeqCst), 0);
+}
