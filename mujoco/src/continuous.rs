@@ -15,7 +15,7 @@ use edirl_airl::experiment::{
     run_experiment, selection_counts, table_csv, table_markdown, Method, Plan, Profile, Report, Sets,
 };
 use edirl_airl::units::World;
-use edirl_airl::{AirlConfig, BcConfig, Kind, PolicyMin, RimeConfig, VStar};
+use edirl_airl::{AirlConfig, BcConfig, Kind, PolicyMin, RimeConfig, VStar, WarmStart};
 use edirl_learn::PpoConfig;
 use edirl_units::{Event, Store, UnitId};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -245,21 +245,27 @@ pub fn profile(task: ExpertTask, name: &str) -> Result<Profile, String> {
                 n_epochs: 10,
                 ..evaluation_ppo(task)
             };
+            // On the maze, the best settings measured (docs/results.md, "The small profile's defaults"): every
+            // AIRL 10 iterations, not §6's 20 / 15 (shorter adversarial runs give rewards that transfer better:
+            // DR-AIRL and AIRL on seeds 0-2 scored far higher), inner policies warm-started for 100k steps from
+            // their rewards' generators, and `V*_j` the best known policy's value. The MuJoCo tasks keep §6's
+            // plan (none of this was measured there).
+            let iters = |n: usize| if maze { 10 } else { n };
             Profile {
                 name: "small".into(),
                 rounds: 5,
                 per_round: 5,
                 subset: 5,
-                airl: airl(20),
-                airl_me: airl(15),
-                airl_baseline: airl(20),
+                airl: airl(iters(20)),
+                airl_me: airl(iters(15)),
+                airl_baseline: airl(iters(20)),
                 gail: AirlConfig { kind: Kind::Gail, ..airl(20) },
                 bc,
                 inner_ppo: inner,
                 rollouts: 100,
                 policy_min: PolicyMin::BestGuess,
-                v_star: VStar::Own,
-                inner_warm_start: None,
+                v_star: if maze { VStar::BestKnown } else { VStar::Own },
+                inner_warm_start: maze.then_some(WarmStart { total_timesteps: 100_000 }),
                 eval_ppo: eval,
                 eval_episodes: 10,
                 expert_ppo: PpoConfig { total_timesteps: if maze { 3_000_000 } else { 1_000_000 }, ..expert },
@@ -749,5 +755,23 @@ mod tests {
         for p in [small, paper, hopper] {
             p.validate(&[Method::Ed, Method::Dr, Method::Airl]).unwrap();
         }
+    }
+
+    /// The small maze profile carries the best settings measured (docs/results.md), the MuJoCo tasks §6's plan and
+    /// the paper profile the paper's rules.
+    #[test]
+    fn the_small_maze_profile_has_the_best_measured_settings() {
+        let small = profile(ExpertTask::Maze, "small").unwrap();
+        let iters = |p: &Profile| (p.airl.iterations, p.airl_me.iterations, p.airl_baseline.iterations);
+        assert_eq!(iters(&small), (10, 10, 10));
+        assert_eq!(
+            (small.v_star, small.inner_warm_start),
+            (VStar::BestKnown, Some(WarmStart { total_timesteps: 100_000 }))
+        );
+        let hopper = profile(ExpertTask::Mujoco(Task::Hopper), "small").unwrap();
+        assert_eq!(iters(&hopper), (20, 15, 20));
+        assert_eq!((hopper.v_star, hopper.inner_warm_start), (VStar::Own, None));
+        let paper = profile(ExpertTask::Maze, "paper").unwrap();
+        assert_eq!((iters(&paper), paper.v_star, paper.inner_warm_start), ((45, 15, 35), VStar::Own, None));
     }
 }
