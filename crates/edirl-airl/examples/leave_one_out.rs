@@ -11,9 +11,11 @@
 //! The first call adds the leave-one-out AIRL-ME units and their evaluations to the folder's plan; `edirl units
 //! run` runs them; a second call, once they are done, prints the table (CSV on stdout, the summary on stderr).
 //! Only the learner's own data and the run's evaluation are used; the leave-one-out AIRL-ME seed is derived from
-//! the full run's, so it is another draw of the same method.
+//! the full run's, so it is another draw of the same method. The AIRL-ME seed's noise is large (a whole run moves
+//! by tens of points), so `REPLICATES` (default 1) trains each reward that many times, the full one with
+//! `REPLICATES - 1` more seeds beside the run's own, and compares the means.
 //!
-//!     cargo run --release -p edirl-airl --example leave_one_out -- RUN dr     # plans (and prints what is done)
+//!     cargo run --release -p edirl-airl --example leave_one_out -- RUN dr [3] # plans (and prints what is done)
 //!     edirl units run RUN --jobs 2                                            # the `mujoco` build of edirl
 //!     cargo run --release -p edirl-airl --example leave_one_out -- RUN dr     # the table
 
@@ -46,9 +48,14 @@ fn mean_se(x: &[f64]) -> (f64, f64) {
 
 fn run() -> Result<(), String> {
     let mut args = std::env::args().skip(1);
-    let usage = "usage: leave_one_out RUN METHOD (RUN: a `continuous` output folder; METHOD: dr or ed)";
+    let usage = "usage: leave_one_out RUN METHOD [REPLICATES] (RUN: a `continuous` output folder; METHOD: dr or \
+                 ed; REPLICATES: seeds of each reward, 1-20, default 1)";
     let dir = std::path::PathBuf::from(args.next().ok_or(usage)?);
     let method = args.next().ok_or(usage)?;
+    let replicates: usize = match args.next() {
+        None => 1,
+        Some(a) => a.parse().ok().filter(|r| (1..=20).contains(r)).ok_or(usage)?,
+    };
     let report_path = dir.join("report.json");
     let report: Value = edirl_core::files::read_json(&report_path).map_err(|e| e.to_string())?;
     let store = Store::open(dir.join("units")).map_err(|e| e.to_string())?;
@@ -99,9 +106,9 @@ fn run() -> Result<(), String> {
     };
 
     let (mut added, mut waiting) = (0usize, 0usize);
-    // (seed, design, full, leave-one-out, AIRL there, the mean gain on the control designs)
+    // (seed, design, full, leave-one-out, AIRL there, the mean gain on the control designs), replicate means
     let mut rows: Vec<(u64, String, f64, f64, Option<f64>, f64)> = Vec::new();
-    println!("seed,design,full,leave_one_out,gain,airl,control_gain");
+    println!("seed,design,full,leave_one_out,gain,airl,control_gain,replicates");
     for r in runs.iter().filter(|r| r["method"] == method.as_str() && r["demos"].as_u64() == Some(budget)) {
         let seed = r["seed"].as_u64().ok_or("report.json: a run without a seed")?;
         let unit =
@@ -114,47 +121,81 @@ fn run() -> Result<(), String> {
             .filter_map(|d| d.as_str().map(String::from))
             .collect();
         let full_scores = scores(r);
+        // The full reward: the run's own AIRL-ME, then `replicates - 1` more draws of its seed (shared by the
+        // run's pairs).
+        let mut fulls = vec![unit.clone()];
+        for k in 1..replicates {
+            let mut f = spec.clone();
+            f.seed = edirl_core::seed::derive(spec.seed, 0x2_0000_u64 + k as u64);
+            let id = store.add(&f).map_err(|e| e.to_string())?;
+            added += usize::from(!plan.contains_key(&id));
+            fulls.push(id);
+        }
         for j in 1..designs.len() {
             let d = &designs[j];
             let Some(full_eval) = eval_of(&unit, d) else { continue }; // a disabled design is not scored
-            let mut loo = spec.clone();
-            loo.seed = edirl_core::seed::derive(spec.seed, 0x1_00_u64 + j as u64);
-            loo.params["designs"] = Value::from(
-                designs.iter().enumerate().filter(|(i, _)| *i != j).map(|(_, d)| d.clone()).collect::<Vec<_>>(),
-            );
-            loo.inputs = (0..designs.len())
-                .filter(|&i| i != j)
-                .enumerate()
-                .map(|(k, i)| (format!("demos-{k}"), spec.inputs[&format!("demos-{i}")].clone()))
-                .collect();
-            let loo_id = store.add(&loo).map_err(|e| e.to_string())?;
-            // The left-out design, then the control designs (which neither reward saw).
-            let mut pairs = Vec::new();
-            for (k, (full_id, full_spec)) in
-                std::iter::once(full_eval).chain(CONTROL.iter().filter_map(|c| eval_of(&unit, c))).enumerate()
-            {
-                let eval = full_spec.clone().with_input("reward", InputRef::unit(&loo_id, "reward.json"));
-                let eval_id = store.add(&eval).map_err(|e| e.to_string())?;
-                added += usize::from(!plan.contains_key(&eval_id));
-                let at = full_spec.params["design"].as_str().unwrap_or_default().to_string();
-                let full = score_of(full_id, &at)?.or(if k == 0 { full_scores.get(d).copied() } else { None });
-                pairs.push(full.zip(score_of(&eval_id, &at)?));
+                                                                       // The left-out design, then the control designs (which neither reward saw): the run's own
+                                                                       // evaluation specs, so every reward is scored with the same evaluation seed.
+            let evals: Vec<(&UnitId, &UnitSpec)> =
+                std::iter::once(full_eval).chain(CONTROL.iter().filter_map(|c| eval_of(&unit, c))).collect();
+            if evals.len() != 1 + CONTROL.len() {
+                return Err(format!("run {unit}: not every control design {CONTROL:?} is evaluated"));
             }
-            added += usize::from(!plan.contains_key(&loo_id));
-            match pairs.iter().copied().collect::<Option<Vec<(f64, f64)>>>() {
-                Some(p) if p.len() == 1 + CONTROL.len() => {
+            let mut loos = Vec::new();
+            for k in 0..replicates {
+                let mut loo = spec.clone();
+                // k = 0 is the seed of a single-replicate call, so its units are reused.
+                loo.seed = edirl_core::seed::derive(spec.seed, 0x1_00_u64 + j as u64 + 0x1_0000 * k as u64);
+                loo.params["designs"] = Value::from(
+                    designs.iter().enumerate().filter(|(i, _)| *i != j).map(|(_, d)| d.clone()).collect::<Vec<_>>(),
+                );
+                loo.inputs = (0..designs.len())
+                    .filter(|&i| i != j)
+                    .enumerate()
+                    .map(|(k, i)| (format!("demos-{k}"), spec.inputs[&format!("demos-{i}")].clone()))
+                    .collect();
+                let id = store.add(&loo).map_err(|e| e.to_string())?;
+                added += usize::from(!plan.contains_key(&id));
+                loos.push(id);
+            }
+            // Per evaluation point, the mean score over the replicates of each reward (None: not all done).
+            let mut means: Vec<Option<(f64, f64)>> = Vec::new();
+            for (k, (eval_id, eval_spec)) in evals.iter().enumerate() {
+                let at = eval_spec.params["design"].as_str().unwrap_or_default().to_string();
+                let mut score = |reward: &UnitId| -> Result<Option<f64>, String> {
+                    if reward == &unit {
+                        let own = score_of(eval_id, &at)?;
+                        return Ok(own.or(if k == 0 { full_scores.get(d).copied() } else { None }));
+                    }
+                    let eval = (*eval_spec).clone().with_input("reward", InputRef::unit(reward, "reward.json"));
+                    let id = store.add(&eval).map_err(|e| e.to_string())?;
+                    added += usize::from(!plan.contains_key(&id));
+                    score_of(&id, &at)
+                };
+                let mut mean_of = |ids: &[UnitId]| -> Result<Option<f64>, String> {
+                    let mut v = Vec::new();
+                    for id in ids {
+                        v.push(score(id)?);
+                    }
+                    Ok(v.into_iter().collect::<Option<Vec<f64>>>().map(|v| mean_se(&v).0))
+                };
+                let f = mean_of(&fulls)?;
+                let l = mean_of(&loos)?;
+                means.push(f.zip(l));
+            }
+            match means.into_iter().collect::<Option<Vec<(f64, f64)>>>() {
+                Some(p) => {
                     let (f, l) = p[0];
                     let control = p[1..].iter().map(|(f, l)| f - l).sum::<f64>() / CONTROL.len() as f64;
                     let a = airl.get(&seed).and_then(|m| m.get(d)).copied();
                     println!(
-                        "{seed},{d},{f:.2},{l:.2},{:.2},{},{control:.2}",
+                        "{seed},{d},{f:.2},{l:.2},{:.2},{},{control:.2},{replicates}",
                         f - l,
                         a.map_or(String::new(), |a| format!("{a:.2}"))
                     );
                     rows.push((seed, d.clone(), f, l, a, control));
                 }
-                Some(_) => return Err(format!("run {unit}: not every control design {CONTROL:?} is evaluated")),
-                _ => waiting += 1,
+                None => waiting += 1,
             }
         }
     }
@@ -185,6 +226,7 @@ fn run() -> Result<(), String> {
          left-out design minus the control gain {dm:+.1} ± {dse:.1}"
     );
     // Where the learner did badly without the design (the designs ED asks for), did the design's demonstrations help?
+    // The split selects on a noisy score, so it shows regression to the mean as well: more replicates shrink that.
     let mut loo_sorted: Vec<f64> = rows.iter().map(|r| r.3).collect();
     loo_sorted.sort_by(f64::total_cmp);
     let median = loo_sorted[loo_sorted.len() / 2];
