@@ -105,7 +105,8 @@ fn run() -> Result<(), String> {
         Ok(Some(100.0 * (r - lo) / (hi - lo)))
     };
 
-    let (mut added, mut waiting) = (0usize, 0usize);
+    // The units this call added to the plan (a set: a control's evaluation serves every pair of its run).
+    let (mut added, mut waiting) = (std::collections::HashSet::new(), 0usize);
     // (seed, design, full, leave-one-out, AIRL there, the mean gain on the control designs), replicate means
     let mut rows: Vec<(u64, String, f64, f64, Option<f64>, f64)> = Vec::new();
     println!("seed,design,full,leave_one_out,gain,airl,control_gain,replicates");
@@ -128,7 +129,9 @@ fn run() -> Result<(), String> {
             let mut f = spec.clone();
             f.seed = edirl_core::seed::derive(spec.seed, 0x2_0000_u64 + k as u64);
             let id = store.add(&f).map_err(|e| e.to_string())?;
-            added += usize::from(!plan.contains_key(&id));
+            if !plan.contains_key(&id) {
+                added.insert(id.clone());
+            }
             fulls.push(id);
         }
         for j in 1..designs.len() {
@@ -155,7 +158,9 @@ fn run() -> Result<(), String> {
                     .map(|(k, i)| (format!("demos-{k}"), spec.inputs[&format!("demos-{i}")].clone()))
                     .collect();
                 let id = store.add(&loo).map_err(|e| e.to_string())?;
-                added += usize::from(!plan.contains_key(&id));
+                if !plan.contains_key(&id) {
+                    added.insert(id.clone());
+                }
                 loos.push(id);
             }
             // Per evaluation point, the mean score over the replicates of each reward (None: not all done).
@@ -169,7 +174,9 @@ fn run() -> Result<(), String> {
                     }
                     let eval = (*eval_spec).clone().with_input("reward", InputRef::unit(reward, "reward.json"));
                     let id = store.add(&eval).map_err(|e| e.to_string())?;
-                    added += usize::from(!plan.contains_key(&id));
+                    if !plan.contains_key(&id) {
+                        added.insert(id.clone());
+                    }
                     score_of(&id, &at)
                 };
                 let mut mean_of = |ids: &[UnitId]| -> Result<Option<f64>, String> {
@@ -201,7 +208,8 @@ fn run() -> Result<(), String> {
     }
     if waiting > 0 {
         eprintln!(
-            "{waiting} leave-one-out evaluations are not done ({added} units newly planned): run `edirl units run {}`",
+            "{waiting} leave-one-out evaluations are not done ({} units newly planned): run `edirl units run {}`",
+            added.len(),
             dir.display()
         );
         return Ok(());
