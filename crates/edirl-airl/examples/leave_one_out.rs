@@ -136,27 +136,29 @@ fn run() -> Result<(), String> {
         }
         for j in 1..designs.len() {
             let d = &designs[j];
-            let Some(full_eval) = eval_of(&unit, d) else { continue }; // a disabled design is not scored
-                                                                       // The left-out design, then the control designs (which neither reward saw): the run's own
-                                                                       // evaluation specs, so every reward is scored with the same evaluation seed.
+            // A disabled design is not scored.
+            let Some(full_eval) = eval_of(&unit, d) else { continue };
+            // The left-out design, then the control designs (which neither reward saw): the run's own
+            // evaluation specs, so every reward is scored with the same evaluation seed.
             let evals: Vec<(&UnitId, &UnitSpec)> =
                 std::iter::once(full_eval).chain(CONTROL.iter().filter_map(|c| eval_of(&unit, c))).collect();
             if evals.len() != 1 + CONTROL.len() {
                 return Err(format!("run {unit}: not every control design {CONTROL:?} is evaluated"));
             }
+            let mut without = spec.clone();
+            without.params["designs"] = Value::from(
+                designs.iter().enumerate().filter(|(i, _)| *i != j).map(|(_, d)| d.clone()).collect::<Vec<_>>(),
+            );
+            without.inputs = (0..designs.len())
+                .filter(|&i| i != j)
+                .enumerate()
+                .map(|(k, i)| (format!("demos-{k}"), spec.inputs[&format!("demos-{i}")].clone()))
+                .collect();
             let mut loos = Vec::new();
             for k in 0..replicates {
-                let mut loo = spec.clone();
+                let mut loo = without.clone();
                 // k = 0 is the seed of a single-replicate call, so its units are reused.
                 loo.seed = edirl_core::seed::derive(spec.seed, 0x1_00_u64 + j as u64 + 0x1_0000 * k as u64);
-                loo.params["designs"] = Value::from(
-                    designs.iter().enumerate().filter(|(i, _)| *i != j).map(|(_, d)| d.clone()).collect::<Vec<_>>(),
-                );
-                loo.inputs = (0..designs.len())
-                    .filter(|&i| i != j)
-                    .enumerate()
-                    .map(|(k, i)| (format!("demos-{k}"), spec.inputs[&format!("demos-{i}")].clone()))
-                    .collect();
                 let id = store.add(&loo).map_err(|e| e.to_string())?;
                 if !plan.contains_key(&id) {
                     added.insert(id.clone());
